@@ -1,0 +1,39 @@
+//! What the robot's sensors hand the navigator.
+
+use glam::Affine3A;
+
+use crate::drive::WheelEncoders;
+use crate::geometry::{CameraIntrinsics, CameraModel};
+use crate::image::{DepthImage, RgbImage};
+
+/// One camera frame, as a driver would publish it.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Frame counter, increasing by one per captured frame.
+    pub seq: u64,
+    /// Capture time on the robot's clock.
+    pub stamp_secs: f64,
+    pub rgb: RgbImage,
+    /// Depth from an RGB-D sensor, where the robot has one.
+    pub depth: Option<DepthImage>,
+    pub intrinsics: CameraIntrinsics,
+    /// Mount pose at capture time (includes head pan/tilt where there is a head).
+    pub robot_from_camera: Affine3A,
+}
+
+impl Frame {
+    pub fn camera(&self) -> CameraModel {
+        CameraModel {
+            intrinsics: self.intrinsics,
+            robot_from_camera: self.robot_from_camera,
+        }
+    }
+}
+
+/// Everything the navigator is given for one control step.
+#[derive(Clone, Copy, Debug)]
+pub struct SensorInput<'a> {
+    pub frame: &'a Frame,
+    /// Encoder counters read at the frame's capture time.
+    pub encoders: WheelEncoders,
+}

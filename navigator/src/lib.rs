@@ -1,0 +1,18 @@
+//! The robot-side navigation stack for vision-only cleaning robots.
+//!
+//! Camera frames and wheel-encoder counts go in; wheel velocity commands and
+//! a debug record come out. This crate is what a real TurtleBot2 or HSR would
+//! run: it does not depend on the simulator, reads no files and no clock
+//! (time arrives with each input).
+
+pub mod depth_repair;
+pub mod drive;
+pub mod frame;
+pub mod geometry;
+pub mod image;
+pub mod perception;
+
+pub use drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand, WheelEncoders};
+pub use frame::{Frame, SensorInput};
+pub use geometry::{CameraIntrinsics, CameraModel, Pose2};
+pub use image::{DepthImage, Image, RgbImage};

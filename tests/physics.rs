@@ -1,0 +1,229 @@
+//! Physics contract of the simulated differential-drive base (issue: workspace, worlds, physics).
+
+use std::path::Path;
+
+use navigator::{DriveModel, Pose2, WheelCommand};
+use sim::physics::{PhysicsConfig, RobotSim, SlipConfig};
+use sim::robot::RobotSpec;
+use sim::world::World;
+
+fn open_room(extra: &str) -> World {
+    let text = format!(
+        r#"
+[[rooms]]
+name = "hall"
+polygon = [[-10, -10], [10, -10], [10, 10], [-10, 10]]
+{extra}
+"#
+    );
+    World::from_str(&text, Path::new("inline.toml"), 1).expect("valid test world")
+}
+
+fn turtlebot() -> RobotSpec {
+    RobotSpec::builtin("turtlebot2").expect("shipped").expect("valid")
+}
+
+fn command(drive: &DriveModel, v: f64, w: f64) -> WheelCommand {
+    let (l, r) = drive.wheel_speeds(v, w);
+    WheelCommand {
+        v_mps: v,
+        w_radps: w,
+        left_wheel_radps: l,
+        right_wheel_radps: r,
+    }
+}
+
+#[test]
+fn straight_drive_matches_kinematics() {
+    let world = open_room("");
+    let spec = turtlebot();
+    let mut sim = RobotSim::new(&world, &spec, Pose2::new(-5.0, 0.0, 0.0), PhysicsConfig::default(), 0);
+    sim.set_command(command(&spec.drive, 0.5, 0.0));
+    sim.run_until(1.0); // past the acceleration ramp
+    let a = sim.pose();
+    sim.run_until(9.0);
+    let b = sim.pose();
+    let dist = ((b.x_m - a.x_m).powi(2) + (b.y_m - a.y_m).powi(2)).sqrt();
+    assert!((dist - 4.0).abs() / 4.0 < 0.01, "drove {dist} m, expected 4.0");
+    assert!((b.yaw_rad - a.yaw_rad).abs() < 0.01, "heading drifted {}", b.yaw_rad - a.yaw_rad);
+    assert!(b.y_m.abs() < 0.01);
+}
+
+#[test]
+fn turn_in_place_matches_kinematics() {
+    let world = open_room("");
+    let spec = turtlebot();
+    let mut sim = RobotSim::new(&world, &spec, Pose2::IDENTITY, PhysicsConfig::default(), 0);
+    sim.set_command(command(&spec.drive, 0.0, 1.0));
+    sim.run_until(1.0);
+    let a = sim.pose();
+    let mut turned = 0.0;
+    let mut last = a.yaw_rad;
+    while sim.time_secs() < 3.0 - 1e-9 {
+        sim.step();
+        let y = sim.pose().yaw_rad;
+        turned += navigator::geometry::wrap_angle(y - last);
+        last = y;
+    }
+    assert!((turned - 2.0).abs() / 2.0 < 0.01, "turned {turned} rad, expected 2.0");
+    let b = sim.pose();
+    let moved = ((b.x_m - a.x_m).powi(2) + (b.y_m - a.y_m).powi(2)).sqrt();
+    assert!(moved < 0.005, "turning in place moved the base {moved} m");
+}
+
+#[test]
+fn constant_twist_traces_arc_of_radius_v_over_w() {
+    let world = open_room("");
+    let spec = turtlebot();
+    let (v, w) = (0.3, 0.6);
+    let mut sim = RobotSim::new(&world, &spec, Pose2::IDENTITY, PhysicsConfig::default(), 0);
+    sim.set_command(command(&spec.drive, v, w));
+    sim.run_until(1.0);
+    let mut pts = Vec::new();
+    for k in 0..100 {
+        sim.run_until(1.0 + 0.1 * f64::from(k));
+        let p = sim.pose();
+        pts.push((p.x_m, p.y_m));
+    }
+    // Algebraic circle fit (Kasa): x^2 + y^2 + D x + E y + F = 0.
+    let (mut sxx, mut sxy, mut syy, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut sxz, mut syz, mut sz) = (0.0, 0.0, 0.0);
+    for &(x, y) in &pts {
+        let z = x * x + y * y;
+        sxx += x * x;
+        sxy += x * y;
+        syy += y * y;
+        sx += x;
+        sy += y;
+        n += 1.0;
+        sxz += x * z;
+        syz += y * z;
+        sz += z;
+    }
+    // Solve [sxx sxy sx; sxy syy sy; sx sy n] [D E F]^T = -[sxz syz sz]^T by Cramer's rule.
+    let m = [[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]];
+    let rhs = [-sxz, -syz, -sz];
+    let det3 = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det3(m);
+    let mut sol = [0.0; 3];
+    for (c, s) in sol.iter_mut().enumerate() {
+        let mut mc = m;
+        for r in 0..3 {
+            mc[r][c] = rhs[r];
+        }
+        *s = det3(mc) / d;
+    }
+    let (cx, cy) = (-sol[0] / 2.0, -sol[1] / 2.0);
+    let radius = (cx * cx + cy * cy - sol[2]).sqrt();
+    let expected = v / w;
+    assert!((radius - expected).abs() / expected < 0.01, "arc radius {radius}, expected {expected}");
+}
+
+#[test]
+fn full_speed_into_wall_stops_at_the_wall() {
+    // Wall face at x = 1.0 (a 2 cm thin wall, to make tunnelling likely if CCD failed).
+    let world = open_room(
+        r#"
+[[walls]]
+name = "thin"
+from = [1.01, -3.0]
+to = [1.01, 3.0]
+thickness_m = 0.02
+"#,
+    );
+    let spec = turtlebot();
+    let mut sim = RobotSim::new(&world, &spec, Pose2::new(-1.0, 0.0, 0.0), PhysicsConfig::default(), 0);
+    sim.set_command(command(&spec.drive, spec.drive.max_speed_mps, 0.0));
+    sim.run_until(6.0);
+    let p = sim.pose();
+    let gap = 1.0 - (p.x_m + f64::from(spec.body_radius_m));
+    assert!(gap < 0.01, "stopped {gap} m short of the wall");
+    assert!(gap > -0.005, "penetrated {} m into the wall", -gap);
+    assert!(sim.max_penetration_m() < 0.005, "max penetration {} m", sim.max_penetration_m());
+    assert_eq!(sim.collisions().len(), 1, "one contact with the wall: {:?}", sim.collisions());
+    assert_eq!(sim.collisions()[0].name, "thin");
+}
+
+#[test]
+fn driving_over_litter_collects_it_and_passing_does_not() {
+    let world = open_room(
+        r#"
+[[litter]]
+class = "paper"
+position = [1.0, 0.0]
+[[litter]]
+class = "peel"
+position = [1.0, 0.6]
+"#,
+    );
+    let spec = turtlebot();
+    let mut sim = RobotSim::new(&world, &spec, Pose2::IDENTITY, PhysicsConfig::default(), 0);
+    sim.set_command(command(&spec.drive, 0.4, 0.0));
+    sim.run_until(6.0);
+    let l = sim.litter();
+    let t = l[0].collected_at_secs.expect("litter in the path is collected");
+    assert!(t > 1.5 && t < 4.0, "collected at {t}");
+    assert!(l[1].collected_at_secs.is_none(), "litter 0.6 m to the side is left alone");
+    assert!(sim.collisions().is_empty(), "litter does not stop the robot");
+}
+
+fn noisy_run(seed: u64) -> u64 {
+    let world = open_room("[[litter_scatter]]\nmin = [-3, -3]\nmax = [3, 3]\ncount = 10\n");
+    let spec = turtlebot();
+    let cfg = PhysicsConfig {
+        slip: SlipConfig {
+            left: 0.01,
+            right: 0.0,
+            noise_std: 0.02,
+        },
+        ..PhysicsConfig::default()
+    };
+    let mut sim = RobotSim::new(&world, &spec, Pose2::IDENTITY, cfg, seed);
+    for k in 0..40 {
+        let w = if k % 2 == 0 { 0.8 } else { -0.5 };
+        sim.set_command(command(&spec.drive, 0.4, w));
+        sim.run_until(0.25 * f64::from(k + 1));
+    }
+    sim.state_hash()
+}
+
+#[test]
+fn same_seed_is_bit_identical_and_seeds_differ() {
+    assert_eq!(noisy_run(7), noisy_run(7));
+    assert_ne!(noisy_run(7), noisy_run(8));
+}
+
+#[test]
+fn odometry_follows_ground_truth_without_slip_and_drifts_with_it() {
+    let world = open_room("");
+    let spec = turtlebot();
+    for (slip, expect_close) in [(0.0, true), (0.05, false)] {
+        let cfg = PhysicsConfig {
+            slip: SlipConfig {
+                left: slip,
+                right: 0.0,
+                noise_std: 0.0,
+            },
+            ..PhysicsConfig::default()
+        };
+        let mut sim = RobotSim::new(&world, &spec, Pose2::IDENTITY, cfg, 0);
+        let mut odo = navigator::OdometryIntegrator::new(spec.drive);
+        odo.update(0.0, sim.encoders());
+        sim.set_command(command(&spec.drive, 0.3, 0.2));
+        for k in 1..=100 {
+            sim.run_until(0.05 * f64::from(k));
+            odo.update(sim.time_secs(), sim.encoders());
+        }
+        let gt = sim.pose();
+        let est = odo.odometry().odom_from_robot;
+        let err = ((gt.x_m - est.x_m).powi(2) + (gt.y_m - est.y_m).powi(2)).sqrt();
+        if expect_close {
+            assert!(err < 0.005, "odometry error {err} m without slip");
+        } else {
+            assert!(err > 0.02, "5 % slip should show up in odometry, error only {err} m");
+        }
+    }
+}
