@@ -521,13 +521,15 @@ impl<'a> Builder<'a> {
                 }
                 gaps_per_edge[o.edge].push((o.from_m, o.to_m));
             }
-            let floor_instance = self.new_instance(SemanticClass::Floor, format!("{}.floor", room.name));
-            floors.push(Floor {
-                name: room.name.clone(),
-                polygon: poly.clone(),
-                material: floor_mat,
-                instance: floor_instance,
-            });
+            if room.floor.unwrap_or(true) {
+                let floor_instance = self.new_instance(SemanticClass::Floor, format!("{}.floor", room.name));
+                floors.push(Floor {
+                    name: room.name.clone(),
+                    polygon: poly.clone(),
+                    material: floor_mat,
+                    instance: floor_instance,
+                });
+            }
             for e in 0..n {
                 let (a, b) = (poly[e], poly[(e + 1) % n]);
                 let dir = (b - a).normalize();

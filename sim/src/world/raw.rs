@@ -65,6 +65,9 @@ pub struct RawRoom {
     pub wall_thickness_m: Option<f32>,
     pub wall_material: Option<String>,
     pub floor_material: Option<String>,
+    /// Whether the outline also makes a floor (default true); set false when
+    /// `[[floors]]` tile the room with several materials.
+    pub floor: Option<bool>,
     /// Gaps in the outline walls (doorways, open sides).
     #[serde(default)]
     pub openings: Vec<RawOpening>,
