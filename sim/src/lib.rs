@@ -1,5 +1,10 @@
 //! Simulation-backed development environment for vision-only cleaning robots.
 
+pub mod draw;
+pub mod dump;
 pub mod physics;
+pub mod render;
 pub mod robot;
+pub mod scene;
+pub mod sensor;
 pub mod world;
