@@ -12,7 +12,7 @@
 
 use std::collections::BTreeSet;
 
-use glam::{EulerRot, Vec2, Vec3};
+use glam::{EulerRot, Mat3, Quat, Vec2, Vec3};
 use navigator::{Pose2, WheelCommand, WheelEncoders};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -21,6 +21,7 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::robot::{CleaningTool, RobotSpec};
+use crate::scene::Shape;
 use crate::world::{InstanceId, World};
 
 /// Wheel-floor slip. Ground speed = rim speed x (1 - slip), per wheel.
@@ -152,35 +153,22 @@ impl RobotSim {
                 );
             }
         }
-        for f in &world.fixtures {
-            if f.protrusion_m < 0.005 {
-                continue;
-            }
-            let r = f.footprint();
-            let yaw = r.axis_x.y.atan2(r.axis_x.x);
-            add_static(
-                &mut pw,
-                collider_for_box(
-                    Vec3::new(r.center.x, r.center.y, f.mount_height_m + 0.5 * f.height_m),
-                    yaw,
-                    Vec3::new(r.half_extents.x, r.half_extents.y, 0.5 * f.height_m),
-                    f.instance,
-                ),
-            );
-        }
-        for o in &world.obstacles {
-            let center = Vec3::new(o.position.x, o.position.y, 0.5 * o.size_m.z);
-            let c = if o.class.is_round() {
-                ColliderBuilder::cylinder(0.5 * o.size_m.z, 0.5 * o.size_m.x)
-                    .translation(center)
-                    .rotation(Vec3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
-                    .user_data(u128::from(o.instance))
-                    .friction(0.3)
-                    .build()
-            } else {
-                collider_for_box(center, o.yaw_rad, 0.5 * o.size_m, o.instance)
+        // Fixtures and obstacles collide with exactly the solid parts the camera sees.
+        for part in crate::scene::world_parts(world).iter().filter(|p| p.solid) {
+            let c = match part.shape {
+                Shape::Box { center, axes, half } => ColliderBuilder::cuboid(half.x, half.y, half.z)
+                    .position(Pose::from_parts(center, Quat::from_mat3(&Mat3::from_cols(axes[0], axes[1], axes[2])))),
+                Shape::Cylinder {
+                    base,
+                    axis,
+                    radius_base,
+                    radius_top,
+                    length,
+                } => ColliderBuilder::cylinder(0.5 * length, radius_base.max(radius_top))
+                    .position(Pose::from_parts(base + axis * (0.5 * length), Quat::from_rotation_arc(Vec3::Y, axis))),
+                Shape::Sphere { center, radius } => ColliderBuilder::ball(radius).translation(center),
             };
-            add_static(&mut pw, c);
+            add_static(&mut pw, c.user_data(u128::from(part.instance)).friction(0.3).build());
         }
         let h = spec.body_height_m;
         let body = pw.insert_body(
