@@ -11,6 +11,7 @@ pub mod frame;
 pub mod geometry;
 pub mod image;
 pub mod perception;
+pub mod slic;
 
 pub use drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand, WheelEncoders};
 pub use frame::{Frame, SensorInput};

@@ -1,0 +1,3 @@
+//! Benchmarks behind `sim bench`.
+
+pub mod slic;

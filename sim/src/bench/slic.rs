@@ -1,0 +1,1 @@
+//! SLIC benchmark (placeholder, being written).

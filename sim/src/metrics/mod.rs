@@ -1,0 +1,3 @@
+//! Evaluation metrics shared by `sim eval`, benchmarks and tests.
+
+pub mod superpixel;

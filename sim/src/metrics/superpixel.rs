@@ -1,0 +1,1 @@
+//! Superpixel quality metrics (placeholder, being written).
