@@ -2,7 +2,9 @@
 //! paper applied to its Kinect data. Measured pixels stay fixed; holes (`0.0`)
 //! are filled by diffusion whose conductance falls off across depth edges, so
 //! a hole next to a depth discontinuity takes the value of the side it
-//! belongs to instead of a blur of both.
+//! belongs to instead of a blur of both. Only holes up to `max_hole_share`
+//! of the image are filled: a large region without returns (beyond the
+//! sensor's range, a window, an opening) is unknown, not something to invent.
 
 use serde::{Deserialize, Serialize};
 
@@ -14,6 +16,8 @@ pub struct DiffusionParams {
     pub kappa_m: f32,
     /// Upper bound on diffusion sweeps.
     pub max_iterations: u32,
+    /// Connected holes larger than this share of the image (and than 64 px) stay holes.
+    pub max_hole_share: f32,
 }
 
 impl Default for DiffusionParams {
@@ -21,6 +25,7 @@ impl Default for DiffusionParams {
         Self {
             kappa_m: 0.05,
             max_iterations: 64,
+            max_hole_share: 0.01,
         }
     }
 }
@@ -32,17 +37,57 @@ pub fn fill_holes(depth: &mut DepthImage, params: &DiffusionParams) -> usize {
     if w == 0 || h == 0 {
         return 0;
     }
-    let holes: Vec<usize> = depth
-        .pixels()
-        .iter()
-        .enumerate()
-        .filter(|(_, d)| !(**d > 0.0) || !d.is_finite())
-        .map(|(i, _)| i)
-        .collect();
+    let px = depth.pixels_mut();
+    let is_hole: Vec<bool> = px.iter().map(|d| !d.is_finite() || *d <= 0.0).collect();
+    if !is_hole.iter().any(|h| *h) {
+        return 0;
+    }
+    // Keep only small connected holes (4-connectivity).
+    let limit = ((params.max_hole_share * (w * h) as f32) as usize).max(64);
+    let mut holes: Vec<usize> = Vec::new();
+    let mut seen = vec![false; w * h];
+    let mut component = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !is_hole[start] || seen[start] {
+            continue;
+        }
+        component.clear();
+        stack.push(start);
+        seen[start] = true;
+        while let Some(i) = stack.pop() {
+            component.push(i);
+            let (x, y) = (i % w, i / w);
+            let mut visit = |j: usize| {
+                if is_hole[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+        if component.len() <= limit {
+            holes.extend_from_slice(&component);
+        } else {
+            for &i in &component {
+                px[i] = 0.0;
+            }
+        }
+    }
     if holes.is_empty() {
         return 0;
     }
-    let px = depth.pixels_mut();
     for &i in &holes {
         px[i] = 0.0;
     }
@@ -148,6 +193,18 @@ mod tests {
         }
         assert_eq!(fill_holes(&mut d, &DiffusionParams::default()), 12);
         assert!(d.pixels().iter().all(|x| (x - 2.0).abs() < 1e-5));
+    }
+
+    #[test]
+    fn leaves_large_holes_alone() {
+        let mut d = DepthImage::filled(40, 40, 2.0);
+        for i in 0..400 {
+            d.pixels_mut()[i] = 0.0; // ten full rows: 25 % of the image
+        }
+        d.pixels_mut()[1000] = 0.0; // one small hole
+        assert_eq!(fill_holes(&mut d, &DiffusionParams::default()), 1);
+        assert!(d.pixels()[..400].iter().all(|x| *x == 0.0));
+        assert!((d.pixels()[1000] - 2.0).abs() < 1e-6);
     }
 
     #[test]

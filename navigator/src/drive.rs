@@ -182,7 +182,7 @@ mod tests {
             max_wheel_speed_radps: 20.0,
             max_wheel_accel_radps2: 30.0,
             max_speed_mps: 0.7,
-            max_yaw_rate_radps: 3.14,
+            max_yaw_rate_radps: 3.0,
             encoder_ticks_per_rev: 2578.33,
         }
     }

@@ -8,12 +8,19 @@
 pub mod depth_repair;
 pub mod drive;
 pub mod frame;
+pub mod freespace;
 pub mod geometry;
 pub mod image;
+#[allow(clippy::module_inception)]
+pub mod navigator;
 pub mod perception;
 pub mod slic;
+pub mod sweep;
+pub mod tracking;
+pub mod wallfollow;
 
 pub use drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand, WheelEncoders};
 pub use frame::{Frame, SensorInput};
 pub use geometry::{CameraIntrinsics, CameraModel, Pose2};
 pub use image::{DepthImage, Image, RgbImage};
+pub use navigator::{NavError, Navigator, NavigatorConfig, Perception, RobotModel, StepOutput, Task};

@@ -1,13 +1,18 @@
 //! `sim`: run scenarios, render views, generate datasets, evaluate perception.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use navigator::Pose2;
 use sim::render::{CameraView, Gpu, Renderer};
 use sim::robot::RobotSpec;
+use sim::scenario::Scenario;
+use sim::scenario::runner::{FramePolicy, RunOptions};
 use sim::world::World;
 
 #[derive(Parser, Debug)]
@@ -16,12 +21,61 @@ use sim::world::World;
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run a scenario (the same as giving the scenario file directly).
+    Run(RunArgs),
     /// Render one camera view of a world, without a scenario.
     Render(RenderArgs),
+    /// Benchmarks: rendering, physics, SLIC against scikit-image, the closed loop.
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// Scenario file (default: the shipped default scenario).
+    scenario: Option<PathBuf>,
+    /// Output folder (default: runs/<scenario name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Annotated frame dumps: `none`, `events` or `every:N`.
+    #[arg(long, default_value = "events")]
+    frames: String,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override the scenario's time limit (seconds).
+    #[arg(long)]
+    time_limit: Option<f64>,
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// What to measure.
+    #[arg(value_enum)]
+    what: BenchWhat,
+    /// Output folder for the benchmark's files.
+    #[arg(long, default_value = "bench_out")]
+    out: PathBuf,
+    /// Fewer repetitions (for a quick look).
+    #[arg(long)]
+    quick: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum BenchWhat {
+    Render,
+    Physics,
+    Slic,
+    Navigator,
+    Closed,
 }
 
 #[derive(Args, Debug)]
@@ -113,17 +167,85 @@ fn render(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// Outcome of a scenario run, as an exit code: 0 passed, 1 ran and failed
+/// (or was interrupted), 2 bad input or environment.
+fn run(args: &RunArgs) -> Result<u8> {
+    let mut scenario = match &args.scenario {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::default_scenario()?,
+    };
+    if let Some(seed) = args.seed {
+        scenario = Scenario::reseeded(&scenario, seed)?;
+    }
+    if let Some(t) = args.time_limit {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--time-limit must be a positive number of seconds");
+        }
+        scenario.time_limit_secs = t;
+    }
+    let frames: FramePolicy = args.frames.parse().map_err(|e: String| anyhow::anyhow!("--frames {e}"))?;
+    let out_dir = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        // A second Ctrl-C while the run winds down kills the process as usual.
+        let _ = ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+    }
+    let opts = RunOptions {
+        out_dir: out_dir.clone(),
+        frames,
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+    };
+    eprintln!(
+        "running {} ({} on {}, {} s limit, seed {}) -> {}",
+        scenario.name,
+        scenario.task_kind(),
+        scenario.world.name,
+        scenario.time_limit_secs,
+        scenario.seed,
+        out_dir.display()
+    );
+    let report = sim::scenario::runner::run(&scenario, &opts, &stop)?;
+    for c in &report.criteria {
+        eprintln!(
+            "  {} {}: {:.4} {} {:.4}",
+            if c.passed { "ok  " } else { "FAIL" },
+            c.name,
+            c.measured,
+            c.comparison,
+            c.bound
+        );
+    }
+    eprintln!(
+        "{}: {:.1} s simulated in {:.1} s (real-time factor {:.1}x); report: {}",
+        report.status.to_uppercase(),
+        report.sim_time_secs,
+        report.timing.wall_time_secs,
+        report.timing.real_time_factor,
+        out_dir.join("report.json").display()
+    );
+    Ok(if report.passed { 0 } else { 1 })
+}
+
+fn bench(args: &BenchArgs) -> Result<()> {
+    let _ = (args.what, &args.out, args.quick);
+    bail!("this benchmark is not wired in yet")
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Some(Command::Render(a)) => render(a),
-        None => {
-            eprintln!("scenario running arrives with the scenario runner");
-            Ok(())
-        }
+        Some(Command::Render(a)) => render(a).map(|_| 0),
+        Some(Command::Run(a)) => run(a),
+        Some(Command::Bench(a)) => bench(a).map(|_| 0),
+        None => run(&cli.run),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

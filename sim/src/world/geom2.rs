@@ -76,6 +76,14 @@ impl OrientedRect {
         q.max(Vec2::ZERO).length() + q.x.max(q.y).min(0.0)
     }
 
+    /// The point of the rectangle (boundary or inside) nearest to `p`.
+    pub fn closest_point(&self, p: Vec2) -> Vec2 {
+        let d = p - self.center;
+        let axis_y = self.axis_x.perp();
+        let local = Vec2::new(d.dot(self.axis_x), d.dot(axis_y)).clamp(-self.half_extents, self.half_extents);
+        self.center + self.axis_x * local.x + axis_y * local.y
+    }
+
     pub fn corners(&self) -> [Vec2; 4] {
         let ax = self.axis_x * self.half_extents.x;
         let ay = self.axis_x.perp() * self.half_extents.y;

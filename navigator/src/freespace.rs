@@ -1,0 +1,297 @@
+//! Free-space perception and the superpixel free-direction planner.
+//!
+//! The sweeping paper picks, every frame, the SLIC superpixel of the depth
+//! map with the largest mean depth and heads for it. A real robot needs more
+//! than that, and this module adds it:
+//! - **Height bands.** Every depth pixel is back-projected with the camera
+//!   mount into the robot frame: points on the floor are free, points between
+//!   the floor tolerance and the robot's height (plus a margin) are
+//!   obstacles, points above the robot are ignored (a table top the robot
+//!   fits under, the ceiling). Litter lies below the floor tolerance, so the
+//!   robot drives over it.
+//! - **The robot's width.** A direction is only as free as the corridor the
+//!   body sweeps along it: the free distance of heading `theta` is the
+//!   along-track distance to the first obstacle point within the body radius
+//!   plus a margin of the ray. A far wall seen *above* a near box gets the
+//!   box's distance, not the wall's.
+//! - **Memory.** The camera cannot see the floor right in front of the
+//!   bumper, so obstacle points are kept in the odometry frame for a while and
+//!   cleared when the camera sees through their cell again.
+//! - **Score.** A superpixel scores `min(mean depth, corridor free distance
+//!   along its centroid bearing)`, times a novelty factor supplied by the
+//!   caller (exploration coverage); the best one gives the heading.
+
+use std::collections::BTreeMap;
+
+use glam::Vec2;
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{CameraModel, Pose2};
+use crate::image::DepthImage;
+use crate::slic::Superpixels;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FreeSpaceConfig {
+    /// Points lower than this above the floor are floor (litter included).
+    pub floor_tolerance_m: f32,
+    /// Points higher than this are above the robot and ignored.
+    pub obstacle_max_height_m: f32,
+    /// Pixel stride when back-projecting depth.
+    pub sample_step_px: u32,
+    /// Depth beyond this is not used for obstacles.
+    pub max_range_m: f32,
+    /// Extra corridor half-width beyond the body radius.
+    pub clearance_margin_m: f32,
+    /// Obstacle memory: cell size, lifetime and radius kept around the robot.
+    pub cell_m: f32,
+    pub memory_secs: f64,
+    pub memory_radius_m: f32,
+    /// Superpixels smaller than this share of the image are not candidates.
+    pub min_superpixel_share: f32,
+}
+
+impl Default for FreeSpaceConfig {
+    fn default() -> Self {
+        Self {
+            floor_tolerance_m: 0.04,
+            obstacle_max_height_m: 0.5,
+            sample_step_px: 2,
+            max_range_m: 5.0,
+            clearance_margin_m: 0.04,
+            cell_m: 0.05,
+            memory_secs: 30.0,
+            memory_radius_m: 3.0,
+            min_superpixel_share: 0.002,
+        }
+    }
+}
+
+/// Obstacle cells in the odometry frame with the time they were last seen.
+#[derive(Clone, Debug, Default)]
+pub struct ObstacleMemory {
+    cells: BTreeMap<(i32, i32), f64>,
+}
+
+impl ObstacleMemory {
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    pub fn clear(&mut self) {
+        self.cells.clear();
+    }
+
+    /// Cell centres in the odometry frame.
+    pub fn cells_in_odom(&self, cell_m: f32) -> impl Iterator<Item = Vec2> + '_ {
+        self.cells
+            .keys()
+            .map(move |&(i, j)| Vec2::new((i as f32 + 0.5) * cell_m, (j as f32 + 0.5) * cell_m))
+    }
+}
+
+/// A chosen heading.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FreeDirection {
+    /// Heading in the robot frame (positive = left).
+    pub bearing_rad: f32,
+    /// Corridor free distance along it.
+    pub free_distance_m: f32,
+    /// The superpixel that gave it.
+    pub superpixel: u32,
+    pub mean_depth_m: f32,
+    pub score: f32,
+}
+
+/// Free distance per heading, for debugging and safety checks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CorridorProfile {
+    pub headings_rad: Vec<f32>,
+    pub free_m: Vec<f32>,
+}
+
+/// Obstacle perception from depth and the superpixel direction choice.
+#[derive(Clone, Debug)]
+pub struct FreeSpacePlanner {
+    cfg: FreeSpaceConfig,
+    body_radius_m: f32,
+    memory: ObstacleMemory,
+    /// Obstacle points of this frame and memory, in the robot frame.
+    points: Vec<Vec2>,
+    profile: CorridorProfile,
+    fov_half_rad: f32,
+    mount_yaw_rad: f32,
+}
+
+impl FreeSpacePlanner {
+    pub fn new(cfg: FreeSpaceConfig, body_radius_m: f32) -> Self {
+        Self {
+            cfg,
+            body_radius_m,
+            memory: ObstacleMemory::default(),
+            points: Vec::new(),
+            profile: CorridorProfile::default(),
+            fov_half_rad: 0.5,
+            mount_yaw_rad: 0.0,
+        }
+    }
+
+    pub fn config(&self) -> &FreeSpaceConfig {
+        &self.cfg
+    }
+
+    pub fn memory(&self) -> &ObstacleMemory {
+        &self.memory
+    }
+
+    /// Obstacle points (robot frame) used by the last update.
+    pub fn obstacle_points(&self) -> &[Vec2] {
+        &self.points
+    }
+
+    pub fn profile(&self) -> &CorridorProfile {
+        &self.profile
+    }
+
+    /// Folds one depth frame into the obstacle memory and recomputes the
+    /// corridor profile across the camera's field of view.
+    pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
+        let cfg = self.cfg;
+        let (w, h) = depth.dimensions();
+        let step = cfg.sample_step_px.max(1);
+        let cell = cfg.cell_m;
+        let key = |p: [f64; 2]| ((p[0] / f64::from(cell)).floor() as i32, (p[1] / f64::from(cell)).floor() as i32);
+        for v in (0..h).step_by(step as usize) {
+            let row = depth.row(v);
+            for u in (0..w).step_by(step as usize) {
+                let d = row[u as usize];
+                if d.is_nan() || d <= 0.0 || d > cfg.max_range_m {
+                    continue;
+                }
+                let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
+                if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
+                    let k = key(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
+                    self.memory.cells.insert(k, stamp_secs);
+                }
+            }
+        }
+        // Clear remembered cells the camera now sees through; forget old or far ones.
+        let robot_from_odom = odom_from_robot.inverse();
+        let k = camera.intrinsics;
+        let radius2 = f64::from(cfg.memory_radius_m).powi(2);
+        self.memory.cells.retain(|&(i, j), last| {
+            if *last == stamp_secs {
+                return true;
+            }
+            if stamp_secs - *last > cfg.memory_secs {
+                return false;
+            }
+            let c = [(f64::from(i) + 0.5) * f64::from(cell), (f64::from(j) + 0.5) * f64::from(cell)];
+            let r = robot_from_odom.transform_point(c);
+            if r[0] * r[0] + r[1] * r[1] > radius2 {
+                return false;
+            }
+            // Project the cell's centre at mid obstacle height and at floor height.
+            for z in [0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)), cfg.floor_tolerance_m + 0.02] {
+                let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
+                let Some(px) = camera.project_robot_point(pr) else {
+                    continue;
+                };
+                if px.x < 0.0 || px.y < 0.0 || px.x >= k.width_px as f32 || px.y >= k.height_px as f32 {
+                    continue;
+                }
+                let cam_depth = camera.robot_from_camera.inverse().transform_point3(pr).z;
+                let measured = depth.get(px.x as u32, px.y as u32).copied().unwrap_or(0.0);
+                if measured > cam_depth + 2.0 * cell {
+                    return false;
+                }
+            }
+            true
+        });
+        self.points.clear();
+        for c in self.memory.cells_in_odom(cell) {
+            let r = robot_from_odom.transform_point([f64::from(c.x), f64::from(c.y)]);
+            self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
+        }
+        // Corridor profile over the field of view.
+        self.fov_half_rad = 0.5 * k.hfov_rad();
+        let axis = camera.robot_from_camera.transform_vector3(glam::Vec3::Z);
+        self.mount_yaw_rad = axis.y.atan2(axis.x);
+        let n = 41;
+        self.profile.headings_rad.clear();
+        self.profile.free_m.clear();
+        for i in 0..n {
+            let a = self.mount_yaw_rad - self.fov_half_rad + 2.0 * self.fov_half_rad * i as f32 / (n - 1) as f32;
+            self.profile.headings_rad.push(a);
+            self.profile.free_m.push(self.corridor_free_distance(a));
+        }
+    }
+
+    /// Along-track distance to the first obstacle in the corridor the body
+    /// sweeps along `heading_rad` (robot frame), capped at the sensing range.
+    pub fn corridor_free_distance(&self, heading_rad: f32) -> f32 {
+        let dir = Vec2::from_angle(heading_rad);
+        let half = self.body_radius_m + self.cfg.clearance_margin_m;
+        let mut best = self.cfg.max_range_m;
+        for p in &self.points {
+            let along = p.dot(dir);
+            if along <= 0.0 {
+                continue;
+            }
+            let cross = p.perp_dot(dir).abs();
+            if cross < half {
+                // Distance the centre can travel before the disc touches the point.
+                let free = along - (half * half - cross * cross).sqrt();
+                best = best.min(free.max(0.0));
+            }
+        }
+        best
+    }
+
+    /// Smallest distance from the body's edge to any obstacle point.
+    pub fn nearest_obstacle_m(&self) -> f32 {
+        self.points
+            .iter()
+            .map(|p| p.length() - self.body_radius_m)
+            .fold(self.cfg.max_range_m, f32::min)
+            .max(0.0)
+    }
+
+    /// Whether a heading lies inside the camera's current field of view.
+    pub fn in_view(&self, heading_rad: f32) -> bool {
+        (crate::geometry::wrap_angle(f64::from(heading_rad - self.mount_yaw_rad)) as f32).abs() <= self.fov_half_rad
+    }
+
+    /// The paper's choice, made robot-aware: the superpixel maximising
+    /// `min(mean depth, corridor free distance) * novelty(bearing)`.
+    pub fn choose(&self, sp: &Superpixels, camera: &CameraModel, novelty: &dyn Fn(f32) -> f32) -> Option<FreeDirection> {
+        let total: u32 = sp.stats.iter().map(|s| s.pixel_count).sum();
+        let min_px = (self.cfg.min_superpixel_share * total as f32).max(4.0) as u32;
+        let mut best: Option<FreeDirection> = None;
+        for (label, s) in sp.stats.iter().enumerate() {
+            if s.pixel_count < min_px || s.valid_depth_count * 2 < s.pixel_count || s.mean_depth_m <= 0.0 {
+                continue;
+            }
+            let ray = camera
+                .robot_from_camera
+                .transform_vector3(camera.intrinsics.ray(s.centroid_x_px, s.centroid_y_px));
+            let bearing = ray.y.atan2(ray.x);
+            let free = self.corridor_free_distance(bearing);
+            let score = s.mean_depth_m.min(free) * novelty(bearing);
+            if best.is_none_or(|b| score > b.score) {
+                best = Some(FreeDirection {
+                    bearing_rad: bearing,
+                    free_distance_m: free,
+                    superpixel: label as u32,
+                    mean_depth_m: s.mean_depth_m,
+                    score,
+                });
+            }
+        }
+        best
+    }
+}

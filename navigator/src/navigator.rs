@@ -1,0 +1,375 @@
+//! The navigator: one entry point that turns a camera frame and encoder
+//! counts into wheel commands, for either mission.
+
+use glam::Vec2;
+use serde::{Deserialize, Serialize};
+
+use crate::depth_repair::{self, DiffusionParams};
+use crate::drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand};
+use crate::frame::{Frame, SensorInput};
+use crate::freespace::{FreeDirection, FreeSpaceConfig, FreeSpacePlanner};
+use crate::image::DepthImage;
+use crate::perception::{
+    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegMask, WallFloorSegmenter, WallObjectClass,
+    WallObjectDetector,
+};
+use crate::slic::{Slic, SlicParams, Superpixels};
+use crate::sweep::{SweepBehavior, SweepConfig, SweepDecision, SweepEvent, SweepInput};
+use crate::wallfollow::{Alert, FollowDecision, FollowInput, WallFollowConfig, WallFollower};
+
+/// What the navigator knows about its robot.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotModel {
+    pub drive: DriveModel,
+    pub body_radius_m: f32,
+    pub body_height_m: f32,
+    /// Intake rectangle under the body (robot frame), for sweeping robots.
+    pub intake: Option<[[f32; 2]; 2]>,
+}
+
+/// The mission and its parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "task", rename_all = "snake_case")]
+pub enum Task {
+    Sweep(SweepConfig),
+    WallFollow(WallFollowConfig),
+}
+
+/// Tunables shared by both missions.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavigatorConfig {
+    pub slic: SlicParams,
+    pub free_space: FreeSpaceConfig,
+    /// Hole repair of the depth map before planning; `None` keeps holes.
+    pub depth_repair: Option<DiffusionParams>,
+    /// Deceleration the safety filter assumes, as a share of the drive's limit.
+    pub braking_share: f64,
+}
+
+impl Default for NavigatorConfig {
+    fn default() -> Self {
+        Self {
+            slic: SlicParams::default(),
+            free_space: FreeSpaceConfig::default(),
+            depth_repair: Some(DiffusionParams::default()),
+            braking_share: 0.5,
+        }
+    }
+}
+
+/// The perception modules, each chosen by name in the scenario.
+pub struct Perception {
+    pub litter: Option<Box<dyn LitterDetector>>,
+    pub wall_objects: Option<Box<dyn WallObjectDetector>>,
+    pub segmenter: Option<Box<dyn WallFloorSegmenter>>,
+    pub depth: Box<dyn DepthEstimator>,
+}
+
+impl std::fmt::Debug for Perception {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Perception")
+            .field("litter", &self.litter.as_ref().map(|m| m.name().to_string()))
+            .field("wall_objects", &self.wall_objects.as_ref().map(|m| m.name().to_string()))
+            .field("segmenter", &self.segmenter.as_ref().map(|m| m.name().to_string()))
+            .field("depth", &self.depth.name())
+            .finish()
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum NavError {
+    #[error("the {task} task needs a {module} perception module")]
+    MissingModule { task: &'static str, module: &'static str },
+    #[error("frame {seq}: {reason}")]
+    BadInput { seq: u64, reason: String },
+    #[error(transparent)]
+    Perception(#[from] PerceptionError),
+    #[error("superpixels: {0}")]
+    Slic(#[from] crate::slic::SlicError),
+}
+
+/// What the navigator perceived and decided in its last step, for overlays and reports.
+#[derive(Clone, Debug, Default)]
+pub struct DebugRecord {
+    pub seq: u64,
+    pub stamp_secs: f64,
+    pub state: String,
+    pub odometry: Odometry,
+    pub depth: DepthImage,
+    pub litter: Vec<Detection<LitterClass>>,
+    pub wall_objects: Vec<Detection<WallObjectClass>>,
+    pub segmentation: Option<SegMask>,
+    pub superpixels: Option<Superpixels>,
+    pub free_direction: Option<FreeDirection>,
+    pub sweep: Option<SweepDecision>,
+    pub sweep_events: Vec<SweepEvent>,
+    pub follow: Option<FollowDecision>,
+    /// Speed cap the safety filter imposed, when it did.
+    pub safety_limited_mps: Option<f64>,
+    pub front_clearance_m: f32,
+}
+
+/// The result of one step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepOutput {
+    pub command: WheelCommand,
+    pub state: String,
+    /// The task has finished (wall following reached its distance).
+    pub done: bool,
+    /// Alerts raised in this step.
+    pub alerts: Vec<Alert>,
+}
+
+enum Behavior {
+    Sweep(SweepBehavior),
+    Follow(WallFollower),
+}
+
+pub struct Navigator {
+    robot: RobotModel,
+    cfg: NavigatorConfig,
+    perception: Perception,
+    odometry: OdometryIntegrator,
+    behavior: Behavior,
+    free: FreeSpacePlanner,
+    slic: Slic,
+    previous: Option<Frame>,
+    debug: DebugRecord,
+    last_stamp: Option<f64>,
+    frame_period_secs: f64,
+}
+
+impl std::fmt::Debug for Navigator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Navigator").field("perception", &self.perception).field("state", &self.debug.state).finish()
+    }
+}
+
+impl Navigator {
+    pub fn new(robot: RobotModel, task: Task, cfg: NavigatorConfig, perception: Perception) -> Result<Self, NavError> {
+        let behavior = match task {
+            Task::Sweep(c) => {
+                if perception.litter.is_none() {
+                    return Err(NavError::MissingModule {
+                        task: "sweep",
+                        module: "litter detector",
+                    });
+                }
+                if robot.intake.is_none() {
+                    return Err(NavError::MissingModule {
+                        task: "sweep",
+                        module: "intake (robot has no intake geometry)",
+                    });
+                }
+                Behavior::Sweep(SweepBehavior::new(c))
+            }
+            Task::WallFollow(c) => {
+                if perception.segmenter.is_none() {
+                    return Err(NavError::MissingModule {
+                        task: "wall following",
+                        module: "wall/floor segmenter",
+                    });
+                }
+                Behavior::Follow(WallFollower::new(c))
+            }
+        };
+        let mut fs = cfg.free_space;
+        fs.obstacle_max_height_m = fs.obstacle_max_height_m.max(robot.body_height_m + 0.05);
+        Ok(Self {
+            free: FreeSpacePlanner::new(fs, robot.body_radius_m),
+            slic: Slic::new(cfg.slic),
+            odometry: OdometryIntegrator::new(robot.drive),
+            robot,
+            cfg,
+            perception,
+            behavior,
+            previous: None,
+            debug: DebugRecord::default(),
+            last_stamp: None,
+            frame_period_secs: 0.1,
+        })
+    }
+
+    pub fn debug(&self) -> &DebugRecord {
+        &self.debug
+    }
+
+    pub fn odometry(&self) -> Odometry {
+        self.odometry.odometry()
+    }
+
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    pub fn free_space(&self) -> &FreeSpacePlanner {
+        &self.free
+    }
+
+    pub fn sweep(&self) -> Option<&SweepBehavior> {
+        match &self.behavior {
+            Behavior::Sweep(s) => Some(s),
+            Behavior::Follow(_) => None,
+        }
+    }
+
+    pub fn wall_follower(&self) -> Option<&WallFollower> {
+        match &self.behavior {
+            Behavior::Follow(f) => Some(f),
+            Behavior::Sweep(_) => None,
+        }
+    }
+
+    /// Folds in encoder counts between frames (a real base reports them at
+    /// ~50 Hz); frames carry their own reading too.
+    pub fn update_odometry(&mut self, stamp_secs: f64, encoders: crate::drive::WheelEncoders) -> Odometry {
+        self.odometry.update(stamp_secs, encoders)
+    }
+
+    /// One control step: perceive, decide, and return the wheel command.
+    pub fn step(&mut self, input: SensorInput<'_>) -> Result<StepOutput, NavError> {
+        let frame = input.frame;
+        let (w, h) = frame.rgb.dimensions();
+        if w == 0 || h == 0 || w != frame.intrinsics.width_px || h != frame.intrinsics.height_px {
+            return Err(NavError::BadInput {
+                seq: frame.seq,
+                reason: format!(
+                    "image is {w}x{h} but the intrinsics say {}x{}",
+                    frame.intrinsics.width_px, frame.intrinsics.height_px
+                ),
+            });
+        }
+        if !frame.stamp_secs.is_finite() || self.last_stamp.is_some_and(|t| frame.stamp_secs < t) {
+            return Err(NavError::BadInput {
+                seq: frame.seq,
+                reason: format!("time went backwards or is not finite ({})", frame.stamp_secs),
+            });
+        }
+        if let Some(t) = self.last_stamp
+            && frame.stamp_secs > t
+        {
+            self.frame_period_secs = 0.8 * self.frame_period_secs + 0.2 * (frame.stamp_secs - t);
+        }
+        self.last_stamp = Some(frame.stamp_secs);
+        let odom = self.odometry.update(frame.stamp_secs, input.encoders);
+        let pose = odom.odom_from_robot;
+        let camera = frame.camera();
+
+        // Depth, from the sensor or estimated from the image(s).
+        let prev = if self.perception.depth.uses_previous_frame() { self.previous.as_ref() } else { None };
+        self.perception.depth.estimate(frame, prev, &mut self.debug.depth)?;
+        if !self.debug.depth.same_size(&frame.rgb) {
+            return Err(NavError::BadInput {
+                seq: frame.seq,
+                reason: format!("depth estimator `{}` returned the wrong size", self.perception.depth.name()),
+            });
+        }
+        if let Some(p) = &self.cfg.depth_repair {
+            depth_repair::fill_holes(&mut self.debug.depth, p);
+        }
+        self.free.update(&self.debug.depth, &camera, &pose, frame.stamp_secs);
+        let front = self.free.corridor_free_distance(0.0);
+
+        let mut alerts = Vec::new();
+        let mut done = false;
+        let (v, w, stop_margin) = match &mut self.behavior {
+            Behavior::Sweep(sweep) => {
+                let litter = match self.perception.litter.as_mut() {
+                    Some(d) => d.detect(frame)?,
+                    None => Vec::new(),
+                };
+                let sp = self.debug.superpixels.get_or_insert_with(Superpixels::default);
+                let rgb = (self.cfg.slic.color_weight > 0.0).then_some(&frame.rgb);
+                self.slic.segment(&self.debug.depth, rgb, sp)?;
+                let (imin, imax) = match self.robot.intake {
+                    Some([a, b]) => (Vec2::from(a), Vec2::from(b)),
+                    None => (Vec2::ZERO, Vec2::ZERO),
+                };
+                let d = sweep.step(&SweepInput {
+                    stamp_secs: frame.stamp_secs,
+                    odom_from_robot: pose,
+                    camera,
+                    detections: &litter,
+                    superpixels: sp,
+                    free: &self.free,
+                    intake_min: imin,
+                    intake_max: imax,
+                });
+                self.debug.litter = litter;
+                self.debug.sweep_events = sweep.events().to_vec();
+                self.debug.free_direction = d.free_direction;
+                self.debug.state = sweep.state().name().to_string();
+                let out = (d.v_mps, d.w_radps, d.stop_margin_m);
+                self.debug.sweep = Some(d);
+                out
+            }
+            Behavior::Follow(follower) => {
+                let seg = self.debug.segmentation.get_or_insert_with(SegMask::default);
+                if let Some(s) = self.perception.segmenter.as_mut() {
+                    s.segment(frame, seg)?;
+                }
+                let objects = match self.perception.wall_objects.as_mut() {
+                    Some(d) => d.detect(frame, Some(seg))?,
+                    None => Vec::new(),
+                };
+                let d = follower.step(&FollowInput {
+                    stamp_secs: frame.stamp_secs,
+                    odom_from_robot: pose,
+                    camera,
+                    segmentation: seg,
+                    depth: &self.debug.depth,
+                    detections: &objects,
+                    free: &self.free,
+                    body_radius_m: f64::from(self.robot.body_radius_m),
+                });
+                self.debug.wall_objects = objects;
+                self.debug.state = follower.state().name().to_string();
+                done = matches!(follower.state(), crate::wallfollow::FollowState::Done);
+                alerts = d.new_alerts.clone();
+                let out = (d.v_mps, d.w_radps, 0.05);
+                self.debug.follow = Some(d);
+                out
+            }
+        };
+
+        // Safety: never drive into what depth shows inside the stopping distance.
+        let (v, limited) = self.safety_limit(v, w, stop_margin);
+        let command = self.robot.drive.limit(v, w);
+        self.debug.seq = frame.seq;
+        self.debug.stamp_secs = frame.stamp_secs;
+        self.debug.odometry = odom;
+        self.debug.safety_limited_mps = limited;
+        self.debug.front_clearance_m = front;
+        if self.perception.depth.uses_previous_frame() {
+            match &mut self.previous {
+                Some(p) => p.clone_from(frame),
+                None => self.previous = Some(frame.clone()),
+            }
+        }
+        Ok(StepOutput {
+            command,
+            state: self.debug.state.clone(),
+            done,
+            alerts,
+        })
+    }
+
+    /// Caps forward speed so the robot can stop (at the braking share of its
+    /// deceleration limit, allowing for the time until the next command) before
+    /// the first obstacle in the corridor it is about to sweep. Reversing is
+    /// not allowed: the camera cannot see behind.
+    fn safety_limit(&self, v: f64, w: f64, margin_m: f64) -> (f64, Option<f64>) {
+        if v <= 0.0 {
+            return (0.0, (v < 0.0).then_some(0.0));
+        }
+        let horizon = 2.0 * self.frame_period_secs;
+        let heading = (0.5 * w * horizon.max(0.5)) as f32;
+        let clearance = f64::from(self.free.corridor_free_distance(heading));
+        let a = self.robot.drive.max_wheel_accel_radps2 * self.robot.drive.wheel_radius_m * self.cfg.braking_share;
+        let room = (clearance - margin_m).max(0.0);
+        // v^2 / 2a + v * horizon <= room
+        let v_max = (-a * horizon + ((a * horizon).powi(2) + 2.0 * a * room).sqrt()).max(0.0);
+        if v > v_max { (v_max, Some(v_max)) } else { (v, None) }
+    }
+}

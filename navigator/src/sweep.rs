@@ -1,0 +1,455 @@
+//! The sweeping behaviour, after the sweeping paper's state machine:
+//! inspection (rotate in place, sampling frames for litter) -> targeting
+//! (turn until the litter is centred) -> environment perception (distance to
+//! the litter and to obstacles, from depth) -> local planning (drive to the
+//! litter, or along the superpixel free direction around what blocks it),
+//! with the direction re-planned every frame. When nothing is in sight an
+//! exploration policy drives along free directions biased towards floor it
+//! has not covered yet, and rotates to inspect every few metres.
+
+use glam::Vec2;
+use serde::{Deserialize, Serialize};
+
+use crate::freespace::{FreeDirection, FreeSpacePlanner};
+use crate::geometry::{CameraModel, Pose2, wrap_angle};
+use crate::perception::{Detection, LitterClass};
+use crate::slic::Superpixels;
+use crate::tracking::{LitterTracker, TrackerConfig};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SweepConfig {
+    pub cruise_speed_mps: f64,
+    pub approach_speed_mps: f64,
+    pub turn_rate_radps: f64,
+    pub inspect_turn_rate_radps: f64,
+    /// Litter counts as centred within this bearing.
+    pub center_tolerance_rad: f64,
+    /// Heading error beyond which the robot turns in place instead of driving.
+    pub turn_in_place_above_rad: f64,
+    /// Proportional gain of heading control.
+    pub heading_gain: f64,
+    /// Distance driven while exploring before the next inspection turn.
+    pub inspect_every_m: f64,
+    /// Clearance the safety filter keeps in front of the body.
+    pub stop_margin_m: f64,
+    /// Reduced clearance allowed when creeping onto litter near a wall.
+    pub creep_margin_m: f64,
+    /// Cell size of the coverage memory used by exploration.
+    pub coverage_cell_m: f64,
+    /// Give up on a litter target after this long.
+    pub target_timeout_secs: f64,
+    /// Seed of the inspection's random turning direction.
+    pub seed: u64,
+    pub min_detection_score: f32,
+}
+
+impl Default for SweepConfig {
+    fn default() -> Self {
+        Self {
+            cruise_speed_mps: 0.3,
+            approach_speed_mps: 0.22,
+            turn_rate_radps: 1.2,
+            inspect_turn_rate_radps: 0.9,
+            center_tolerance_rad: 0.1,
+            turn_in_place_above_rad: 0.5,
+            heading_gain: 1.8,
+            inspect_every_m: 2.5,
+            stop_margin_m: 0.08,
+            creep_margin_m: 0.015,
+            coverage_cell_m: 0.4,
+            target_timeout_secs: 45.0,
+            seed: 1,
+            min_detection_score: 0.5,
+        }
+    }
+}
+
+/// The sweeping state machine's states.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum SweepState {
+    /// Rotating in place, sampling frames for litter.
+    Inspection { turned_rad: f64, direction: f64 },
+    /// Turning until the target litter is centred.
+    Targeting { track: u32, since_secs: f64 },
+    /// Driving to the target, direction re-planned every frame.
+    Approach { track: u32, since_secs: f64 },
+    /// Local planning around an obstacle between the robot and its target.
+    Detour { track: u32, heading_odom_rad: f64, until_m: f64, since_secs: f64 },
+    /// Following free directions towards unswept floor.
+    Exploration { heading_odom_rad: f64, travelled_m: f64 },
+    /// Nothing is free ahead: turn in place until something is.
+    Escape { direction: f64, turned_rad: f64 },
+}
+
+impl SweepState {
+    pub fn name(&self) -> &'static str {
+        match self {
+            SweepState::Inspection { .. } => "inspection",
+            SweepState::Targeting { .. } => "targeting",
+            SweepState::Approach { .. } => "approach",
+            SweepState::Detour { .. } => "detour",
+            SweepState::Exploration { .. } => "exploration",
+            SweepState::Escape { .. } => "escape",
+        }
+    }
+}
+
+/// Something worth logging that happened in a step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum SweepEvent {
+    LitterSeen { track: u32, class: LitterClass },
+    TargetChosen { track: u32 },
+    LitterCollected { track: u32 },
+    TargetLost { track: u32 },
+    TargetUnreachable { track: u32 },
+    PathBlocked,
+}
+
+/// Inputs of one sweep step.
+#[derive(Debug)]
+pub struct SweepInput<'a> {
+    pub stamp_secs: f64,
+    pub odom_from_robot: Pose2,
+    pub camera: CameraModel,
+    pub detections: &'a [Detection<LitterClass>],
+    pub superpixels: &'a Superpixels,
+    pub free: &'a FreeSpacePlanner,
+    /// Intake rectangle in the robot frame.
+    pub intake_min: Vec2,
+    pub intake_max: Vec2,
+}
+
+/// Output of one sweep step, before the safety filter.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SweepDecision {
+    pub v_mps: f64,
+    pub w_radps: f64,
+    /// Clearance the safety filter must keep (smaller when creeping onto litter).
+    pub stop_margin_m: f64,
+    pub free_direction: Option<FreeDirection>,
+    pub target: Option<u32>,
+    pub distance_to_target_m: Option<f64>,
+}
+
+#[derive(Clone, Debug)]
+pub struct SweepBehavior {
+    cfg: SweepConfig,
+    state: SweepState,
+    tracker: LitterTracker,
+    coverage: std::collections::BTreeMap<(i32, i32), u32>,
+    rng: u64,
+    last_pose: Option<Pose2>,
+    events: Vec<SweepEvent>,
+    collected: u32,
+}
+
+fn xorshift(state: &mut u64) -> f64 {
+    *state ^= *state << 13;
+    *state ^= *state >> 7;
+    *state ^= *state << 17;
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl SweepBehavior {
+    pub fn new(cfg: SweepConfig) -> Self {
+        let mut rng = cfg.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
+        let direction = if xorshift(&mut rng) < 0.5 { 1.0 } else { -1.0 };
+        Self {
+            tracker: LitterTracker::new(TrackerConfig {
+                min_score: cfg.min_detection_score,
+                ..TrackerConfig::default()
+            }),
+            cfg,
+            state: SweepState::Inspection {
+                turned_rad: 0.0,
+                direction,
+            },
+            coverage: Default::default(),
+            rng,
+            last_pose: None,
+            events: Vec::new(),
+            collected: 0,
+        }
+    }
+
+    pub fn state(&self) -> &SweepState {
+        &self.state
+    }
+
+    pub fn tracker(&self) -> &LitterTracker {
+        &self.tracker
+    }
+
+    pub fn events(&self) -> &[SweepEvent] {
+        &self.events
+    }
+
+    /// Litter the robot believes it has driven over.
+    pub fn collected(&self) -> u32 {
+        self.collected
+    }
+
+    fn coverage_key(&self, p: [f64; 2]) -> (i32, i32) {
+        ((p[0] / self.cfg.coverage_cell_m).floor() as i32, (p[1] / self.cfg.coverage_cell_m).floor() as i32)
+    }
+
+    /// Novelty of heading `bearing` (robot frame) in 0.2..1: little-visited cells ahead score high.
+    fn novelty(&self, pose: &Pose2, bearing: f32) -> f32 {
+        let mut acc = 0.0;
+        for d in [0.5, 1.0, 1.5, 2.0] {
+            let a = pose.yaw_rad + f64::from(bearing);
+            let p = [pose.x_m + d * a.cos(), pose.y_m + d * a.sin()];
+            let visits = self.coverage.get(&self.coverage_key(p)).copied().unwrap_or(0);
+            acc += 1.0 / (1.0 + f64::from(visits) / 10.0);
+        }
+        (0.2 + 0.8 * acc / 4.0) as f32
+    }
+
+    fn pick_target(&self, pose: &Pose2) -> Option<u32> {
+        let inv = pose.inverse();
+        self.tracker
+            .tracks()
+            .iter()
+            .filter(|t| !t.unreachable && t.hits >= 2)
+            .map(|t| {
+                let r = inv.transform_point(t.position());
+                (t.id, r[0].hypot(r[1]) + 0.25 * r[1].atan2(r[0]).abs())
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(id, _)| id)
+    }
+
+    /// Heading control towards a robot-frame bearing: turn in place when far off.
+    fn steer(&self, bearing: f64, speed: f64) -> (f64, f64) {
+        let w = (self.cfg.heading_gain * bearing).clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+        if bearing.abs() > self.cfg.turn_in_place_above_rad {
+            (0.0, w.signum() * self.cfg.turn_rate_radps.min(w.abs().max(0.4)))
+        } else {
+            (speed * bearing.cos().max(0.0).powi(2), w)
+        }
+    }
+
+    pub fn step(&mut self, input: &SweepInput<'_>) -> SweepDecision {
+        self.events.clear();
+        let pose = input.odom_from_robot;
+        let turned = self.last_pose.map(|p| wrap_angle(pose.yaw_rad - p.yaw_rad)).unwrap_or(0.0);
+        let moved = self.last_pose.map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m)).unwrap_or(0.0);
+        self.last_pose = Some(pose);
+        let key = self.coverage_key([pose.x_m, pose.y_m]);
+        *self.coverage.entry(key).or_insert(0) += 1;
+
+        // Environment perception: litter tracks and what the robot drove over.
+        let upd = self.tracker.update(input.detections, &input.camera, &pose, input.stamp_secs);
+        for id in &upd.created {
+            if let Some(t) = self.tracker.get(*id) {
+                self.events.push(SweepEvent::LitterSeen { track: *id, class: t.class });
+            }
+        }
+        for id in self.tracker.collect_under(&pose, input.intake_min, input.intake_max) {
+            self.collected += 1;
+            self.events.push(SweepEvent::LitterCollected { track: id });
+        }
+        let current_target = match self.state {
+            SweepState::Targeting { track, .. } | SweepState::Approach { track, .. } | SweepState::Detour { track, .. } => Some(track),
+            _ => None,
+        };
+        if let Some(t) = current_target
+            && self.tracker.get(t).is_none()
+        {
+            if upd.dropped.contains(&t) {
+                self.events.push(SweepEvent::TargetLost { track: t });
+            }
+            self.state = SweepState::Inspection {
+                turned_rad: 0.0,
+                direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
+            };
+        }
+        let mut decision = SweepDecision {
+            stop_margin_m: self.cfg.stop_margin_m,
+            ..Default::default()
+        };
+        let inv = pose.inverse();
+
+        // Targets interrupt inspection, exploration and escape.
+        if matches!(self.state, SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. })
+            && let Some(t) = self.pick_target(&pose)
+        {
+            self.events.push(SweepEvent::TargetChosen { track: t });
+            self.state = SweepState::Targeting {
+                track: t,
+                since_secs: input.stamp_secs,
+            };
+        }
+
+        // Timeouts on targets.
+        if let SweepState::Targeting { track, since_secs } | SweepState::Approach { track, since_secs } | SweepState::Detour { track, since_secs, .. } =
+            self.state
+            && input.stamp_secs - since_secs > self.cfg.target_timeout_secs
+        {
+            self.tracker.mark_unreachable(track);
+            self.events.push(SweepEvent::TargetUnreachable { track });
+            self.state = SweepState::Inspection {
+                turned_rad: 0.0,
+                direction: 1.0,
+            };
+        }
+
+        let novelty = |b: f32| self.novelty(&pose, b);
+        match self.state {
+            SweepState::Inspection { turned_rad, direction } => {
+                let turned_rad = turned_rad + turned.abs();
+                if turned_rad >= std::f64::consts::TAU {
+                    let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
+                    decision.free_direction = fd;
+                    let heading = pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0);
+                    self.state = SweepState::Exploration {
+                        heading_odom_rad: heading,
+                        travelled_m: 0.0,
+                    };
+                } else {
+                    self.state = SweepState::Inspection { turned_rad, direction };
+                    decision.w_radps = direction * self.cfg.inspect_turn_rate_radps;
+                }
+            }
+            SweepState::Targeting { track, since_secs } => {
+                if let Some(t) = self.tracker.get(track) {
+                    let r = inv.transform_point(t.position());
+                    let bearing = r[1].atan2(r[0]);
+                    decision.target = Some(track);
+                    decision.distance_to_target_m = Some(r[0].hypot(r[1]));
+                    if bearing.abs() <= self.cfg.center_tolerance_rad {
+                        self.state = SweepState::Approach { track, since_secs };
+                    } else {
+                        let w = (self.cfg.heading_gain * bearing).clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+                        decision.w_radps = w.signum() * w.abs().max(0.3);
+                    }
+                }
+            }
+            SweepState::Approach { track, since_secs } => {
+                if let Some(t) = self.tracker.get(track) {
+                    let r = inv.transform_point(t.position());
+                    let dist = r[0].hypot(r[1]);
+                    let bearing = r[1].atan2(r[0]);
+                    decision.target = Some(track);
+                    decision.distance_to_target_m = Some(dist);
+                    // Is the corridor towards the litter clear up to it?
+                    let free = f64::from(input.free.corridor_free_distance(bearing as f32));
+                    let reach = dist - f64::from(input.intake_max.x);
+                    if free + 0.05 < reach && input.free.in_view(bearing as f32) {
+                        self.events.push(SweepEvent::PathBlocked);
+                        let toward = |b: f32| 1.0 / (1.0 + 2.0 * (b - bearing as f32).abs());
+                        let fd = input.free.choose(input.superpixels, &input.camera, &toward);
+                        decision.free_direction = fd;
+                        match fd {
+                            Some(f) if f.free_distance_m > 0.4 => {
+                                self.state = SweepState::Detour {
+                                    track,
+                                    heading_odom_rad: pose.yaw_rad + f64::from(f.bearing_rad),
+                                    until_m: 0.5,
+                                    since_secs,
+                                };
+                            }
+                            _ => {
+                                self.tracker.mark_unreachable(track);
+                                self.events.push(SweepEvent::TargetUnreachable { track });
+                                self.state = SweepState::Escape {
+                                    direction: 1.0,
+                                    turned_rad: 0.0,
+                                };
+                            }
+                        }
+                    } else {
+                        // Slow down for the last stretch and creep onto litter near walls.
+                        let speed = if reach < 0.4 { self.cfg.approach_speed_mps * 0.6 } else { self.cfg.approach_speed_mps };
+                        if reach < 0.5 {
+                            decision.stop_margin_m = self.cfg.creep_margin_m;
+                        }
+                        let (v, w) = self.steer(bearing, speed);
+                        decision.v_mps = v;
+                        decision.w_radps = w;
+                    }
+                }
+            }
+            SweepState::Detour {
+                track,
+                heading_odom_rad,
+                until_m,
+                since_secs,
+            } => {
+                let remaining = until_m - moved;
+                let bearing = wrap_angle(heading_odom_rad - pose.yaw_rad);
+                if remaining <= 0.0 || f64::from(input.free.corridor_free_distance(bearing as f32)) < 0.25 {
+                    self.state = SweepState::Targeting { track, since_secs };
+                } else {
+                    self.state = SweepState::Detour {
+                        track,
+                        heading_odom_rad,
+                        until_m: remaining,
+                        since_secs,
+                    };
+                    let (v, w) = self.steer(bearing, self.cfg.cruise_speed_mps * 0.8);
+                    decision.v_mps = v;
+                    decision.w_radps = w;
+                    decision.target = Some(track);
+                }
+            }
+            SweepState::Exploration { heading_odom_rad, travelled_m } => {
+                let travelled_m = travelled_m + moved;
+                // Direction calibration: re-plan every frame, keeping to the current heading when it is as good.
+                let current = wrap_angle(heading_odom_rad - pose.yaw_rad) as f32;
+                let keep = |b: f32| novelty(b) * (1.0 + 0.3 / (1.0 + 4.0 * (b - current).abs()));
+                let fd = input.free.choose(input.superpixels, &input.camera, &keep);
+                decision.free_direction = fd;
+                match fd {
+                    _ if travelled_m >= self.cfg.inspect_every_m => {
+                        self.state = SweepState::Inspection {
+                            turned_rad: 0.0,
+                            direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
+                        };
+                    }
+                    Some(f) if f.free_distance_m > 0.35 => {
+                        let heading = pose.yaw_rad + f64::from(f.bearing_rad);
+                        self.state = SweepState::Exploration {
+                            heading_odom_rad: heading,
+                            travelled_m,
+                        };
+                        let (v, w) = self.steer(f64::from(f.bearing_rad), self.cfg.cruise_speed_mps);
+                        decision.v_mps = v;
+                        decision.w_radps = w;
+                    }
+                    _ => {
+                        self.events.push(SweepEvent::PathBlocked);
+                        let profile = input.free.profile();
+                        let (l, r): (f32, f32) = profile
+                            .headings_rad
+                            .iter()
+                            .zip(&profile.free_m)
+                            .fold((0.0, 0.0), |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) });
+                        self.state = SweepState::Escape {
+                            direction: if l >= r { 1.0 } else { -1.0 },
+                            turned_rad: 0.0,
+                        };
+                    }
+                }
+            }
+            SweepState::Escape { direction, turned_rad } => {
+                let turned_rad = turned_rad + turned.abs();
+                let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
+                decision.free_direction = fd;
+                if fd.is_some_and(|f| f.free_distance_m > 0.8 && f.bearing_rad.abs() < 0.3) || turned_rad > std::f64::consts::TAU {
+                    self.state = SweepState::Exploration {
+                        heading_odom_rad: pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
+                        travelled_m: 0.0,
+                    };
+                } else {
+                    self.state = SweepState::Escape { direction, turned_rad };
+                    decision.w_radps = direction * self.cfg.turn_rate_radps * 0.8;
+                }
+            }
+        }
+        decision
+    }
+}

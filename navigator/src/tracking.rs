@@ -1,0 +1,197 @@
+//! Litter tracks in the odometry frame: detections are projected onto the
+//! floor, associated with earlier sightings, and kept while out of view so
+//! the robot can drive the last stretch (where the camera no longer sees the
+//! floor in front of the bumper) on odometry.
+
+use glam::Vec2;
+use serde::Serialize;
+
+use crate::geometry::{CameraModel, Pose2};
+use crate::perception::{Detection, LitterClass};
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LitterTrack {
+    pub id: u32,
+    pub class: LitterClass,
+    /// Estimated position in the odometry frame.
+    pub x_m: f64,
+    pub y_m: f64,
+    pub hits: u32,
+    pub misses: u32,
+    pub first_seen_secs: f64,
+    pub last_seen_secs: f64,
+    /// Set when the robot gave up on reaching it.
+    pub unreachable: bool,
+}
+
+impl LitterTrack {
+    pub fn position(&self) -> [f64; 2] {
+        [self.x_m, self.y_m]
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TrackerConfig {
+    pub min_score: f32,
+    pub gate_m: f64,
+    /// Consecutive frames a track may be in view and undetected before it is dropped.
+    pub max_misses: u32,
+    /// Tracks farther than this are not counted as "should be visible".
+    pub visible_range_m: f64,
+    pub forget_after_secs: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            min_score: 0.5,
+            gate_m: 0.3,
+            max_misses: 4,
+            visible_range_m: 3.5,
+            forget_after_secs: 120.0,
+        }
+    }
+}
+
+/// What happened to tracks in one update.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TrackUpdate {
+    pub created: Vec<u32>,
+    pub dropped: Vec<u32>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct LitterTracker {
+    pub cfg: TrackerConfig,
+    tracks: Vec<LitterTrack>,
+    next_id: u32,
+}
+
+impl LitterTracker {
+    pub fn new(cfg: TrackerConfig) -> Self {
+        Self {
+            cfg,
+            tracks: Vec::new(),
+            next_id: 1,
+        }
+    }
+
+    pub fn tracks(&self) -> &[LitterTrack] {
+        &self.tracks
+    }
+
+    pub fn get(&self, id: u32) -> Option<&LitterTrack> {
+        self.tracks.iter().find(|t| t.id == id)
+    }
+
+    pub fn remove(&mut self, id: u32) -> Option<LitterTrack> {
+        let i = self.tracks.iter().position(|t| t.id == id)?;
+        Some(self.tracks.remove(i))
+    }
+
+    pub fn mark_unreachable(&mut self, id: u32) {
+        if let Some(t) = self.tracks.iter_mut().find(|t| t.id == id) {
+            t.unreachable = true;
+        }
+    }
+
+    /// Folds in one frame's detections.
+    pub fn update(
+        &mut self,
+        detections: &[Detection<LitterClass>],
+        camera: &CameraModel,
+        odom_from_robot: &Pose2,
+        stamp_secs: f64,
+    ) -> TrackUpdate {
+        let mut out = TrackUpdate::default();
+        let mut matched = vec![false; self.tracks.len()];
+        for d in detections.iter().filter(|d| d.score >= self.cfg.min_score) {
+            let (u, v) = d.bbox.center();
+            let Some(floor) = camera.floor_point(u, v) else {
+                continue;
+            };
+            let p = odom_from_robot.transform_point([f64::from(floor.x), f64::from(floor.y)]);
+            let nearest = self
+                .tracks
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (i, (t.x_m - p[0]).hypot(t.y_m - p[1])))
+                .filter(|(_, dist)| *dist < self.cfg.gate_m)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match nearest {
+                Some((i, _)) => {
+                    let t = &mut self.tracks[i];
+                    // Recent sightings weigh more: they are closer, hence more accurate.
+                    t.x_m = 0.4 * t.x_m + 0.6 * p[0];
+                    t.y_m = 0.4 * t.y_m + 0.6 * p[1];
+                    t.hits += 1;
+                    t.misses = 0;
+                    t.last_seen_secs = stamp_secs;
+                    t.class = d.class;
+                    matched[i] = true;
+                }
+                None => {
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    self.tracks.push(LitterTrack {
+                        id,
+                        class: d.class,
+                        x_m: p[0],
+                        y_m: p[1],
+                        hits: 1,
+                        misses: 0,
+                        first_seen_secs: stamp_secs,
+                        last_seen_secs: stamp_secs,
+                        unreachable: false,
+                    });
+                    matched.push(true);
+                    out.created.push(id);
+                }
+            }
+        }
+        // Count misses for tracks that should have been seen.
+        let k = camera.intrinsics;
+        let robot_from_odom = odom_from_robot.inverse();
+        let cfg = self.cfg;
+        let mut keep = Vec::with_capacity(self.tracks.len());
+        for (t, m) in self.tracks.drain(..).zip(matched) {
+            let mut t = t;
+            if !m {
+                let r = robot_from_odom.transform_point(t.position());
+                let range = r[0].hypot(r[1]);
+                let px = camera.project_robot_point(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
+                let margin_u = 0.05 * k.width_px as f32;
+                let margin_v = 0.05 * k.height_px as f32;
+                let in_view = px.is_some_and(|p| {
+                    p.x > margin_u && p.x < k.width_px as f32 - margin_u && p.y > margin_v && p.y < k.height_px as f32 - margin_v
+                });
+                if in_view && range < cfg.visible_range_m {
+                    t.misses += 1;
+                }
+            }
+            if t.misses >= cfg.max_misses || stamp_secs - t.last_seen_secs > cfg.forget_after_secs {
+                out.dropped.push(t.id);
+            } else {
+                keep.push(t);
+            }
+        }
+        self.tracks = keep;
+        out
+    }
+
+    /// Removes tracks whose position lies inside the robot-frame rectangle
+    /// `[min, max]` (the intake); returns their ids.
+    pub fn collect_under(&mut self, odom_from_robot: &Pose2, min: Vec2, max: Vec2) -> Vec<u32> {
+        let robot_from_odom = odom_from_robot.inverse();
+        let mut gone = Vec::new();
+        self.tracks.retain(|t| {
+            let r = robot_from_odom.transform_point(t.position());
+            let inside = r[0] >= f64::from(min.x) && r[0] <= f64::from(max.x) && r[1] >= f64::from(min.y) && r[1] <= f64::from(max.y);
+            if inside {
+                gone.push(t.id);
+            }
+            !inside
+        });
+        gone
+    }
+}

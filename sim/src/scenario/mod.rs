@@ -1,0 +1,481 @@
+//! Scenario files: a world, a robot, a task, perception choices, sensor and
+//! latency models, a seed, a time limit and pass criteria.
+//!
+//! Loading is two-stage like worlds: [`RawScenario`] mirrors the TOML (unknown
+//! keys rejected), [`Scenario::from_file`] validates it, resolves paths
+//! against the scenario file and loads the world and robot. Errors name the
+//! file, the field and what was expected.
+
+pub mod report;
+pub mod runner;
+
+use std::path::{Path, PathBuf};
+
+use navigator::perception::WallObjectClass;
+use navigator::sweep::SweepConfig;
+use navigator::wallfollow::WallFollowConfig;
+use navigator::{NavigatorConfig, Pose2, Task};
+use serde::{Deserialize, Serialize};
+
+use crate::physics::PhysicsConfig;
+use crate::robot::{CleaningTool, RobotSpec};
+use crate::sensor::SensorConfig;
+use crate::world::{parse_toml, LoadError, World};
+
+/// The scenario `sim` runs when given none.
+pub const DEFAULT_SCENARIO: &str = "scenarios/default.toml";
+
+/// Shipped scenarios and worlds compiled into the binary, so the default run
+/// works from any directory.
+const EMBEDDED: &[(&str, &str)] = &[
+    ("scenarios/default.toml", include_str!("../../../scenarios/default.toml")),
+    ("worlds/office.toml", include_str!("../../../worlds/office.toml")),
+    ("worlds/flat.toml", include_str!("../../../worlds/flat.toml")),
+    ("worlds/dim_room.toml", include_str!("../../../worlds/dim_room.toml")),
+    ("worlds/wall_door.toml", include_str!("../../../worlds/wall_door.toml")),
+    ("worlds/wall_pipe.toml", include_str!("../../../worlds/wall_pipe.toml")),
+    ("worlds/corridor_shoe_rack.toml", include_str!("../../../worlds/corridor_shoe_rack.toml")),
+    ("worlds/corridor_long.toml", include_str!("../../../worlds/corridor_long.toml")),
+];
+
+/// Reads a file, falling back to the embedded copy of a shipped file.
+pub fn read_with_embedded(path: &Path) -> Result<String, LoadError> {
+    match std::fs::read_to_string(path) {
+        Ok(s) => Ok(s),
+        Err(e) => {
+            let norm: Vec<String> = path
+                .components()
+                .filter_map(|c| match c {
+                    std::path::Component::Normal(s) => Some(s.to_string_lossy().into_owned()),
+                    _ => None,
+                })
+                .collect();
+            let tail = norm.iter().rev().take(2).rev().cloned().collect::<Vec<_>>().join("/");
+            EMBEDDED
+                .iter()
+                .find(|(name, _)| *name == tail)
+                .map(|(_, text)| (*text).to_string())
+                .ok_or(LoadError::Io {
+                    file: path.to_path_buf(),
+                    source: e,
+                })
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    description: Option<String>,
+    /// World file, relative to this scenario file.
+    world: String,
+    /// Shipped robot name or robot file.
+    robot: String,
+    spawn: Option<String>,
+    /// `[x, y, yaw_rad]`, instead of a named spawn.
+    pose: Option<[f64; 3]>,
+    #[serde(default)]
+    seed: u64,
+    time_limit_secs: f64,
+    task: RawTask,
+    #[serde(default)]
+    camera: RawCamera,
+    #[serde(default)]
+    perception: PerceptionConfig,
+    #[serde(default)]
+    sensor: SensorConfig,
+    #[serde(default)]
+    latency: LatencyConfig,
+    #[serde(default)]
+    physics: Option<PhysicsConfig>,
+    #[serde(default)]
+    navigator: NavigatorConfig,
+    #[serde(default)]
+    criteria: Criteria,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum RawTask {
+    Sweep(SweepConfig),
+    WallFollow(WallFollowConfig),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCamera {
+    #[serde(default = "default_rate")]
+    rate_hz: f64,
+    #[serde(default = "default_width")]
+    width_px: u32,
+    #[serde(default = "default_height")]
+    height_px: u32,
+    pan_rad: Option<f32>,
+    tilt_rad: Option<f32>,
+}
+
+fn default_rate() -> f64 {
+    10.0
+}
+fn default_width() -> u32 {
+    320
+}
+fn default_height() -> u32 {
+    240
+}
+
+impl Default for RawCamera {
+    fn default() -> Self {
+        Self {
+            rate_hz: default_rate(),
+            width_px: default_width(),
+            height_px: default_height(),
+            pan_rad: None,
+            tilt_rad: None,
+        }
+    }
+}
+
+/// Camera settings of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CameraConfig {
+    pub rate_hz: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub pan_rad: f32,
+    pub tilt_rad: f32,
+}
+
+/// Which implementation answers each perception module.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModuleChoice {
+    /// Ground truth from the renderer (test double).
+    Oracle,
+    /// The shipped ONNX network.
+    Learned,
+    /// Not used.
+    None,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthChoice {
+    /// Exact rendered depth (test double).
+    Oracle,
+    /// The robot's own RGB-D sensor (with the scenario's depth noise), hole-repaired.
+    Sensor,
+    /// Monocular network on RGB.
+    LearnedRgb,
+    /// Monocular network on RGB plus |frame difference| ("RGB-Delta").
+    LearnedRgbDelta,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionConfig {
+    pub litter: ModuleChoice,
+    pub wall_objects: ModuleChoice,
+    pub segmenter: ModuleChoice,
+    pub depth: DepthChoice,
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        Self {
+            litter: ModuleChoice::Oracle,
+            wall_objects: ModuleChoice::Oracle,
+            segmenter: ModuleChoice::Oracle,
+            depth: DepthChoice::Oracle,
+        }
+    }
+}
+
+/// Delay between frame capture and the command taking effect (compute time,
+/// Wi-Fi to a server and back): `mean +- uniform jitter`, never negative.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatencyConfig {
+    pub mean_secs: f64,
+    pub jitter_secs: f64,
+}
+
+/// An alert the run must raise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RequiredAlert {
+    /// `obstacle_near_wall` or `object_on_wall`.
+    pub kind: String,
+    pub class: Option<WallObjectClass>,
+}
+
+/// Pass criteria; absent ones are not checked.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Criteria {
+    /// Share of reachable litter collected within the time limit.
+    pub min_litter_share: Option<f64>,
+    pub max_collisions: Option<u32>,
+    /// Wall following: RMS and maximum of (gap - D_L) on straight stretches away from obstacles.
+    pub max_offset_rms_m: Option<f64>,
+    pub max_offset_error_m: Option<f64>,
+    /// Wall following: distance driven along the wall.
+    pub min_distance_m: Option<f64>,
+    /// The task must report completion before the time limit.
+    pub must_finish: bool,
+    pub required_alerts: Vec<RequiredAlert>,
+}
+
+impl Default for Criteria {
+    fn default() -> Self {
+        Self {
+            min_litter_share: None,
+            max_collisions: Some(0),
+            max_offset_rms_m: None,
+            max_offset_error_m: None,
+            min_distance_m: None,
+            must_finish: false,
+            required_alerts: Vec::new(),
+        }
+    }
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub source: PathBuf,
+    pub world_path: PathBuf,
+    pub world: World,
+    pub robot: RobotSpec,
+    pub start: Pose2,
+    pub seed: u64,
+    pub time_limit_secs: f64,
+    pub task: Task,
+    pub camera: CameraConfig,
+    pub perception: PerceptionConfig,
+    pub sensor: SensorConfig,
+    pub latency: LatencyConfig,
+    pub physics: PhysicsConfig,
+    pub navigator: NavigatorConfig,
+    pub criteria: Criteria,
+}
+
+impl Scenario {
+    pub fn from_file(path: &Path) -> Result<Scenario, LoadError> {
+        let text = read_with_embedded(path)?;
+        Scenario::from_str(&text, path)
+    }
+
+    /// The default scenario (from disk when present, else the embedded copy).
+    pub fn default_scenario() -> Result<Scenario, LoadError> {
+        let on_disk = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(DEFAULT_SCENARIO);
+        if on_disk.exists() {
+            return Scenario::from_file(&on_disk);
+        }
+        Scenario::from_file(Path::new(DEFAULT_SCENARIO))
+    }
+
+    pub fn from_str(text: &str, file: &Path) -> Result<Scenario, LoadError> {
+        let raw: RawScenario = parse_toml(file, text)?;
+        let err = |field: &str, reason: String| LoadError::invalid(file, field, reason);
+        let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
+        let world_path = base.join(&raw.world);
+        let world_text = read_with_embedded(&world_path).map_err(|e| match e {
+            LoadError::Io { source, .. } => err("world", format!("cannot read world file {}: {source}", world_path.display())),
+            other => other,
+        })?;
+        let world = World::from_str(&world_text, &world_path, raw.seed)?;
+        let robot = RobotSpec::resolve(&raw.robot, &base).map_err(|e| match e {
+            LoadError::Invalid { reason, .. } => err("robot", reason),
+            other => other,
+        })?;
+        let start = match (&raw.spawn, raw.pose) {
+            (Some(_), Some(_)) => return Err(err("pose", "give either `spawn` or `pose`, not both".into())),
+            (Some(name), None) => {
+                let s = world.spawn(name).ok_or_else(|| {
+                    let names: Vec<&str> = world.spawns.iter().map(|s| s.name.as_str()).collect();
+                    err("spawn", format!("world has no spawn `{name}`; it has: {}", names.join(", ")))
+                })?;
+                Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
+            }
+            (None, Some(p)) => {
+                if !p.iter().all(|x| x.is_finite()) {
+                    return Err(err("pose", "must be finite `[x, y, yaw_rad]`".into()));
+                }
+                if !world.on_floor(glam::Vec2::new(p[0] as f32, p[1] as f32)) {
+                    return Err(err("pose", format!("({}, {}) is not on the world's floor", p[0], p[1])));
+                }
+                Pose2::new(p[0], p[1], p[2])
+            }
+            (None, None) => {
+                let s = world.spawns.first().ok_or_else(|| err("spawn", "world has no spawns; give `pose`".into()))?;
+                Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
+            }
+        };
+        if !(raw.time_limit_secs.is_finite() && raw.time_limit_secs > 0.0 && raw.time_limit_secs <= 86_400.0) {
+            return Err(err("time_limit_secs", format!("must lie in (0, 86400], got {}", raw.time_limit_secs)));
+        }
+        let c = &raw.camera;
+        if !(c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 100.0) {
+            return Err(err("camera.rate_hz", format!("must lie in (0, 100], got {}", c.rate_hz)));
+        }
+        for (f, v) in [("camera.width_px", c.width_px), ("camera.height_px", c.height_px)] {
+            if !(8..=4096).contains(&v) {
+                return Err(err(f, format!("must lie in 8..=4096, got {v}")));
+            }
+        }
+        let camera = CameraConfig {
+            rate_hz: c.rate_hz,
+            width_px: c.width_px,
+            height_px: c.height_px,
+            pan_rad: c.pan_rad.unwrap_or(robot.camera.pan_rad),
+            tilt_rad: c.tilt_rad.unwrap_or(robot.camera.tilt_rad),
+        };
+        for (f, v, limits) in [
+            ("camera.pan_rad", camera.pan_rad, robot.camera.pan_limits_rad),
+            ("camera.tilt_rad", camera.tilt_rad, robot.camera.tilt_limits_rad),
+        ] {
+            if !v.is_finite() {
+                return Err(err(f, "must be finite".into()));
+            }
+            if let Some([lo, hi]) = limits
+                && !(lo..=hi).contains(&v)
+            {
+                return Err(err(f, format!("{v} is outside the robot's range {lo}..{hi}")));
+            }
+        }
+        let l = raw.latency;
+        if !(l.mean_secs.is_finite() && l.mean_secs >= 0.0 && l.mean_secs <= 5.0) {
+            return Err(err("latency.mean_secs", format!("must lie in 0..=5 s, got {}", l.mean_secs)));
+        }
+        if !(l.jitter_secs.is_finite() && l.jitter_secs >= 0.0 && l.jitter_secs <= 5.0) {
+            return Err(err("latency.jitter_secs", format!("must lie in 0..=5 s, got {}", l.jitter_secs)));
+        }
+        let physics = raw.physics.unwrap_or_default();
+        if !(physics.dt_secs > 0.0 && physics.dt_secs <= 0.02) {
+            return Err(err("physics.dt_secs", format!("must lie in (0, 0.02], got {}", physics.dt_secs)));
+        }
+        let slip = physics.slip;
+        for (f, v) in [("physics.slip.left", slip.left), ("physics.slip.right", slip.right)] {
+            if !(v.is_finite() && (-0.5..0.9).contains(&v)) {
+                return Err(err(f, format!("must lie in -0.5..0.9, got {v}")));
+            }
+        }
+        if !(slip.noise_std.is_finite() && (0.0..0.5).contains(&slip.noise_std)) {
+            return Err(err("physics.slip.noise_std", format!("must lie in 0..0.5, got {}", slip.noise_std)));
+        }
+        if let Some(r) = raw.sensor.rgb {
+            if !(r.exposure.is_finite() && r.exposure > 0.0 && r.exposure < 20.0) {
+                return Err(err("sensor.rgb.exposure", format!("must lie in (0, 20), got {}", r.exposure)));
+            }
+            if !(r.noise_std.is_finite() && r.noise_std >= 0.0 && r.noise_std < 128.0) {
+                return Err(err("sensor.rgb.noise_std", format!("must lie in 0..128 levels, got {}", r.noise_std)));
+            }
+        }
+        if let Some(d) = raw.sensor.depth
+            && !(d.dropout_prob >= 0.0 && d.dropout_prob < 1.0 && d.sigma_base_m >= 0.0 && d.sigma_per_m2 >= 0.0)
+        {
+            return Err(err("sensor.depth", "dropout_prob must lie in 0..1 and the noise terms be non-negative".into()));
+        }
+        let p = raw.perception;
+        let task = match raw.task {
+            RawTask::Sweep(s) => {
+                if !matches!(robot.tool, CleaningTool::Intake { .. }) {
+                    return Err(err("task.kind", format!("sweeping needs a robot with an intake; `{}` has none", robot.name)));
+                }
+                if p.litter == ModuleChoice::None {
+                    return Err(err("perception.litter", "sweeping needs a litter detector (`oracle` or `learned`)".into()));
+                }
+                if s.cruise_speed_mps <= 0.0 || s.approach_speed_mps <= 0.0 {
+                    return Err(err("task.cruise_speed_mps", "speeds must be positive".into()));
+                }
+                Task::Sweep(SweepConfig { seed: s.seed ^ raw.seed, ..s })
+            }
+            RawTask::WallFollow(w) => {
+                if p.segmenter == ModuleChoice::None {
+                    return Err(err("perception.segmenter", "wall following needs a wall/floor segmenter".into()));
+                }
+                if !(w.offset_m.is_finite() && w.offset_m >= 0.0 && w.offset_m < 2.0) {
+                    return Err(err("task.offset_m", format!("must lie in 0..2 m, got {}", w.offset_m)));
+                }
+                if !(w.lookahead_m > 0.05 && w.lookahead_m < 5.0) {
+                    return Err(err("task.lookahead_m", format!("must lie in 0.05..5 m, got {}", w.lookahead_m)));
+                }
+                if !(w.speed_mps > 0.0 && w.speed_mps <= robot.drive.max_speed_mps) {
+                    return Err(err(
+                        "task.speed_mps",
+                        format!("must lie in (0, {}] (the robot's limit), got {}", robot.drive.max_speed_mps, w.speed_mps),
+                    ));
+                }
+                if let Some(d) = w.distance_m
+                    && !(d > 0.0 && d.is_finite())
+                {
+                    return Err(err("task.distance_m", format!("must be positive, got {d}")));
+                }
+                Task::WallFollow(w)
+            }
+        };
+        if p.depth == DepthChoice::Sensor && !robot.camera.has_depth {
+            return Err(err("perception.depth", format!("`sensor` needs an RGB-D camera; `{}` has a plain camera", robot.name)));
+        }
+        if raw.sensor.depth.is_some() && !robot.camera.has_depth {
+            return Err(err("sensor.depth", format!("`{}` has no depth sensor to add noise to", robot.name)));
+        }
+        let cr = &raw.criteria;
+        if let Some(s) = cr.min_litter_share
+            && !(0.0..=1.0).contains(&s)
+        {
+            return Err(err("criteria.min_litter_share", format!("must lie in 0..=1, got {s}")));
+        }
+        for (i, a) in cr.required_alerts.iter().enumerate() {
+            if !matches!(a.kind.as_str(), "obstacle_near_wall" | "object_on_wall") {
+                return Err(err(
+                    &format!("criteria.required_alerts[{i}].kind"),
+                    format!("must be `obstacle_near_wall` or `object_on_wall`, got `{}`", a.kind),
+                ));
+            }
+        }
+        let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into()));
+        if name.is_empty() || name.contains(['/', '\\']) {
+            return Err(err("name", "must be non-empty and contain no path separators".into()));
+        }
+        Ok(Scenario {
+            name,
+            description: raw.description.unwrap_or_default(),
+            source: file.to_path_buf(),
+            world_path,
+            world,
+            robot,
+            start,
+            seed: raw.seed,
+            time_limit_secs: raw.time_limit_secs,
+            task,
+            camera,
+            perception: p,
+            sensor: raw.sensor,
+            latency: raw.latency,
+            physics,
+            navigator: raw.navigator,
+            criteria: raw.criteria,
+        })
+    }
+
+    /// The same scenario file loaded with another seed (litter scatter, noise, slip).
+    pub fn reseeded(&self, seed: u64) -> Result<Scenario, LoadError> {
+        let text = read_with_embedded(&self.source)?;
+        let mut value: toml::Table = toml::from_str(&text).map_err(|e| LoadError::invalid(&self.source, "(document)", e.to_string()))?;
+        value.insert("seed".into(), toml::Value::Integer(seed as i64));
+        let text = toml::to_string(&value).map_err(|e| LoadError::invalid(&self.source, "seed", e.to_string()))?;
+        Scenario::from_str(&text, &self.source)
+    }
+
+    pub fn task_kind(&self) -> &'static str {
+        match self.task {
+            Task::Sweep(_) => "sweep",
+            Task::WallFollow(_) => "wall_follow",
+        }
+    }
+}

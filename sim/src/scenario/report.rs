@@ -1,0 +1,213 @@
+//! `report.json`: everything a run measured, and whether it passed.
+
+use serde::Serialize;
+
+use crate::physics::CollisionEvent;
+
+/// One pass criterion with its measured value and bound.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CriterionResult {
+    pub name: String,
+    pub measured: f64,
+    /// `<=` or `>=`.
+    pub comparison: &'static str,
+    pub bound: f64,
+    pub passed: bool,
+}
+
+impl CriterionResult {
+    pub fn at_most(name: &str, measured: f64, bound: f64) -> Self {
+        Self {
+            name: name.into(),
+            measured,
+            comparison: "<=",
+            bound,
+            passed: measured.is_finite() && measured <= bound,
+        }
+    }
+
+    pub fn at_least(name: &str, measured: f64, bound: f64) -> Self {
+        Self {
+            name: name.into(),
+            measured,
+            comparison: ">=",
+            bound,
+            passed: measured.is_finite() && measured >= bound,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LitterItem {
+    pub instance: u32,
+    pub class: String,
+    pub x_m: f32,
+    pub y_m: f32,
+    pub reachable: bool,
+    pub collected_at_secs: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LitterReport {
+    pub total: usize,
+    pub reachable: usize,
+    pub collected: usize,
+    pub collected_reachable: usize,
+    pub share_of_reachable: f64,
+    /// `(time, cumulative count)` at every collection.
+    pub collected_over_time: Vec<(f64, usize)>,
+    pub items: Vec<LitterItem>,
+}
+
+/// Summary statistics of a series.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Stats {
+    pub count: usize,
+    pub mean: f64,
+    pub rms: f64,
+    pub max_abs: f64,
+    pub median: f64,
+}
+
+impl Stats {
+    pub fn of(values: &[f64]) -> Stats {
+        if values.is_empty() {
+            return Stats::default();
+        }
+        let n = values.len() as f64;
+        let mut sorted = values.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        Stats {
+            count: values.len(),
+            mean: values.iter().sum::<f64>() / n,
+            rms: (values.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
+            max_abs: values.iter().map(|v| v.abs()).fold(0.0, f64::max),
+            median: sorted[sorted.len() / 2],
+        }
+    }
+}
+
+/// One sample of the D_L trace.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct OffsetSample {
+    pub time_secs: f64,
+    /// D_L the navigator aimed for.
+    pub desired_m: Option<f64>,
+    /// True gap between body and followed wall.
+    pub true_m: Option<f64>,
+    /// Gap the navigator measured from the camera.
+    pub estimated_m: Option<f64>,
+    /// Straight stretch away from obstacles and corners (where the criteria apply).
+    pub straight: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WallFollowReport {
+    pub side: String,
+    pub nominal_offset_m: f64,
+    pub distance_along_wall_m: f64,
+    pub finished: bool,
+    /// `true gap - D_L` on straight stretches.
+    pub offset_error_straight: Stats,
+    /// `true gap - D_L` everywhere.
+    pub offset_error_all: Stats,
+    /// `estimated gap - true gap`, where both exist.
+    pub estimate_error: Stats,
+    pub trace: Vec<OffsetSample>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AlertRecord {
+    pub time_secs: f64,
+    pub kind: String,
+    pub class: String,
+    pub detail: serde_json::Value,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EventRecord {
+    pub time_secs: f64,
+    pub event: serde_json::Value,
+}
+
+/// Wall-clock figures; excluded when comparing reports for determinism.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timing {
+    pub wall_time_secs: f64,
+    pub real_time_factor: f64,
+    pub render_ms: Stats,
+    pub navigator_ms: Stats,
+    pub physics_ms_per_sim_sec: f64,
+    pub output_ms: f64,
+    pub adapter: String,
+    pub peak_rss_mb: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    pub scenario: String,
+    pub scenario_file: String,
+    pub description: String,
+    pub world: String,
+    pub robot: String,
+    pub task: String,
+    pub seed: u64,
+    pub version: String,
+    /// `running`, `passed`, `failed`, `interrupted` or `error`.
+    pub status: String,
+    pub passed: bool,
+    pub error: Option<String>,
+    pub criteria: Vec<CriterionResult>,
+    pub sim_time_secs: f64,
+    pub time_limit_secs: f64,
+    pub frames: u64,
+    pub physics_steps: u64,
+    pub path_length_m: f64,
+    pub final_odometry_error_m: f64,
+    pub collisions: Vec<CollisionEvent>,
+    pub contact_time_secs: f64,
+    pub max_penetration_m: f64,
+    pub litter: Option<LitterReport>,
+    pub wall_follow: Option<WallFollowReport>,
+    pub alerts: Vec<AlertRecord>,
+    pub events: Vec<EventRecord>,
+    /// Seconds spent in each navigator state.
+    pub state_time_secs: std::collections::BTreeMap<String, f64>,
+    pub timing: Timing,
+}
+
+impl Report {
+    /// A placeholder written at the start of a run, so an interrupted run
+    /// never leaves something that looks like a pass.
+    pub fn running(scenario: &super::Scenario) -> Report {
+        Report {
+            scenario: scenario.name.clone(),
+            scenario_file: scenario.source.display().to_string(),
+            description: scenario.description.clone(),
+            world: scenario.world.name.clone(),
+            robot: scenario.robot.name.clone(),
+            task: scenario.task_kind().into(),
+            seed: scenario.seed,
+            version: env!("CARGO_PKG_VERSION").into(),
+            status: "running".into(),
+            passed: false,
+            error: None,
+            criteria: Vec::new(),
+            sim_time_secs: 0.0,
+            time_limit_secs: scenario.time_limit_secs,
+            frames: 0,
+            physics_steps: 0,
+            path_length_m: 0.0,
+            final_odometry_error_m: 0.0,
+            collisions: Vec::new(),
+            contact_time_secs: 0.0,
+            max_penetration_m: 0.0,
+            litter: None,
+            wall_follow: None,
+            alerts: Vec::new(),
+            events: Vec::new(),
+            state_time_secs: Default::default(),
+            timing: Timing::default(),
+        }
+    }
+}

@@ -1,0 +1,682 @@
+//! The closed loop: fixed-step physics, the camera at its rate, the navigator
+//! given what a real robot would have at that moment, its commands applied
+//! to the wheels after the modelled latency.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::rc::Rc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use glam::Vec2;
+use navigator::perception::SensorDepth;
+use navigator::wallfollow::Side;
+use navigator::{Frame, Navigator, Perception, RobotModel, SensorInput, Task, WheelCommand};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::report::*;
+use super::{DepthChoice, ModuleChoice, Scenario};
+use crate::dump::{self, DumpError};
+use crate::oracle::{self, GroundTruth, SharedTruth};
+use crate::physics::RobotSim;
+use crate::render::{CameraView, Gpu, RenderError, Renderer};
+use crate::robot::CleaningTool;
+use crate::sensor::{world_from_robot, SensorModel};
+use crate::world::geom2::{Footprint, OrientedRect};
+use crate::world::World;
+
+/// When to write annotated frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FramePolicy {
+    None,
+    /// Every n-th camera frame.
+    Every(u64),
+    /// Frames where something happened (detections, collections, alerts, state changes).
+    Events,
+}
+
+impl std::str::FromStr for FramePolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(FramePolicy::None),
+            "events" => Ok(FramePolicy::Events),
+            _ => s
+                .strip_prefix("every:")
+                .and_then(|n| n.parse::<u64>().ok())
+                .filter(|n| *n > 0)
+                .map(FramePolicy::Every)
+                .ok_or_else(|| format!("`{s}`: expected `none`, `events` or `every:N` with N > 0")),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub out_dir: PathBuf,
+    pub frames: FramePolicy,
+    pub progress: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error("navigator: {0}")]
+    Navigator(#[from] navigator::NavError),
+    #[error(transparent)]
+    Output(#[from] DumpError),
+    #[error("perception `{module}`: {reason}")]
+    Perception { module: String, reason: String },
+}
+
+/// Builds the perception modules a scenario asks for.
+pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception, RunError> {
+    let learned = |module: &str| RunError::Perception {
+        module: module.into(),
+        reason: "learned perception is not available in this build; use `oracle`".into(),
+    };
+    let p = sc.perception;
+    let litter: Option<Box<dyn navigator::perception::LitterDetector>> = match p.litter {
+        ModuleChoice::Oracle => Some(Box::new(oracle::OracleLitter {
+            truth: truth.clone(),
+            min_pixels: oracle::MIN_BOX_PIXELS,
+        })),
+        ModuleChoice::Learned => return Err(learned("litter")),
+        ModuleChoice::None => None,
+    };
+    let wall_objects: Option<Box<dyn navigator::perception::WallObjectDetector>> = match p.wall_objects {
+        ModuleChoice::Oracle => Some(Box::new(oracle::OracleWallObjects {
+            truth: truth.clone(),
+            min_pixels: 20,
+        })),
+        ModuleChoice::Learned => return Err(learned("wall_objects")),
+        ModuleChoice::None => None,
+    };
+    let segmenter: Option<Box<dyn navigator::perception::WallFloorSegmenter>> = match p.segmenter {
+        ModuleChoice::Oracle => Some(Box::new(oracle::OracleSegmenter { truth: truth.clone() })),
+        ModuleChoice::Learned => return Err(learned("segmenter")),
+        ModuleChoice::None => None,
+    };
+    let depth: Box<dyn navigator::perception::DepthEstimator> = match p.depth {
+        DepthChoice::Oracle => Box::new(oracle::OracleDepth { truth: truth.clone() }),
+        DepthChoice::Sensor => Box::new(SensorDepth {
+            repair: sc.navigator.depth_repair,
+        }),
+        DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta => return Err(learned("depth")),
+    };
+    Ok(Perception {
+        litter,
+        wall_objects,
+        segmenter,
+        depth,
+    })
+}
+
+/// The navigator's model of its robot, from the robot spec.
+pub fn robot_model(spec: &crate::robot::RobotSpec) -> RobotModel {
+    RobotModel {
+        drive: spec.drive,
+        body_radius_m: spec.body_radius_m,
+        body_height_m: spec.body_height_m,
+        intake: match spec.tool {
+            CleaningTool::Intake { min_m, max_m } => Some([min_m, max_m]),
+            CleaningTool::SideBrush { .. } => None,
+        },
+    }
+}
+
+/// Litter the robot can reach: some collision-free centre position, connected
+/// to the start, lies within the intake's forward reach of the item.
+pub fn reachable_litter(world: &World, start: Vec2, body_radius_m: f32, reach_m: f32) -> Vec<bool> {
+    let cell = 0.02f32;
+    let (lo, hi) = world.bounds();
+    let nx = ((hi.x - lo.x) / cell).ceil() as usize + 1;
+    let ny = ((hi.y - lo.y) / cell).ceil() as usize + 1;
+    let blockers = world.blocking_footprints();
+    let clearance = body_radius_m + 0.01;
+    let at = |i: usize, j: usize| lo + Vec2::new(i as f32 + 0.5, j as f32 + 0.5) * cell;
+    let mut free = vec![false; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
+            let p = at(i, j);
+            free[j * nx + i] = world.on_floor(p) && blockers.iter().all(|b| b.signed_distance(p) >= clearance);
+        }
+    }
+    let mut reached = vec![false; nx * ny];
+    let si = ((start.x - lo.x) / cell) as usize;
+    let sj = ((start.y - lo.y) / cell) as usize;
+    // Start from the free cell nearest to the start pose.
+    let mut seed = None;
+    'outer: for r in 0..20usize {
+        for dj in -(r as i64)..=(r as i64) {
+            for di in -(r as i64)..=(r as i64) {
+                let (i, j) = (si as i64 + di, sj as i64 + dj);
+                if i >= 0 && j >= 0 && (i as usize) < nx && (j as usize) < ny && free[j as usize * nx + i as usize] {
+                    seed = Some((i as usize, j as usize));
+                    break 'outer;
+                }
+            }
+        }
+    }
+    let mut queue = VecDeque::new();
+    if let Some((i, j)) = seed {
+        reached[j * nx + i] = true;
+        queue.push_back((i, j));
+    }
+    while let Some((i, j)) = queue.pop_front() {
+        for (di, dj) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+            let (a, b) = (i as i64 + di, j as i64 + dj);
+            if a < 0 || b < 0 || a as usize >= nx || b as usize >= ny {
+                continue;
+            }
+            let k = b as usize * nx + a as usize;
+            if free[k] && !reached[k] {
+                reached[k] = true;
+                queue.push_back((a as usize, b as usize));
+            }
+        }
+    }
+    world
+        .litter
+        .iter()
+        .map(|l| {
+            let r = (reach_m / cell).ceil() as i64;
+            let ci = ((l.position.x - lo.x) / cell) as i64;
+            let cj = ((l.position.y - lo.y) / cell) as i64;
+            (-r..=r).any(|dj| {
+                (-r..=r).any(|di| {
+                    let (i, j) = (ci + di, cj + dj);
+                    i >= 0
+                        && j >= 0
+                        && (i as usize) < nx
+                        && (j as usize) < ny
+                        && reached[j as usize * nx + i as usize]
+                        && at(i as usize, j as usize).distance(l.position) <= reach_m
+                })
+            })
+        })
+        .collect()
+}
+
+/// Floor footprints of everything standing 4 cm or more out of a wall below
+/// `max_height_m` (measured on the solid parts, so a door handle counts), and
+/// of every obstacle.
+pub fn protruding_footprints(world: &World, max_height_m: f32) -> Vec<Footprint> {
+    let parts = crate::scene::world_parts(world);
+    let mut out = Vec::new();
+    for f in &world.fixtures {
+        let n = f.normal.extend(0.0);
+        let face = f.face_center.extend(0.0);
+        let mut depth = 0.0f32;
+        for p in parts.iter().filter(|p| p.instance == f.instance && p.solid) {
+            let (reach, low) = match p.shape {
+                crate::scene::Shape::Box { center, axes, half } => {
+                    let r = (center - face).dot(n) + (0..3).map(|k| axes[k].dot(n).abs() * half[k]).sum::<f32>();
+                    let low = center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>();
+                    (r, low)
+                }
+                crate::scene::Shape::Cylinder { base, axis, radius_base, radius_top, length } => {
+                    let mid = base + axis * (0.5 * length);
+                    ((mid - face).dot(n) + radius_base.max(radius_top) + 0.5 * length * axis.dot(n).abs(), base.z.min(base.z + axis.z * length))
+                }
+                crate::scene::Shape::Sphere { center, radius } => ((center - face).dot(n) + radius, center.z - radius),
+            };
+            if low < max_height_m {
+                depth = depth.max(reach);
+            }
+        }
+        if depth >= 0.04 {
+            let mut r = f.footprint();
+            r.center = f.face_center + f.normal * (0.5 * depth);
+            r.half_extents.y = 0.5 * depth;
+            out.push(Footprint::Rect(r));
+        }
+    }
+    out.extend(world.obstacles.iter().map(|o| o.footprint()));
+    out
+}
+
+/// Ground-truth gap between the body and the followed wall, and whether the
+/// robot is on a straight stretch away from obstacles and corners.
+pub fn wall_gap(wall_rects: &[OrientedRect], protruding: &[Footprint], pose: &navigator::Pose2, side: Side, radius_m: f32) -> (Option<f64>, bool) {
+    let c = Vec2::new(pose.x_m as f32, pose.y_m as f32);
+    let fwd = Vec2::from_angle(pose.yaw_rad as f32);
+    let left = fwd.perp();
+    let s = side.sign() as f32;
+    // Nearest wall piece whose nearest point lies on the followed side (within
+    // 60 degrees of the robot's lateral axis).
+    let mut best: Option<(f32, usize)> = None;
+    for (i, r) in wall_rects.iter().enumerate() {
+        let d = r.signed_distance(c);
+        let to = r.closest_point(c) - c;
+        if to.length() < 1e-6 || to.normalize().dot(left * s) < 0.5 {
+            continue;
+        }
+        if best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, i));
+        }
+    }
+    let Some((dist, wi)) = best else {
+        return (None, false);
+    };
+    let gap = f64::from(dist - radius_m);
+    // Probe along the wall (not along the robot's heading, which turns while it widens).
+    let axis = wall_rects[wi].axis_x;
+    let along = if axis.dot(fwd) >= 0.0 { axis } else { -axis };
+    let towards_wall = (wall_rects[wi].closest_point(c) - c).normalize_or_zero();
+    // Straight: no protruding fixture/obstacle within 1.6 m ahead or 2 m
+    // behind on the wall side (the widening starts 1.4 m ahead of an object,
+    // lasts until the body has passed it, and the return to D_L then takes
+    // about 1.3 m), and no wall across the path within 1.2 m (a corner).
+    let mut straight = gap < 1.0;
+    for f in protruding {
+        for k in -20..=16 {
+            let p = c + along * (0.1 * k as f32) + towards_wall * (dist * 0.5);
+            if f.signed_distance(p) < dist * 0.5 + 0.05 {
+                straight = false;
+            }
+        }
+    }
+    for r in wall_rects {
+        for k in 1..=12 {
+            let p = c + along * (0.1 * k as f32);
+            if r.signed_distance(p) < radius_m {
+                straight = false;
+            }
+        }
+    }
+    (Some(gap), straight)
+}
+
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Runs a scenario to the end (or until `stop` is set) and writes its outputs.
+pub fn run(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool) -> Result<Report, RunError> {
+    let wall_start = Instant::now();
+    let mut report = Report::running(sc);
+    write_report(opts, &report)?;
+    // Frames of an earlier run into the same folder would mix with this one's.
+    if let Ok(entries) = std::fs::read_dir(opts.out_dir.join("frames")) {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with("frame_") && name.ends_with(".png") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    let result = run_loop(sc, opts, stop, &mut report, wall_start);
+    if let Err(e) = &result {
+        report.status = "error".into();
+        report.passed = false;
+        report.error = Some(e.to_string());
+        write_report(opts, &report)?;
+    }
+    result.map(|_| report)
+}
+
+fn write_report(opts: &RunOptions, report: &Report) -> Result<(), DumpError> {
+    let json = serde_json::to_vec_pretty(report).map_err(|e| DumpError {
+        path: "report.json".into(),
+        reason: e.to_string(),
+    })?;
+    dump::write_atomic(&opts.out_dir.join("report.json"), &json)
+}
+
+/// Per-frame record kept for plots and the trajectory file.
+#[derive(Clone, Copy, Debug)]
+pub struct TrajectorySample {
+    pub time_secs: f64,
+    pub truth: navigator::Pose2,
+    pub odom_in_world: navigator::Pose2,
+    pub command: WheelCommand,
+}
+
+fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Report, wall_start: Instant) -> Result<(), RunError> {
+    let world = &sc.world;
+    let spec = &sc.robot;
+    let mut sim = RobotSim::new(world, spec, sc.start, sc.physics, sc.seed);
+    let gpu = Gpu::new()?;
+    report.timing.adapter = gpu.adapter_summary();
+    let mut renderer = Renderer::new(gpu, world)?;
+    let mut sensor = SensorModel::new(sc.sensor, spec.camera.depth_range_m, sc.seed);
+    renderer.set_exposure(sensor.exposure());
+    let truth: SharedTruth = Rc::new(RefCell::new(GroundTruth::default()));
+    let perception = build_perception(sc, &truth)?;
+    let mut nav = Navigator::new(robot_model(spec), sc.task.clone(), sc.navigator, perception)?;
+    let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
+    let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
+    let mut latency_rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x1A7E_C0DE);
+    let frame_period = 1.0 / sc.camera.rate_hz;
+    let world_from_odom = sc.start;
+
+    let reach = match spec.tool {
+        CleaningTool::Intake { max_m, .. } => max_m[0] - 0.01,
+        CleaningTool::SideBrush { .. } => 0.0,
+    };
+    let reachable = if matches!(sc.task, Task::Sweep(_)) {
+        reachable_litter(world, Vec2::new(sc.start.x_m as f32, sc.start.y_m as f32), spec.body_radius_m, reach)
+    } else {
+        vec![false; world.litter.len()]
+    };
+    let wall_rects: Vec<OrientedRect> = world.walls.iter().flat_map(|w| w.piece_rects().collect::<Vec<_>>()).collect();
+    let protruding = protruding_footprints(world, spec.body_height_m + 0.05);
+    let side = match &sc.task {
+        Task::WallFollow(w) => Some((w.side, w.offset_m)),
+        Task::Sweep(_) => None,
+    };
+
+    let progress = if opts.progress {
+        let pb = indicatif::ProgressBar::new((sc.time_limit_secs * 10.0) as u64);
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] sim {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        Some(pb)
+    } else {
+        None
+    };
+
+    let mut pending: VecDeque<(f64, WheelCommand)> = VecDeque::new();
+    let mut next_frame_t = 0.0f64;
+    let mut seq = 0u64;
+    let mut render_ms = Vec::new();
+    let mut nav_ms = Vec::new();
+    let mut physics_secs = 0.0f64;
+    let mut trajectory: Vec<TrajectorySample> = Vec::new();
+    let mut trace: Vec<OffsetSample> = Vec::new();
+    let mut collected_seen = 0usize;
+    let mut collected_over_time = Vec::new();
+    let mut last_state = String::new();
+    let mut finished = false;
+    let mut frames_dir_made = false;
+    let mut last_collisions = 0usize;
+    let mut last_cmd = WheelCommand::STOP;
+    let mut interrupted = false;
+
+    while sim.time_secs() < sc.time_limit_secs - 1e-9 {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let t = sim.time_secs();
+        if t + 1e-9 >= next_frame_t {
+            next_frame_t += frame_period;
+            let pose = sim.pose();
+            let view = CameraView {
+                intrinsics,
+                world_from_camera: world_from_robot(&pose) * robot_from_camera,
+            };
+            let r0 = Instant::now();
+            {
+                let mut gt = truth.borrow_mut();
+                renderer.render_into(&view, &mut gt.frame)?;
+                gt.seq = seq;
+            }
+            render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
+            let (rgb, depth) = {
+                let gt = truth.borrow();
+                let mut rgb = gt.frame.rgb.clone();
+                sensor.apply_rgb(&mut rgb);
+                let depth = spec.camera.has_depth.then(|| {
+                    let mut d = gt.frame.depth.clone();
+                    sensor.apply_depth(&mut d);
+                    d
+                });
+                (rgb, depth)
+            };
+            let frame = Frame {
+                seq,
+                stamp_secs: t,
+                rgb,
+                depth,
+                intrinsics,
+                robot_from_camera,
+            };
+            let n0 = Instant::now();
+            let out = nav.step(SensorInput {
+                frame: &frame,
+                encoders: sim.encoders(),
+            })?;
+            nav_ms.push(n0.elapsed().as_secs_f64() * 1e3);
+            let latency = if sc.latency.jitter_secs > 0.0 {
+                sc.latency.mean_secs + latency_rng.random_range(-sc.latency.jitter_secs..=sc.latency.jitter_secs)
+            } else {
+                sc.latency.mean_secs
+            };
+            pending.push_back((t + latency.max(0.0), out.command));
+            let odom = nav.odometry().odom_from_robot;
+            trajectory.push(TrajectorySample {
+                time_secs: t,
+                truth: pose,
+                odom_in_world: world_from_odom.compose(&odom),
+                command: last_cmd,
+            });
+            *report.state_time_secs.entry(out.state.clone()).or_insert(0.0) += frame_period;
+            for a in &out.alerts {
+                report.alerts.push(AlertRecord {
+                    time_secs: t,
+                    kind: a.kind().into(),
+                    class: a.class().name().into(),
+                    detail: serde_json::to_value(a).unwrap_or_default(),
+                });
+            }
+            let dbg = nav.debug();
+            for e in &dbg.sweep_events {
+                report.events.push(EventRecord {
+                    time_secs: t,
+                    event: serde_json::to_value(e).unwrap_or_default(),
+                });
+            }
+            if let Some((side, _)) = side {
+                let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
+                let f = dbg.follow.as_ref();
+                let following = out.state == "following";
+                trace.push(OffsetSample {
+                    time_secs: t,
+                    desired_m: f.map(|f| f.desired_offset_m),
+                    true_m: gap,
+                    estimated_m: f.and_then(|f| f.measured_offset_m),
+                    straight: straight && following && t > 1.0,
+                });
+            }
+            // Frame dumps.
+            let state_changed = out.state != last_state;
+            let event = state_changed
+                || !dbg.sweep_events.is_empty()
+                || !out.alerts.is_empty()
+                || sim.collisions().len() != last_collisions
+                || seq == 0;
+            let dump_now = match opts.frames {
+                FramePolicy::None => false,
+                FramePolicy::Every(n) => seq % n == 0,
+                FramePolicy::Events => event,
+            };
+            if dump_now {
+                let dir = opts.out_dir.join("frames");
+                if !frames_dir_made {
+                    std::fs::create_dir_all(&dir).map_err(|e| DumpError {
+                        path: dir.display().to_string(),
+                        reason: e.to_string(),
+                    })?;
+                    frames_dir_made = true;
+                }
+                let img = crate::overlay::annotate(&frame, dbg, &truth.borrow().frame, t);
+                dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
+            }
+            last_state = out.state.clone();
+            last_collisions = sim.collisions().len();
+            seq += 1;
+            if out.done {
+                finished = true;
+            }
+        }
+        while pending.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            if let Some((_, c)) = pending.pop_front() {
+                sim.set_command(c);
+                last_cmd = c;
+            }
+        }
+        let p0 = Instant::now();
+        sim.step();
+        physics_secs += p0.elapsed().as_secs_f64();
+        // Collected litter disappears from the camera's view.
+        let now_collected: Vec<(u32, f64)> = sim.litter().iter().filter_map(|l| l.collected_at_secs.map(|t| (l.instance, t))).collect();
+        if now_collected.len() != collected_seen {
+            for (id, _) in &now_collected {
+                renderer.set_litter_visible(*id, false);
+            }
+            collected_seen = now_collected.len();
+            collected_over_time.push((sim.time_secs(), collected_seen));
+        }
+        if let Some(pb) = &progress
+            && sim.steps() % 20 == 0
+        {
+            let wall = wall_start.elapsed().as_secs_f64().max(1e-9);
+            pb.set_position((sim.time_secs() * 10.0) as u64);
+            let litter = if world.litter.is_empty() { String::new() } else { format!(", litter {collected_seen}/{}", world.litter.len()) };
+            pb.set_message(format!("{:.1}/{:.0} s, RTF {:.1}x{litter}", sim.time_secs(), sc.time_limit_secs, sim.time_secs() / wall));
+        }
+        if finished {
+            break;
+        }
+    }
+    if let Some(pb) = progress {
+        pb.finish_and_clear();
+    }
+    let out0 = Instant::now();
+
+    // ---- measurements ----
+    report.sim_time_secs = sim.time_secs();
+    report.frames = seq;
+    report.physics_steps = sim.steps();
+    report.path_length_m = sim.path_length_m();
+    report.collisions = sim.collisions().to_vec();
+    report.contact_time_secs = sim.contact_time_secs();
+    report.max_penetration_m = f64::from(sim.max_penetration_m());
+    if let Some(last) = trajectory.last() {
+        report.final_odometry_error_m = (last.truth.x_m - last.odom_in_world.x_m).hypot(last.truth.y_m - last.odom_in_world.y_m);
+    }
+    let mut criteria = Vec::new();
+    if matches!(sc.task, Task::Sweep(_)) {
+        let items: Vec<LitterItem> = sim
+            .litter()
+            .iter()
+            .zip(&reachable)
+            .map(|(l, r)| LitterItem {
+                instance: l.instance,
+                class: l.class.name().into(),
+                x_m: l.x_m,
+                y_m: l.y_m,
+                reachable: *r,
+                collected_at_secs: l.collected_at_secs,
+            })
+            .collect();
+        let n_reach = items.iter().filter(|i| i.reachable).count();
+        let collected_reachable = items.iter().filter(|i| i.reachable && i.collected_at_secs.is_some()).count();
+        let share = if n_reach == 0 { 1.0 } else { collected_reachable as f64 / n_reach as f64 };
+        if let Some(min) = sc.criteria.min_litter_share {
+            criteria.push(CriterionResult::at_least("litter_share_of_reachable", share, min));
+        }
+        report.litter = Some(LitterReport {
+            total: items.len(),
+            reachable: n_reach,
+            collected: items.iter().filter(|i| i.collected_at_secs.is_some()).count(),
+            collected_reachable,
+            share_of_reachable: share,
+            collected_over_time,
+            items,
+        });
+    }
+    if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
+        let err_straight: Vec<f64> = trace.iter().filter(|s| s.straight).filter_map(|s| s.true_m.map(|g| g - nominal)).collect();
+        let err_all: Vec<f64> = trace.iter().filter_map(|s| s.true_m.map(|g| g - nominal)).collect();
+        let est: Vec<f64> = trace.iter().filter_map(|s| Some(s.estimated_m? - s.true_m?)).collect();
+        let distance = nav.wall_follower().map(|f| f.travelled_m()).unwrap_or(0.0);
+        let straight = Stats::of(&err_straight);
+        if let Some(b) = sc.criteria.max_offset_rms_m {
+            criteria.push(CriterionResult::at_most("offset_rms_m", if straight.count > 0 { straight.rms } else { f64::NAN }, b));
+        }
+        if let Some(b) = sc.criteria.max_offset_error_m {
+            criteria.push(CriterionResult::at_most("offset_max_error_m", if straight.count > 0 { straight.max_abs } else { f64::NAN }, b));
+        }
+        if let Some(b) = sc.criteria.min_distance_m {
+            criteria.push(CriterionResult::at_least("distance_along_wall_m", distance, b));
+        }
+        report.wall_follow = Some(WallFollowReport {
+            side: format!("{side:?}").to_lowercase(),
+            nominal_offset_m: nominal,
+            distance_along_wall_m: distance,
+            finished,
+            offset_error_straight: straight,
+            offset_error_all: Stats::of(&err_all),
+            estimate_error: Stats::of(&est),
+            trace: trace.clone(),
+        });
+        let _ = cfg;
+    }
+    if let Some(max) = sc.criteria.max_collisions {
+        criteria.push(CriterionResult::at_most("collisions", report.collisions.len() as f64, f64::from(max)));
+    }
+    if sc.criteria.must_finish {
+        criteria.push(CriterionResult::at_least("finished", if finished { 1.0 } else { 0.0 }, 1.0));
+    }
+    for req in &sc.criteria.required_alerts {
+        let n = report
+            .alerts
+            .iter()
+            .filter(|a| a.kind == req.kind && req.class.is_none_or(|c| a.class == c.name()))
+            .count();
+        let name = match req.class {
+            Some(c) => format!("alert:{}:{}", req.kind, c.name()),
+            None => format!("alert:{}", req.kind),
+        };
+        criteria.push(CriterionResult::at_least(&name, n as f64, 1.0));
+    }
+    report.passed = !interrupted && criteria.iter().all(|c| c.passed);
+    report.criteria = criteria;
+    report.status = if interrupted {
+        "interrupted".into()
+    } else if report.passed {
+        "passed".into()
+    } else {
+        "failed".into()
+    };
+
+    // ---- outputs ----
+    let mut csv = String::from("time_secs,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad,v_cmd_mps,w_cmd_radps\n");
+    for s in &trajectory {
+        csv.push_str(&format!(
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3}\n",
+            s.time_secs, s.truth.x_m, s.truth.y_m, s.truth.yaw_rad, s.odom_in_world.x_m, s.odom_in_world.y_m, s.odom_in_world.yaw_rad, s.command.v_mps, s.command.w_radps
+        ));
+    }
+    dump::write_atomic(&opts.out_dir.join("trajectory.csv"), csv.as_bytes())?;
+    let map = crate::plot::map(world, &trajectory, sim.litter(), &reachable, sim.collisions(), &report.alerts, side.map(|s| s.0));
+    dump::save_rgb(&opts.out_dir.join("map.png"), &map)?;
+    if let Some(wf) = &report.wall_follow {
+        let img = crate::plot::dl_plot(wf, &report.alerts);
+        dump::save_rgb(&opts.out_dir.join("dl.png"), &img)?;
+    }
+    let wall = wall_start.elapsed().as_secs_f64();
+    report.timing = Timing {
+        wall_time_secs: wall,
+        real_time_factor: report.sim_time_secs / wall.max(1e-9),
+        render_ms: Stats::of(&render_ms),
+        navigator_ms: Stats::of(&nav_ms),
+        physics_ms_per_sim_sec: physics_secs * 1e3 / report.sim_time_secs.max(1e-9),
+        output_ms: out0.elapsed().as_secs_f64() * 1e3,
+        adapter: report.timing.adapter.clone(),
+        peak_rss_mb: peak_rss_mb(),
+    };
+    write_report(opts, report)?;
+    Ok(())
+}
