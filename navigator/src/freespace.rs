@@ -67,10 +67,11 @@ impl Default for FreeSpaceConfig {
     }
 }
 
-/// Obstacle cells in the odometry frame with the time they were last seen.
+/// Obstacle cells in the odometry frame: for each, the exact obstacle point
+/// last seen in it (so corridor checks carry no quantisation error) and when.
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
-    cells: BTreeMap<(i32, i32), f64>,
+    cells: BTreeMap<(i32, i32), ([f64; 2], f64)>,
 }
 
 impl ObstacleMemory {
@@ -86,11 +87,9 @@ impl ObstacleMemory {
         self.cells.clear();
     }
 
-    /// Cell centres in the odometry frame.
-    pub fn cells_in_odom(&self, cell_m: f32) -> impl Iterator<Item = Vec2> + '_ {
-        self.cells
-            .keys()
-            .map(move |&(i, j)| Vec2::new((i as f32 + 0.5) * cell_m, (j as f32 + 0.5) * cell_m))
+    /// Remembered obstacle points in the odometry frame.
+    pub fn points_in_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        self.cells.values().map(|(p, _)| *p)
     }
 }
 
@@ -174,47 +173,72 @@ impl FreeSpacePlanner {
                 }
                 let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
-                    let k = key(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
-                    self.memory.cells.insert(k, stamp_secs);
+                    let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
+                    // Keep the point nearest to the robot within a cell: it bounds the free space.
+                    let e = self.memory.cells.entry(key(q)).or_insert((q, stamp_secs));
+                    let near_new = f64::from(p.x).hypot(f64::from(p.y));
+                    let r_old = odom_from_robot.inverse().transform_point(e.0);
+                    if e.1 != stamp_secs || near_new < r_old[0].hypot(r_old[1]) {
+                        *e = (q, stamp_secs);
+                    }
                 }
             }
         }
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let robot_from_odom = odom_from_robot.inverse();
         let k = camera.intrinsics;
+        let camera_from_robot = camera.robot_from_camera.inverse();
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        self.memory.cells.retain(|&(i, j), last| {
+        self.memory.cells.retain(|_, (c, last)| {
             if *last == stamp_secs {
                 return true;
             }
             if stamp_secs - *last > cfg.memory_secs {
                 return false;
             }
-            let c = [(f64::from(i) + 0.5) * f64::from(cell), (f64::from(j) + 0.5) * f64::from(cell)];
-            let r = robot_from_odom.transform_point(c);
+            let r = robot_from_odom.transform_point(*c);
             if r[0] * r[0] + r[1] * r[1] > radius2 {
                 return false;
             }
-            // Project the cell's centre at mid obstacle height and at floor height.
+            // A cell is cleared only when the camera sees past all of it: its
+            // projection (two cells wide, at mid obstacle height and just above
+            // the floor) lies inside the image and every depth sample there is
+            // well beyond it. Edges and partial views keep the cell.
+            let mut checked = 0;
             for z in [0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)), cfg.floor_tolerance_m + 0.02] {
                 let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
                 let Some(px) = camera.project_robot_point(pr) else {
                     continue;
                 };
-                if px.x < 0.0 || px.y < 0.0 || px.x >= k.width_px as f32 || px.y >= k.height_px as f32 {
+                let cam_depth = camera_from_robot.transform_point3(pr).z;
+                let half_px = (k.fx_px * cell / cam_depth.max(0.05)).max(1.0);
+                let (u0, u1) = (px.x - half_px, px.x + half_px);
+                let (v0, v1) = (px.y - half_px, px.y + half_px);
+                if u0 < 0.0 || v0 < 0.0 || u1 >= k.width_px as f32 || v1 >= k.height_px as f32 {
                     continue;
                 }
-                let cam_depth = camera.robot_from_camera.inverse().transform_point3(pr).z;
-                let measured = depth.get(px.x as u32, px.y as u32).copied().unwrap_or(0.0);
-                if measured > cam_depth + 2.0 * cell {
-                    return false;
+                let mut seen_through = true;
+                'samples: for a in 0..5 {
+                    for b in 0..5 {
+                        let u = u0 + (u1 - u0) * a as f32 / 4.0;
+                        let v = v0 + (v1 - v0) * b as f32 / 4.0;
+                        let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
+                        if measured <= cam_depth + 0.15 {
+                            seen_through = false;
+                            break 'samples;
+                        }
+                    }
                 }
+                if !seen_through {
+                    return true;
+                }
+                checked += 1;
             }
-            true
+            checked == 0
         });
         self.points.clear();
-        for c in self.memory.cells_in_odom(cell) {
-            let r = robot_from_odom.transform_point([f64::from(c.x), f64::from(c.y)]);
+        for c in self.memory.points_in_odom() {
+            let r = robot_from_odom.transform_point(c);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
         }
         // Corridor profile over the field of view.

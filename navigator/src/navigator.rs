@@ -40,6 +40,9 @@ pub enum Task {
 #[serde(deny_unknown_fields, default)]
 pub struct NavigatorConfig {
     pub slic: SlicParams,
+    /// SLIC runs on the depth map box-filtered down to at most this width
+    /// (planning needs regions, not pixels); centroids are reported in full-resolution pixels.
+    pub slic_max_width_px: u32,
     pub free_space: FreeSpaceConfig,
     /// Hole repair of the depth map before planning; `None` keeps holes.
     pub depth_repair: Option<DiffusionParams>,
@@ -51,6 +54,7 @@ impl Default for NavigatorConfig {
     fn default() -> Self {
         Self {
             slic: SlicParams::default(),
+            slic_max_width_px: 160,
             free_space: FreeSpaceConfig::default(),
             depth_repair: Some(DiffusionParams::default()),
             braking_share: 0.5,
@@ -100,7 +104,10 @@ pub struct DebugRecord {
     pub litter: Vec<Detection<LitterClass>>,
     pub wall_objects: Vec<Detection<WallObjectClass>>,
     pub segmentation: Option<SegMask>,
+    /// Superpixels of the (possibly downsampled) depth map; label pixel `(u, v)`
+    /// covers full-resolution pixels `[u, u+1) x [v, v+1)` times `superpixel_scale`.
     pub superpixels: Option<Superpixels>,
+    pub superpixel_scale: u32,
     pub free_direction: Option<FreeDirection>,
     pub sweep: Option<SweepDecision>,
     pub sweep_events: Vec<SweepEvent>,
@@ -135,6 +142,8 @@ pub struct Navigator {
     free: FreeSpacePlanner,
     slic: Slic,
     previous: Option<Frame>,
+    small_depth: DepthImage,
+    small_rgb: crate::image::RgbImage,
     debug: DebugRecord,
     last_stamp: Option<f64>,
     frame_period_secs: f64,
@@ -185,6 +194,8 @@ impl Navigator {
             perception,
             behavior,
             previous: None,
+            small_depth: DepthImage::default(),
+            small_rgb: Default::default(),
             debug: DebugRecord::default(),
             last_stamp: None,
             frame_period_secs: 0.1,
@@ -280,8 +291,30 @@ impl Navigator {
                     None => Vec::new(),
                 };
                 let sp = self.debug.superpixels.get_or_insert_with(Superpixels::default);
-                let rgb = (self.cfg.slic.color_weight > 0.0).then_some(&frame.rgb);
-                self.slic.segment(&self.debug.depth, rgb, sp)?;
+                let scale = w.div_ceil(self.cfg.slic_max_width_px.max(8)).max(1);
+                self.debug.superpixel_scale = scale;
+                if scale == 1 {
+                    let rgb = (self.cfg.slic.color_weight > 0.0).then_some(&frame.rgb);
+                    self.slic.segment(&self.debug.depth, rgb, sp)?;
+                } else {
+                    downsample_depth(&self.debug.depth, scale, &mut self.small_depth);
+                    let rgb = if self.cfg.slic.color_weight > 0.0 {
+                        downsample_rgb(&frame.rgb, scale, &mut self.small_rgb);
+                        Some(&self.small_rgb)
+                    } else {
+                        None
+                    };
+                    self.slic.segment(&self.small_depth, rgb, sp)?;
+                    let f = scale as f32;
+                    for st in &mut sp.stats {
+                        st.centroid_x_px *= f;
+                        st.centroid_y_px *= f;
+                        st.x_min *= scale;
+                        st.y_min *= scale;
+                        st.x_max = st.x_max * scale + scale - 1;
+                        st.y_max = st.y_max * scale + scale - 1;
+                    }
+                }
                 let (imin, imax) = match self.robot.intake {
                     Some([a, b]) => (Vec2::from(a), Vec2::from(b)),
                     None => (Vec2::ZERO, Vec2::ZERO),
@@ -371,5 +404,58 @@ impl Navigator {
         // v^2 / 2a + v * horizon <= room
         let v_max = (-a * horizon + ((a * horizon).powi(2) + 2.0 * a * room).sqrt()).max(0.0);
         if v > v_max { (v_max, Some(v_max)) } else { (v, None) }
+    }
+}
+
+/// Block mean of the valid depth pixels (`0.0` when a block has none).
+fn downsample_depth(src: &DepthImage, f: u32, out: &mut DepthImage) {
+    let (w, h) = src.dimensions();
+    let (sw, sh) = (w.div_ceil(f), h.div_ceil(f));
+    out.reset(sw, sh, 0.0);
+    let dst = out.pixels_mut();
+    for y in 0..h {
+        let row = src.row(y);
+        let base = (y / f) as usize * sw as usize;
+        for (x, d) in row.iter().enumerate() {
+            if *d > 0.0 {
+                dst[base + x / f as usize] += *d;
+            }
+        }
+    }
+    // Second pass: divide by the number of valid pixels per block.
+    let mut counts = vec![0u32; (sw * sh) as usize];
+    for y in 0..h {
+        let base = (y / f) as usize * sw as usize;
+        for (x, d) in src.row(y).iter().enumerate() {
+            if *d > 0.0 {
+                counts[base + x / f as usize] += 1;
+            }
+        }
+    }
+    for (d, c) in dst.iter_mut().zip(counts) {
+        if c > 0 {
+            *d /= c as f32;
+        }
+    }
+}
+
+fn downsample_rgb(src: &crate::image::RgbImage, f: u32, out: &mut crate::image::RgbImage) {
+    let (w, h) = src.dimensions();
+    let (sw, sh) = (w.div_ceil(f), h.div_ceil(f));
+    let mut acc = vec![[0u32; 4]; (sw * sh) as usize];
+    for y in 0..h {
+        let base = (y / f) as usize * sw as usize;
+        for (x, p) in src.row(y).iter().enumerate() {
+            let a = &mut acc[base + x / f as usize];
+            a[0] += u32::from(p[0]);
+            a[1] += u32::from(p[1]);
+            a[2] += u32::from(p[2]);
+            a[3] += 1;
+        }
+    }
+    out.reset(sw, sh, [0, 0, 0]);
+    for (o, a) in out.pixels_mut().iter_mut().zip(acc) {
+        let n = a[3].max(1);
+        *o = [(a[0] / n) as u8, (a[1] / n) as u8, (a[2] / n) as u8];
     }
 }

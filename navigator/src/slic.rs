@@ -33,8 +33,10 @@
 //!    `[0, 1]`. A pixel no centre reaches keeps its previous label. The
 //!    distance and the label are packed into one `f32` (the label replaces the
 //!    lowest mantissa bits of the distance, which keeps the order of
-//!    distances up to a relative 2^-(23 - label bits)), so the inner loop is a
-//!    single `min`.
+//!    distances up to a relative 2^-(23 - label bits)), so the inner loop is
+//!    one compare-and-select per pixel. Spans are widened to a multiple of
+//!    four columns (one SSE vector) inside the image; the added columns get
+//!    an infinite spatial term and can never be claimed.
 //! 4. **Update.** Centres move to the mean position and mean feature of their
 //!    pixels; a centre that lost all its pixels stays where it was.
 //! 5. Steps 3-4 repeat `iterations` times. The loop stops early only at an
@@ -68,7 +70,8 @@ pub const MAX_SUPERPIXELS: usize = 1 << 16;
 /// Feature planes: depth, and optionally red, green, blue.
 const MAX_PLANES: usize = 4;
 
-/// Width of the unrolled assignment inner loop.
+/// Assignment spans are widened to a multiple of this many columns (one SSE
+/// vector of `f32`), so the vectorised loop has no scalar tail.
 const LANES: usize = 4;
 
 /// Parameters of [`Slic`].
@@ -80,12 +83,15 @@ pub struct SlicParams {
     pub num_superpixels: usize,
     /// Compactness `m`: weight of the spatial distance, with the meaning it
     /// has in scikit-image for a feature scaled to `[0, 1]`. Larger values
-    /// give more regular, less boundary-adherent superpixels.
+    /// give more regular, less boundary-adherent superpixels. The default 0.1
+    /// weighs a feature step of 0.1 (0.5 m of depth at the default scale) as
+    /// much as one grid step `S`.
     pub compactness: f32,
     /// Number of assignment/update iterations.
     pub iterations: u32,
-    /// Regions smaller than `min_size_factor * N / K` pixels are merged into a
-    /// neighbour (scikit-image's `min_size_factor`; its default is 0.5).
+    /// Regions smaller than `min_size_factor * N / K'` pixels (`K'` the number
+    /// of seeds actually placed) are merged into a neighbour, as with
+    /// scikit-image's `min_size_factor` (whose default is 0.5).
     pub min_size_factor: f32,
     /// `0` clusters on depth alone; `> 0` adds RGB (scaled to `[0, 1]`) times
     /// this weight to the feature, when an RGB image is given.
@@ -432,6 +438,9 @@ impl Slic {
         Ok(())
     }
 
+    // The phases are kept out of line (`inline(never)`): each profiles
+    // separately, and inlining them all into `segment` measured slower.
+    #[inline(never)]
     fn build_planes(&mut self, depth: &DepthImage, rgb: Option<&RgbImage>, num_planes: usize) {
         let n = depth.pixels().len();
         self.planes.clear();
@@ -578,6 +587,7 @@ impl Slic {
     }
 
     /// One assignment step over `C` feature planes.
+    #[inline(never)]
     fn assign<const C: usize>(
         &mut self,
         w: usize,
@@ -650,6 +660,7 @@ impl Slic {
     ///
     /// Also resets the packed distances for the next assignment (keeping the
     /// labels), row by row while the row is in cache.
+    #[inline(never)]
     fn update(&mut self, w: usize, h: usize, num_planes: usize, low: u32, far: u32) -> bool {
         self.sums.clear();
         self.sums.resize(self.centres.len(), CentreSums::default());
@@ -699,6 +710,7 @@ impl Slic {
 
     /// Connectivity enforcement: rewrites `out.labels` with dense labels of
     /// 4-connected regions, small regions merged into a similar neighbour.
+    #[inline(never)]
     fn connect(
         &mut self,
         w: usize,
@@ -876,6 +888,7 @@ impl Slic {
     }
 
     /// Per-superpixel statistics from the final runs.
+    #[inline(never)]
     fn write_stats(&mut self, depth: &DepthImage, rgb: Option<&RgbImage>, out: &mut Superpixels) {
         let w = depth.width() as usize;
         let h = depth.height() as usize;

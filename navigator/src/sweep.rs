@@ -37,8 +37,10 @@ pub struct SweepConfig {
     pub creep_margin_m: f64,
     /// Cell size of the coverage memory used by exploration.
     pub coverage_cell_m: f64,
-    /// Give up on a litter target after this long.
+    /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
+    /// ...and try it again after this long.
+    pub retry_after_secs: f64,
     /// Seed of the inspection's random turning direction.
     pub seed: u64,
     pub min_detection_score: f32,
@@ -59,6 +61,7 @@ impl Default for SweepConfig {
             creep_margin_m: 0.015,
             coverage_cell_m: 0.4,
             target_timeout_secs: 45.0,
+            retry_after_secs: 40.0,
             seed: 1,
             min_detection_score: 0.5,
         }
@@ -208,12 +211,12 @@ impl SweepBehavior {
         (0.2 + 0.8 * acc / 4.0) as f32
     }
 
-    fn pick_target(&self, pose: &Pose2) -> Option<u32> {
+    fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
         let inv = pose.inverse();
         self.tracker
             .tracks()
             .iter()
-            .filter(|t| !t.unreachable && t.hits >= 2)
+            .filter(|t| t.retry_after_secs <= now_secs && t.hits >= 2)
             .map(|t| {
                 let r = inv.transform_point(t.position());
                 (t.id, r[0].hypot(r[1]) + 0.25 * r[1].atan2(r[0]).abs())
@@ -275,7 +278,7 @@ impl SweepBehavior {
 
         // Targets interrupt inspection, exploration and escape.
         if matches!(self.state, SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. })
-            && let Some(t) = self.pick_target(&pose)
+            && let Some(t) = self.pick_target(&pose, input.stamp_secs)
         {
             self.events.push(SweepEvent::TargetChosen { track: t });
             self.state = SweepState::Targeting {
@@ -289,7 +292,7 @@ impl SweepBehavior {
             self.state
             && input.stamp_secs - since_secs > self.cfg.target_timeout_secs
         {
-            self.tracker.mark_unreachable(track);
+            self.tracker.mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
             self.events.push(SweepEvent::TargetUnreachable { track });
             self.state = SweepState::Inspection {
                 turned_rad: 0.0,
@@ -353,7 +356,7 @@ impl SweepBehavior {
                                 };
                             }
                             _ => {
-                                self.tracker.mark_unreachable(track);
+                                self.tracker.mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
                                 self.events.push(SweepEvent::TargetUnreachable { track });
                                 self.state = SweepState::Escape {
                                     direction: 1.0,

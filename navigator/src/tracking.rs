@@ -20,8 +20,8 @@ pub struct LitterTrack {
     pub misses: u32,
     pub first_seen_secs: f64,
     pub last_seen_secs: f64,
-    /// Set when the robot gave up on reaching it.
-    pub unreachable: bool,
+    /// The robot gave up on reaching it; it is not targeted again before this time.
+    pub retry_after_secs: f64,
 }
 
 impl LitterTrack {
@@ -89,9 +89,11 @@ impl LitterTracker {
         Some(self.tracks.remove(i))
     }
 
-    pub fn mark_unreachable(&mut self, id: u32) {
+    /// Gives up on a track until `retry_after_secs` (another approach
+    /// direction may work later, once the robot is elsewhere).
+    pub fn mark_unreachable(&mut self, id: u32, retry_after_secs: f64) {
         if let Some(t) = self.tracks.iter_mut().find(|t| t.id == id) {
-            t.unreachable = true;
+            t.retry_after_secs = retry_after_secs;
         }
     }
 
@@ -142,7 +144,7 @@ impl LitterTracker {
                         misses: 0,
                         first_seen_secs: stamp_secs,
                         last_seen_secs: stamp_secs,
-                        unreachable: false,
+                        retry_after_secs: f64::NEG_INFINITY,
                     });
                     matched.push(true);
                     out.created.push(id);

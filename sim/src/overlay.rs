@@ -31,19 +31,19 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
                 }
             }
         }
-        if let Some(sp) = &dbg.superpixels
-            && sp.labels.same_size(&frame.rgb)
-        {
+        if let Some(sp) = &dbg.superpixels {
+            let f = dbg.superpixel_scale.max(1);
             let chosen = dbg.free_direction.map(|f| f.superpixel);
-            let lab = sp.labels.pixels();
+            let label = |x: u32, y: u32| sp.labels.get(x / f, y / f).copied();
             for y in 0..h {
                 for x in 0..w {
-                    let i = (y * w + x) as usize;
-                    let l = lab[i];
+                    let Some(l) = label(x, y) else {
+                        continue;
+                    };
                     if Some(l) == chosen {
                         c.blend(x as i32, y as i32, [0, 230, 255], 0.35);
                     }
-                    let edge = (x + 1 < w && lab[i + 1] != l) || (y + 1 < h && lab[i + w as usize] != l);
+                    let edge = (x + 1 < w && label(x + 1, y) != Some(l)) || (y + 1 < h && label(x, y + 1) != Some(l));
                     if edge {
                         c.blend(x as i32, y as i32, [255, 255, 255], 0.55);
                     }

@@ -375,15 +375,18 @@ pub fn obstacle_parts(o: &Obstacle, out: &mut Vec<Part>) {
             p.cuboid(Vec3::new(-0.5 * w + 0.5 * t, 0.0, 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), look, true);
             p.cuboid(Vec3::new(0.5 * w - 0.5 * t, 0.0, 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), look, true);
             p.cuboid(Vec3::new(0.0, 0.5 * d - 0.005, 0.5 * h), Vec3::new(0.5 * w, 0.005, 0.5 * h), look, true);
+            // A kick plate closes the front below the bottom shelf.
+            let plinth = 0.08f32.min(0.2 * h);
+            p.cuboid(Vec3::new(0.0, -0.5 * d + 0.01, 0.5 * plinth), Vec3::new(0.5 * w - t, 0.01, 0.5 * plinth), look, true);
             let shelves = if shoe { 3 } else { 5 };
             for k in 0..shelves {
-                let z = if k == 0 { 0.03 } else { h * k as f32 / (shelves - 1) as f32 - 0.5 * t };
+                let z = if k == 0 { plinth + 0.5 * t } else { plinth + (h - plinth) * k as f32 / (shelves - 1) as f32 - 0.5 * t };
                 p.cuboid(Vec3::new(0.0, 0.0, z), Vec3::new(0.5 * w - t, 0.5 * d, 0.5 * t), look, true);
                 if k + 1 == shelves {
                     break;
                 }
                 // Things on the shelf.
-                let gap = h / (shelves - 1) as f32;
+                let gap = (h - plinth) / (shelves - 1) as f32;
                 let n = 2 + (hash01(id, 30 + k) * 3.0) as u32;
                 for j in 0..n {
                     let salt = 40 + 10 * k + j;

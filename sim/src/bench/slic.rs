@@ -74,7 +74,8 @@ pub struct SlicBenchOptions {
 
 impl Default for SlicBenchOptions {
     fn default() -> Self {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let manifest_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let root = manifest_dir.parent().unwrap_or(manifest_dir);
         let p = SlicParams::default();
         Self {
             out_dir: PathBuf::from("bench_out/slic"),
@@ -145,8 +146,8 @@ pub enum ReferenceStatus {
         skimage_version: String,
         numpy_version: String,
         python_version: String,
-        /// Per image, the compactness actually passed to skimage (ours divided
-        /// by the feature range skimage rescales by; see the script).
+        /// How the parameters were matched (the per-image compactness passed
+        /// to skimage is in `skimage/timings.json`).
         note: String,
     },
     Skipped {
@@ -229,7 +230,7 @@ const VIEWS: [ViewSpec; 10] = [
         world: "flat",
         x_m: 6.0,
         y_m: 2.0,
-        yaw_rad: 1.5708,
+        yaw_rad: std::f64::consts::FRAC_PI_2,
     },
     ViewSpec {
         world: "flat",

@@ -42,7 +42,7 @@ struct RunArgs {
     /// Output folder (default: runs/<scenario name>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Annotated frame dumps: `none`, `events` or `every:N`.
+    /// Annotated frame dumps: `none`, `events`, `every:N` or `window:T0-T1` (seconds).
     #[arg(long, default_value = "events")]
     frames: String,
     /// No progress bar.

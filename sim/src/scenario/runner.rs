@@ -28,13 +28,15 @@ use crate::world::geom2::{Footprint, OrientedRect};
 use crate::world::World;
 
 /// When to write annotated frames.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum FramePolicy {
     None,
     /// Every n-th camera frame.
     Every(u64),
     /// Frames where something happened (detections, collections, alerts, state changes).
     Events,
+    /// Every frame between two simulated times (seconds).
+    Window(f64, f64),
 }
 
 impl std::str::FromStr for FramePolicy {
@@ -43,12 +45,20 @@ impl std::str::FromStr for FramePolicy {
         match s {
             "none" => Ok(FramePolicy::None),
             "events" => Ok(FramePolicy::Events),
+            _ if s.starts_with("window:") => {
+                let spec = &s["window:".len()..];
+                let parsed = spec.split_once('-').and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)));
+                match parsed {
+                    Some((a, b)) if a.is_finite() && b.is_finite() && b >= a => Ok(FramePolicy::Window(a, b)),
+                    _ => Err(format!("`{s}`: expected `window:T0-T1` with T0 <= T1 in seconds")),
+                }
+            }
             _ => s
                 .strip_prefix("every:")
                 .and_then(|n| n.parse::<u64>().ok())
                 .filter(|n| *n > 0)
                 .map(FramePolicy::Every)
-                .ok_or_else(|| format!("`{s}`: expected `none`, `events` or `every:N` with N > 0")),
+                .ok_or_else(|| format!("`{s}`: expected `none`, `events`, `every:N` with N > 0 or `window:T0-T1`")),
         }
     }
 }
@@ -270,7 +280,8 @@ pub fn wall_gap(wall_rects: &[OrientedRect], protruding: &[Footprint], pose: &na
     // Straight: no protruding fixture/obstacle within 1.6 m ahead or 2 m
     // behind on the wall side (the widening starts 1.4 m ahead of an object,
     // lasts until the body has passed it, and the return to D_L then takes
-    // about 1.3 m), and no wall across the path within 1.2 m (a corner).
+    // about 1.3 m), and no wall across the path within 1.6 m ahead (a corner
+    // coming). The caller also leaves out the 2 m after a corner turn.
     let mut straight = gap < 1.0;
     for f in protruding {
         for k in -20..=16 {
@@ -280,10 +291,14 @@ pub fn wall_gap(wall_rects: &[OrientedRect], protruding: &[Footprint], pose: &na
             }
         }
     }
-    for r in wall_rects {
-        for k in 1..=12 {
+    // Walls across the path ahead (a corner coming).
+    for (i, r) in wall_rects.iter().enumerate() {
+        if i == wi {
+            continue;
+        }
+        for k in 1..=16 {
             let p = c + along * (0.1 * k as f32);
-            if r.signed_distance(p) < radius_m {
+            if r.signed_distance(p) < radius_m + 0.1 {
                 straight = false;
             }
         }
@@ -401,6 +416,8 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
     let mut last_collisions = 0usize;
     let mut last_cmd = WheelCommand::STOP;
     let mut interrupted = false;
+    let mut since_turn_m = f64::INFINITY;
+    let mut last_pose = sc.start;
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
@@ -480,12 +497,15 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
                 let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
                 let f = dbg.follow.as_ref();
                 let following = out.state == "following";
+                if out.state == "corner_turn" {
+                    since_turn_m = 0.0;
+                }
                 trace.push(OffsetSample {
                     time_secs: t,
                     desired_m: f.map(|f| f.desired_offset_m),
                     true_m: gap,
                     estimated_m: f.and_then(|f| f.measured_offset_m),
-                    straight: straight && following && t > 1.0,
+                    straight: straight && following && t > 1.0 && since_turn_m > 2.0,
                 });
             }
             // Frame dumps.
@@ -499,6 +519,7 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
                 FramePolicy::None => false,
                 FramePolicy::Every(n) => seq % n == 0,
                 FramePolicy::Events => event,
+                FramePolicy::Window(a, b) => t >= a && t <= b,
             };
             if dump_now {
                 let dir = opts.out_dir.join("frames");
@@ -527,6 +548,9 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
         }
         let p0 = Instant::now();
         sim.step();
+        let pose_now = sim.pose();
+        since_turn_m += (pose_now.x_m - last_pose.x_m).hypot(pose_now.y_m - last_pose.y_m);
+        last_pose = pose_now;
         physics_secs += p0.elapsed().as_secs_f64();
         // Collected litter disappears from the camera's view.
         let now_collected: Vec<(u32, f64)> = sim.litter().iter().filter_map(|l| l.collected_at_secs.map(|t| (l.instance, t))).collect();
