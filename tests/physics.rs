@@ -45,7 +45,11 @@ fn straight_drive_matches_kinematics() {
     let b = sim.pose();
     let dist = ((b.x_m - a.x_m).powi(2) + (b.y_m - a.y_m).powi(2)).sqrt();
     assert!((dist - 4.0).abs() / 4.0 < 0.01, "drove {dist} m, expected 4.0");
-    assert!((b.yaw_rad - a.yaw_rad).abs() < 0.01, "heading drifted {}", b.yaw_rad - a.yaw_rad);
+    assert!(
+        (b.yaw_rad - a.yaw_rad).abs() < 0.01,
+        "heading drifted {}",
+        b.yaw_rad - a.yaw_rad
+    );
     assert!(b.y_m.abs() < 0.01);
 }
 
@@ -119,7 +123,10 @@ fn constant_twist_traces_arc_of_radius_v_over_w() {
     let (cx, cy) = (-sol[0] / 2.0, -sol[1] / 2.0);
     let radius = (cx * cx + cy * cy - sol[2]).sqrt();
     let expected = v / w;
-    assert!((radius - expected).abs() / expected < 0.01, "arc radius {radius}, expected {expected}");
+    assert!(
+        (radius - expected).abs() / expected < 0.01,
+        "arc radius {radius}, expected {expected}"
+    );
 }
 
 #[test]
@@ -142,8 +149,17 @@ thickness_m = 0.02
     let gap = 1.0 - (p.x_m + f64::from(spec.body_radius_m));
     assert!(gap < 0.01, "stopped {gap} m short of the wall");
     assert!(gap > -0.005, "penetrated {} m into the wall", -gap);
-    assert!(sim.max_penetration_m() < 0.005, "max penetration {} m", sim.max_penetration_m());
-    assert_eq!(sim.collisions().len(), 1, "one contact with the wall: {:?}", sim.collisions());
+    assert!(
+        sim.max_penetration_m() < 0.005,
+        "max penetration {} m",
+        sim.max_penetration_m()
+    );
+    assert_eq!(
+        sim.collisions().len(),
+        1,
+        "one contact with the wall: {:?}",
+        sim.collisions()
+    );
     assert_eq!(sim.collisions()[0].name, "thin");
 }
 
@@ -166,7 +182,10 @@ position = [1.0, 0.6]
     let l = sim.litter();
     let t = l[0].collected_at_secs.expect("litter in the path is collected");
     assert!(t > 1.5 && t < 4.0, "collected at {t}");
-    assert!(l[1].collected_at_secs.is_none(), "litter 0.6 m to the side is left alone");
+    assert!(
+        l[1].collected_at_secs.is_none(),
+        "litter 0.6 m to the side is left alone"
+    );
     assert!(sim.collisions().is_empty(), "litter does not stop the robot");
 }
 

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
 use glam::{Affine3A, Vec3};
-use navigator::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
 use navigator::Pose2;
+use navigator::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
 use sim::render::{CameraView, Gpu, Renderer};
 use sim::world::{SemanticClass, World};
 
@@ -23,7 +23,8 @@ fn world(text: &str) -> World {
 fn view(k: CameraIntrinsics, pose: Pose2, height_m: f32, pan: f32, tilt: f32) -> CameraView {
     CameraView {
         intrinsics: k,
-        world_from_camera: sim::sensor::world_from_robot(&pose) * robot_from_camera_pan_tilt(Vec3::new(0.0, 0.0, height_m), pan, tilt),
+        world_from_camera: sim::sensor::world_from_robot(&pose)
+            * robot_from_camera_pan_tilt(Vec3::new(0.0, 0.0, height_m), pan, tilt),
     }
 }
 
@@ -84,7 +85,9 @@ fn box_of_known_size_lands_on_expected_pixels() {
     for cx in [1.8f32, 2.2] {
         for cy in [-0.05f32, 0.25] {
             for cz in [0.0f32, 0.3] {
-                let p = k.project(camera_from_world.transform_point3(Vec3::new(cx, cy, cz))).expect("in front");
+                let p = k
+                    .project(camera_from_world.transform_point3(Vec3::new(cx, cy, cz)))
+                    .expect("in front");
                 lo = lo.min(p);
                 hi = hi.max(p);
             }
@@ -106,7 +109,14 @@ fn instance_map_boxes_and_semantic_map_agree_with_the_world() {
     let w = World::from_file(&p, 3).expect("office");
     let mut r = Renderer::new(gpu(), &w).expect("renderer");
     let k = CameraIntrinsics::from_hfov(320, 240, 1.05);
-    for (i, pose) in [Pose2::new(2.6, 2.2, 0.0), Pose2::new(3.0, 2.5, 2.0), Pose2::new(1.0, 1.0, 0.8)].iter().enumerate() {
+    for (i, pose) in [
+        Pose2::new(2.6, 2.2, 0.0),
+        Pose2::new(3.0, 2.5, 2.0),
+        Pose2::new(1.0, 1.0, 0.8),
+    ]
+    .iter()
+    .enumerate()
+    {
         let f = r.render(&view(k, *pose, 0.3, 0.0, -0.2)).expect("render");
         let (wd, ht) = f.instance.dimensions();
         let mut counts = vec![0u32; w.instances.len()];
@@ -115,15 +125,27 @@ fn instance_map_boxes_and_semantic_map_agree_with_the_world() {
                 let id = *f.instance.get(x, y).expect("in image") as usize;
                 assert!(id < w.instances.len(), "view {i}: unknown instance {id}");
                 counts[id] += 1;
-                assert_eq!(f.semantic_class(x, y), Some(w.instances[id].class), "view {i} pixel ({x},{y})");
+                assert_eq!(
+                    f.semantic_class(x, y),
+                    Some(w.instances[id].class),
+                    "view {i} pixel ({x},{y})"
+                );
                 if id != 0 {
-                    let b = f.boxes.iter().find(|b| b.instance as usize == id).expect("every visible id has a box");
+                    let b = f
+                        .boxes
+                        .iter()
+                        .find(|b| b.instance as usize == id)
+                        .expect("every visible id has a box");
                     assert!(x >= b.x_min && x <= b.x_max && y >= b.y_min && y <= b.y_max);
                 }
             }
         }
         for b in &f.boxes {
-            assert_eq!(b.pixel_count, counts[b.instance as usize], "view {i}: pixel count of {}", b.instance);
+            assert_eq!(
+                b.pixel_count, counts[b.instance as usize],
+                "view {i}: pixel count of {}",
+                b.instance
+            );
             assert_eq!(b.class, w.instances[b.instance as usize].class);
         }
         assert!(f.boxes.iter().any(|b| b.class == SemanticClass::Floor));
@@ -141,7 +163,9 @@ fn floor_wall_ceiling_classes_follow_the_geometry() {
     let mut mismatches = 0;
     for y in 0..120u32 {
         for x in 0..160u32 {
-            let d = v.world_from_camera.transform_vector3(k.ray(x as f32 + 0.5, y as f32 + 0.5));
+            let d = v
+                .world_from_camera
+                .transform_vector3(k.ray(x as f32 + 0.5, y as f32 + 0.5));
             let t_wall = (3.0 - eye.x) / d.x;
             let t_floor = if d.z < 0.0 { -eye.z / d.z } else { f32::INFINITY };
             let t_ceil = if d.z > 0.0 { (2.5 - eye.z) / d.z } else { f32::INFINITY };
@@ -169,7 +193,9 @@ fn rendering_is_bit_identical_across_repeats() {
     let k = CameraIntrinsics::from_hfov(320, 240, 1.05);
     let v = view(k, Pose2::new(2.6, 2.2, 0.4), 0.3, 0.0, -0.2);
     let a = r.render(&v).expect("render");
-    let _other = r.render(&view(k, Pose2::new(1.0, 1.0, 2.0), 0.3, 0.0, 0.0)).expect("render");
+    let _other = r
+        .render(&view(k, Pose2::new(1.0, 1.0, 2.0), 0.3, 0.0, 0.0))
+        .expect("render");
     let b = r.render(&v).expect("render");
     assert_eq!(a.rgb, b.rgb);
     assert_eq!(a.instance, b.instance);
@@ -246,15 +272,24 @@ fn shipped_view(world: &str, robot: &str, pose: Pose2, pan: f32, tilt: f32) -> n
 
 #[test]
 fn golden_office_turtlebot() {
-    check_golden("office_turtlebot", &shipped_view("office.toml", "turtlebot2", Pose2::new(2.6, 2.2, 0.3), 0.0, -0.21));
+    check_golden(
+        "office_turtlebot",
+        &shipped_view("office.toml", "turtlebot2", Pose2::new(2.6, 2.2, 0.3), 0.0, -0.21),
+    );
 }
 
 #[test]
 fn golden_wall_door_hsr() {
-    check_golden("wall_door_hsr", &shipped_view("wall_door.toml", "hsr", Pose2::new(0.35, 0.415, 0.0), -0.35, -0.5));
+    check_golden(
+        "wall_door_hsr",
+        &shipped_view("wall_door.toml", "hsr", Pose2::new(0.35, 0.415, 0.0), -0.35, -0.5),
+    );
 }
 
 #[test]
 fn golden_corridor_fixtures() {
-    check_golden("corridor_fixtures", &shipped_view("corridor_long.toml", "hsr", Pose2::new(2.4, 0.9, -0.9), 0.0, -0.25));
+    check_golden(
+        "corridor_fixtures",
+        &shipped_view("corridor_long.toml", "hsr", Pose2::new(2.4, 0.9, -0.9), 0.0, -0.25),
+    );
 }

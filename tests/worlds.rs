@@ -60,10 +60,25 @@ fn broken_worlds_fail_with_their_expected_error() {
             .strip_prefix("# expect: ")
             .unwrap_or_else(|| panic!("{}: first line must be `# expect: field | phrase`", p.display()));
         let (field, phrase) = spec.split_once(" | ").expect("`field | phrase`");
-        let err = World::from_file(&p, 0).err().unwrap_or_else(|| panic!("{} loaded but should fail", p.display()));
+        let err = World::from_file(&p, 0)
+            .err()
+            .unwrap_or_else(|| panic!("{} loaded but should fail", p.display()));
         let msg = err.to_string();
-        assert!(msg.contains(&p.display().to_string()), "{}: message lacks the file: {msg}", p.display());
-        assert_eq!(err.field(), Some(field.trim()), "{}: wrong field in: {msg}", p.display());
-        assert!(msg.contains(phrase.trim()), "{}: expected `{phrase}` in: {msg}", p.display());
+        assert!(
+            msg.contains(&p.display().to_string()),
+            "{}: message lacks the file: {msg}",
+            p.display()
+        );
+        assert_eq!(
+            err.field(),
+            Some(field.trim()),
+            "{}: wrong field in: {msg}",
+            p.display()
+        );
+        assert!(
+            msg.contains(phrase.trim()),
+            "{}: expected `{phrase}` in: {msg}",
+            p.display()
+        );
     }
 }

@@ -210,10 +210,22 @@ mod tests {
         let m = kobuki();
         let mut odo = OdometryIntegrator::new(m);
         let mut ticks: u16 = 65000;
-        odo.update(0.0, WheelEncoders { left_ticks: ticks, right_ticks: ticks });
+        odo.update(
+            0.0,
+            WheelEncoders {
+                left_ticks: ticks,
+                right_ticks: ticks,
+            },
+        );
         for i in 1..=100 {
             ticks = ticks.wrapping_add(100);
-            odo.update(f64::from(i) * 0.01, WheelEncoders { left_ticks: ticks, right_ticks: ticks });
+            odo.update(
+                f64::from(i) * 0.01,
+                WheelEncoders {
+                    left_ticks: ticks,
+                    right_ticks: ticks,
+                },
+            );
         }
         let expected = 100.0 * 100.0 * std::f64::consts::TAU * 0.035 / 2578.33;
         let p = odo.odometry().odom_from_robot;

@@ -163,7 +163,12 @@ impl FreeSpacePlanner {
         let (w, h) = depth.dimensions();
         let step = cfg.sample_step_px.max(1);
         let cell = cfg.cell_m;
-        let key = |p: [f64; 2]| ((p[0] / f64::from(cell)).floor() as i32, (p[1] / f64::from(cell)).floor() as i32);
+        let key = |p: [f64; 2]| {
+            (
+                (p[0] / f64::from(cell)).floor() as i32,
+                (p[1] / f64::from(cell)).floor() as i32,
+            )
+        };
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
             for u in (0..w).step_by(step as usize) {
@@ -205,7 +210,10 @@ impl FreeSpacePlanner {
             // the floor) lies inside the image and every depth sample there is
             // well beyond it. Edges and partial views keep the cell.
             let mut checked = 0;
-            for z in [0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)), cfg.floor_tolerance_m + 0.02] {
+            for z in [
+                0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)),
+                cfg.floor_tolerance_m + 0.02,
+            ] {
                 let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
                 let Some(px) = camera.project_robot_point(pr) else {
                     continue;
@@ -292,7 +300,12 @@ impl FreeSpacePlanner {
 
     /// The paper's choice, made robot-aware: the superpixel maximising
     /// `min(mean depth, corridor free distance) * novelty(bearing)`.
-    pub fn choose(&self, sp: &Superpixels, camera: &CameraModel, novelty: &dyn Fn(f32) -> f32) -> Option<FreeDirection> {
+    pub fn choose(
+        &self,
+        sp: &Superpixels,
+        camera: &CameraModel,
+        novelty: &dyn Fn(f32) -> f32,
+    ) -> Option<FreeDirection> {
         let total: u32 = sp.stats.iter().map(|s| s.pixel_count).sum();
         let min_px = (self.cfg.min_superpixel_share * total as f32).max(4.0) as u32;
         let mut best: Option<FreeDirection> = None;

@@ -28,11 +28,7 @@ impl Pose2 {
     };
 
     pub fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
-        Self {
-            x_m,
-            y_m,
-            yaw_rad,
-        }
+        Self { x_m, y_m, yaw_rad }
     }
 
     /// `self * other`: `other` expressed in the frame `self` maps from.
@@ -57,10 +53,7 @@ impl Pose2 {
     /// Maps a point given in this pose's child frame to its parent frame.
     pub fn transform_point(&self, p: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw_rad.sin_cos();
-        [
-            self.x_m + c * p[0] - s * p[1],
-            self.y_m + s * p[0] + c * p[1],
-        ]
+        [self.x_m + c * p[0] - s * p[1], self.y_m + s * p[0] + c * p[1]]
     }
 
     /// Maps a point given in the parent frame into this pose's child frame.
@@ -174,9 +167,7 @@ impl CameraModel {
     /// `None` when it points at or above the horizon.
     pub fn floor_point(&self, u: f32, v: f32) -> Option<Vec2> {
         let origin = self.robot_from_camera.translation;
-        let dir = self
-            .robot_from_camera
-            .transform_vector3(self.intrinsics.ray(u, v));
+        let dir = self.robot_from_camera.transform_vector3(self.intrinsics.ray(u, v));
         if dir.z >= -1e-6 {
             return None;
         }
@@ -257,9 +248,7 @@ mod tests {
         let f = cam.floor_point(80.0, 119.5).expect("floor visible");
         assert!(f.x > 0.1 && f.y.abs() < 1e-4);
         assert!(cam.floor_point(80.0, 30.0).is_none());
-        let px = cam
-            .project_robot_point(Vec3::new(f.x, f.y, 0.0))
-            .expect("in front");
+        let px = cam.project_robot_point(Vec3::new(f.x, f.y, 0.0)).expect("in front");
         assert!((px.x - 80.0).abs() < 1e-3 && (px.y - 119.5).abs() < 1e-2);
     }
 

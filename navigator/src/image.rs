@@ -40,8 +40,7 @@ impl<T: Clone> Image<T> {
         self.width_px = width_px;
         self.height_px = height_px;
         self.pixels.clear();
-        self.pixels
-            .resize(width_px as usize * height_px as usize, value);
+        self.pixels.resize(width_px as usize * height_px as usize, value);
     }
 }
 
@@ -92,8 +91,7 @@ impl<T> Image<T> {
     /// Pixel at column `u`, row `v`; `None` outside the image.
     pub fn get(&self, u: u32, v: u32) -> Option<&T> {
         if u < self.width_px && v < self.height_px {
-            self.pixels
-                .get(v as usize * self.width_px as usize + u as usize)
+            self.pixels.get(v as usize * self.width_px as usize + u as usize)
         } else {
             None
         }

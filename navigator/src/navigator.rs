@@ -10,8 +10,8 @@ use crate::frame::{Frame, SensorInput};
 use crate::freespace::{FreeDirection, FreeSpaceConfig, FreeSpacePlanner};
 use crate::image::DepthImage;
 use crate::perception::{
-    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegMask, WallFloorSegmenter, WallObjectClass,
-    WallObjectDetector,
+    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegMask, WallFloorSegmenter,
+    WallObjectClass, WallObjectDetector,
 };
 use crate::slic::{Slic, SlicParams, Superpixels};
 use crate::sweep::{SweepBehavior, SweepConfig, SweepDecision, SweepEvent, SweepInput};
@@ -74,7 +74,10 @@ impl std::fmt::Debug for Perception {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Perception")
             .field("litter", &self.litter.as_ref().map(|m| m.name().to_string()))
-            .field("wall_objects", &self.wall_objects.as_ref().map(|m| m.name().to_string()))
+            .field(
+                "wall_objects",
+                &self.wall_objects.as_ref().map(|m| m.name().to_string()),
+            )
             .field("segmenter", &self.segmenter.as_ref().map(|m| m.name().to_string()))
             .field("depth", &self.depth.name())
             .finish()
@@ -151,7 +154,10 @@ pub struct Navigator {
 
 impl std::fmt::Debug for Navigator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Navigator").field("perception", &self.perception).field("state", &self.debug.state).finish()
+        f.debug_struct("Navigator")
+            .field("perception", &self.perception)
+            .field("state", &self.debug.state)
+            .finish()
     }
 }
 
@@ -268,12 +274,19 @@ impl Navigator {
         let camera = frame.camera();
 
         // Depth, from the sensor or estimated from the image(s).
-        let prev = if self.perception.depth.uses_previous_frame() { self.previous.as_ref() } else { None };
+        let prev = if self.perception.depth.uses_previous_frame() {
+            self.previous.as_ref()
+        } else {
+            None
+        };
         self.perception.depth.estimate(frame, prev, &mut self.debug.depth)?;
         if !self.debug.depth.same_size(&frame.rgb) {
             return Err(NavError::BadInput {
                 seq: frame.seq,
-                reason: format!("depth estimator `{}` returned the wrong size", self.perception.depth.name()),
+                reason: format!(
+                    "depth estimator `{}` returned the wrong size",
+                    self.perception.depth.name()
+                ),
             });
         }
         if let Some(p) = &self.cfg.depth_repair {

@@ -120,9 +120,7 @@ pub enum SlicError {
     EmptyImage { width_px: u32, height_px: u32 },
     #[error("depth image has {pixels} pixels; at most {max} are supported")]
     ImageTooLarge { pixels: usize, max: usize },
-    #[error(
-        "RGB image is {rgb_width_px}x{rgb_height_px} but the depth image is {depth_width_px}x{depth_height_px}"
-    )]
+    #[error("RGB image is {rgb_width_px}x{rgb_height_px} but the depth image is {depth_width_px}x{depth_height_px}")]
     SizeMismatch {
         depth_width_px: u32,
         depth_height_px: u32,
@@ -368,8 +366,7 @@ impl Slic {
             }
         }
 
-        let min_size =
-            (f64::from(self.params.min_size_factor) * n as f64 / num_centres as f64) as u64;
+        let min_size = (f64::from(self.params.min_size_factor) * n as f64 / num_centres as f64) as u64;
         self.connect(w, h, num_planes, low, min_size, out);
         self.write_stats(depth, rgb, out);
         Ok(())
@@ -377,22 +374,15 @@ impl Slic {
 
     fn validate(&self, depth: &DepthImage, rgb: Option<&RgbImage>) -> Result<(), SlicError> {
         let p = &self.params;
-        let bad =
-            |name: &'static str, reason: String| Err(SlicError::InvalidParameter { name, reason });
+        let bad = |name: &'static str, reason: String| Err(SlicError::InvalidParameter { name, reason });
         if p.num_superpixels == 0 || p.num_superpixels > MAX_SUPERPIXELS {
             return bad(
                 "num_superpixels",
-                format!(
-                    "must lie in 1..={MAX_SUPERPIXELS}, got {}",
-                    p.num_superpixels
-                ),
+                format!("must lie in 1..={MAX_SUPERPIXELS}, got {}", p.num_superpixels),
             );
         }
         if !(p.compactness.is_finite() && p.compactness >= 0.0) {
-            return bad(
-                "compactness",
-                format!("must be finite and >= 0, got {}", p.compactness),
-            );
+            return bad("compactness", format!("must be finite and >= 0, got {}", p.compactness));
         }
         if !(p.min_size_factor.is_finite() && p.min_size_factor >= 0.0) {
             return bad(
@@ -454,11 +444,7 @@ impl Slic {
             .zip(depth.pixels())
         {
             let ok = d > 0.0 && d.is_finite();
-            *f = if ok {
-                d * inv_scale
-            } else {
-                INVALID_DEPTH_FEATURE
-            };
+            *f = if ok { d * inv_scale } else { INVALID_DEPTH_FEATURE };
             *v = if ok { d } else { 0.0 };
         }
         if let Some(rgb) = rgb {
@@ -522,10 +508,7 @@ impl Slic {
         let step = (n as f64 / k as f64).sqrt();
         let candidates = |len: usize| {
             let r = len as f64 / step;
-            [
-                (r.floor() as usize).clamp(1, len),
-                (r.ceil() as usize).clamp(1, len),
-            ]
+            [(r.floor() as usize).clamp(1, len), (r.ceil() as usize).clamp(1, len)]
         };
         let mut grid = (1, 1);
         let mut best = (usize::MAX, f64::INFINITY);
@@ -588,14 +571,7 @@ impl Slic {
 
     /// One assignment step over `C` feature planes.
     #[inline(never)]
-    fn assign<const C: usize>(
-        &mut self,
-        w: usize,
-        h: usize,
-        step_px: f32,
-        spatial_weight: f32,
-        high: u32,
-    ) {
+    fn assign<const C: usize>(&mut self, w: usize, h: usize, step_px: f32, spatial_weight: f32, high: u32) {
         let n = w * h;
         let planes = &self.planes;
         let keys = &mut self.keys;
@@ -711,15 +687,7 @@ impl Slic {
     /// Connectivity enforcement: rewrites `out.labels` with dense labels of
     /// 4-connected regions, small regions merged into a similar neighbour.
     #[inline(never)]
-    fn connect(
-        &mut self,
-        w: usize,
-        h: usize,
-        num_planes: usize,
-        low: u32,
-        min_size: u64,
-        out: &mut Superpixels,
-    ) {
+    fn connect(&mut self, w: usize, h: usize, num_planes: usize, low: u32, min_size: u64, out: &mut Superpixels) {
         // Runs of each row, straight from the packed keys.
         self.runs.clear();
         self.row_start.clear();
@@ -802,10 +770,8 @@ impl Slic {
                 if min_size > 0 {
                     for p in 0..num_planes {
                         let start = (p * h + y) * (w + 1);
-                        s.sum_f[p] += f64::from(
-                            self.prefix[start + run.x1 as usize]
-                                - self.prefix[start + run.x0 as usize],
-                        );
+                        s.sum_f[p] +=
+                            f64::from(self.prefix[start + run.x1 as usize] - self.prefix[start + run.x0 as usize]);
                     }
                 }
             }
@@ -831,8 +797,7 @@ impl Slic {
                     let d = feature_distance(&sa, &sb, num_planes);
                     for (me, mine, other) in [(a, sa, b), (b, sb, a)] {
                         let slot = &mut self.best[me as usize];
-                        if mine.count < min_size && (d < slot.1 || (d == slot.1 && other < slot.0))
-                        {
+                        if mine.count < min_size && (d < slot.1 || (d == slot.1 && other < slot.0)) {
                             *slot = (other, d);
                         }
                     }
@@ -923,17 +888,10 @@ impl Slic {
                 }
             }
         }
-        debug_assert_eq!(
-            self.acc.iter().map(|a| a.count).sum::<u64>(),
-            (w * h) as u64
-        );
+        debug_assert_eq!(self.acc.iter().map(|a| a.count).sum::<u64>(), (w * h) as u64);
         out.stats.clear();
         out.stats.extend(self.acc.iter().map(|a| {
-            let inv = if a.count > 0 {
-                1.0 / a.count as f64
-            } else {
-                0.0
-            };
+            let inv = if a.count > 0 { 1.0 / a.count as f64 } else { 0.0 };
             SuperpixelStats {
                 pixel_count: a.count as u32,
                 valid_depth_count: a.valid as u32,
@@ -956,15 +914,7 @@ impl Slic {
 
 /// Assignment of one window row, depth feature only.
 #[inline]
-fn scan_row_1(
-    keys: &mut [f32],
-    f0: &[f32],
-    dx2: &[f32],
-    cf0: f32,
-    dy2: f32,
-    high: u32,
-    label: u32,
-) {
+fn scan_row_1(keys: &mut [f32], f0: &[f32], dx2: &[f32], cf0: f32, dy2: f32, high: u32, label: u32) {
     // A plain zipped loop: LLVM vectorises it (and the padded spans leave
     // no scalar tail).
     for ((key, &f), &dx) in keys.iter_mut().zip(f0).zip(dx2) {
@@ -977,15 +927,7 @@ fn scan_row_1(
 
 /// Assignment of one window row, depth and colour.
 #[inline]
-fn scan_row_4(
-    keys: &mut [f32],
-    f: [&[f32]; 4],
-    dx2: &[f32],
-    cf: [f32; 4],
-    dy2: f32,
-    high: u32,
-    label: u32,
-) {
+fn scan_row_4(keys: &mut [f32], f: [&[f32]; 4], dx2: &[f32], cf: [f32; 4], dy2: f32, high: u32, label: u32) {
     let len = keys
         .len()
         .min(dx2.len())
@@ -1013,10 +955,7 @@ fn run_end(row: &[f32], x0: usize, low: u32, label: u32) -> usize {
     // Eight at a time while the whole chunk matches (vectorises), then one by one.
     while x + 8 <= row.len() {
         let chunk = &row[x..x + 8];
-        if chunk
-            .iter()
-            .fold(true, |all, k| all & ((k.to_bits() & low) == label))
-        {
+        if chunk.iter().fold(true, |all, k| all & ((k.to_bits() & low) == label)) {
             x += 8;
         } else {
             break;
@@ -1096,9 +1035,7 @@ mod tests {
 
     fn segment(depth: &DepthImage, params: SlicParams) -> Superpixels {
         let mut out = Superpixels::default();
-        Slic::new(params)
-            .segment(depth, None, &mut out)
-            .expect("segment");
+        Slic::new(params).segment(depth, None, &mut out).expect("segment");
         out
     }
 
@@ -1132,11 +1069,7 @@ mod tests {
                 let found = (-tol..=tol).any(|dy| {
                     (-tol..=tol).any(|dx| {
                         let (u, v) = (x + dx, y + dy);
-                        u >= 0
-                            && v >= 0
-                            && u < w as i64
-                            && v < h as i64
-                            && bl[(v * w as i64 + u) as usize]
+                        u >= 0 && v >= 0 && u < w as i64 && v < h as i64 && bl[(v * w as i64 + u) as usize]
                     })
                 });
                 hit += i32::from(found);
@@ -1234,22 +1167,14 @@ mod tests {
     fn two_planes_boundary_is_found() {
         for (w, h, split) in [(320u32, 240u32, 137u32), (160, 120, 71), (97, 61, 40)] {
             let depth = depth_from(w, h, |x, _| if x < split { 1.0 } else { 3.0 });
-            let truth = Image::from_vec(
-                w,
-                h,
-                (0..w * h).map(|i| u32::from(i % w >= split)).collect(),
-            )
-            .expect("size");
+            let truth = Image::from_vec(w, h, (0..w * h).map(|i| u32::from(i % w >= split)).collect()).expect("size");
             let sp = segment(&depth, SlicParams::default());
             assert_consistent(&sp, &depth);
             let br = boundary_recall(&sp.labels, &truth, 1);
             assert_eq!(br, 1.0, "{w}x{h}: boundary recall {br}");
             // No superpixel straddles the split.
             for s in &sp.stats {
-                assert!(
-                    s.x_max < split || s.x_min >= split,
-                    "{s:?} straddles x = {split}"
-                );
+                assert!(s.x_max < split || s.x_min >= split, "{s:?} straddles x = {split}");
             }
         }
     }
@@ -1335,21 +1260,10 @@ mod tests {
         let (w, h, split) = (120u32, 90u32, 53u32);
         let depth = DepthImage::filled(w, h, 2.0);
         let px = (0..w * h)
-            .map(|i| {
-                if i % w < split {
-                    [200, 30, 30]
-                } else {
-                    [30, 30, 200]
-                }
-            })
+            .map(|i| if i % w < split { [200, 30, 30] } else { [30, 30, 200] })
             .collect();
         let rgb = RgbImage::from_vec(w, h, px).expect("size");
-        let truth = Image::from_vec(
-            w,
-            h,
-            (0..w * h).map(|i| u32::from(i % w >= split)).collect(),
-        )
-        .expect("size");
+        let truth = Image::from_vec(w, h, (0..w * h).map(|i| u32::from(i % w >= split)).collect()).expect("size");
         let mut out = Superpixels::default();
         let params = SlicParams {
             color_weight: 1.0,
@@ -1397,10 +1311,7 @@ mod tests {
         assert_eq!(sp.stats.len(), 1);
         assert_eq!(sp.labels.pixels(), &[0]);
         let s = sp.stats[0];
-        assert_eq!(
-            (s.pixel_count, s.valid_depth_count, s.mean_depth_m),
-            (1, 0, 0.0)
-        );
+        assert_eq!((s.pixel_count, s.valid_depth_count, s.mean_depth_m), (1, 0, 0.0));
         assert_eq!((s.centroid_x_px, s.centroid_y_px), (0.5, 0.5));
         // All invalid, including NaN and infinities.
         let depth = depth_from(40, 30, |x, _| match x % 4 {
@@ -1512,45 +1423,6 @@ mod tests {
                 Slic::new(params).segment(&depth, None, &mut out),
                 Err(SlicError::InvalidParameter { .. })
             ));
-        }
-    }
-
-    /// Rough timing in a test build; the real figures come from `sim bench slic`.
-    #[test]
-    #[ignore = "timing; run with --release -- --ignored --nocapture"]
-    fn timing() {
-        for (w, h) in [(160u32, 120u32), (320, 240)] {
-            let depth = room(w, h);
-            let rgb = RgbImage::from_vec(
-                w,
-                h,
-                depth
-                    .pixels()
-                    .iter()
-                    .map(|d| [(d * 40.0) as u8, 90, (255.0 - d * 40.0) as u8])
-                    .collect(),
-            )
-            .expect("size");
-            for color_weight in [0.0, 1.0] {
-                let mut slic = Slic::new(SlicParams {
-                    color_weight,
-                    ..SlicParams::default()
-                });
-                let mut out = Superpixels::default();
-                let mut times = Vec::new();
-                for _ in 0..500 {
-                    let t = std::time::Instant::now();
-                    slic.segment(&depth, Some(&rgb), &mut out).expect("segment");
-                    times.push(t.elapsed().as_secs_f64() * 1e3);
-                }
-                times.sort_by(f64::total_cmp);
-                println!(
-                    "{w}x{h} color_weight {color_weight}: min {:.3} median {:.3} ms, {} superpixels",
-                    times[0],
-                    times[times.len() / 2],
-                    out.len()
-                );
-            }
         }
     }
 }

@@ -79,7 +79,12 @@ pub enum SweepState {
     /// Driving to the target, direction re-planned every frame.
     Approach { track: u32, since_secs: f64 },
     /// Local planning around an obstacle between the robot and its target.
-    Detour { track: u32, heading_odom_rad: f64, until_m: f64, since_secs: f64 },
+    Detour {
+        track: u32,
+        heading_odom_rad: f64,
+        until_m: f64,
+        since_secs: f64,
+    },
     /// Following free directions towards unswept floor.
     Exploration { heading_odom_rad: f64, travelled_m: f64 },
     /// Nothing is free ahead: turn in place until something is.
@@ -196,7 +201,10 @@ impl SweepBehavior {
     }
 
     fn coverage_key(&self, p: [f64; 2]) -> (i32, i32) {
-        ((p[0] / self.cfg.coverage_cell_m).floor() as i32, (p[1] / self.cfg.coverage_cell_m).floor() as i32)
+        (
+            (p[0] / self.cfg.coverage_cell_m).floor() as i32,
+            (p[1] / self.cfg.coverage_cell_m).floor() as i32,
+        )
     }
 
     /// Novelty of heading `bearing` (robot frame) in 0.2..1: little-visited cells ahead score high.
@@ -238,17 +246,28 @@ impl SweepBehavior {
     pub fn step(&mut self, input: &SweepInput<'_>) -> SweepDecision {
         self.events.clear();
         let pose = input.odom_from_robot;
-        let turned = self.last_pose.map(|p| wrap_angle(pose.yaw_rad - p.yaw_rad)).unwrap_or(0.0);
-        let moved = self.last_pose.map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m)).unwrap_or(0.0);
+        let turned = self
+            .last_pose
+            .map(|p| wrap_angle(pose.yaw_rad - p.yaw_rad))
+            .unwrap_or(0.0);
+        let moved = self
+            .last_pose
+            .map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m))
+            .unwrap_or(0.0);
         self.last_pose = Some(pose);
         let key = self.coverage_key([pose.x_m, pose.y_m]);
         *self.coverage.entry(key).or_insert(0) += 1;
 
         // Environment perception: litter tracks and what the robot drove over.
-        let upd = self.tracker.update(input.detections, &input.camera, &pose, input.stamp_secs);
+        let upd = self
+            .tracker
+            .update(input.detections, &input.camera, &pose, input.stamp_secs);
         for id in &upd.created {
             if let Some(t) = self.tracker.get(*id) {
-                self.events.push(SweepEvent::LitterSeen { track: *id, class: t.class });
+                self.events.push(SweepEvent::LitterSeen {
+                    track: *id,
+                    class: t.class,
+                });
             }
         }
         for id in self.tracker.collect_under(&pose, input.intake_min, input.intake_max) {
@@ -256,7 +275,9 @@ impl SweepBehavior {
             self.events.push(SweepEvent::LitterCollected { track: id });
         }
         let current_target = match self.state {
-            SweepState::Targeting { track, .. } | SweepState::Approach { track, .. } | SweepState::Detour { track, .. } => Some(track),
+            SweepState::Targeting { track, .. }
+            | SweepState::Approach { track, .. }
+            | SweepState::Detour { track, .. } => Some(track),
             _ => None,
         };
         if let Some(t) = current_target
@@ -277,8 +298,10 @@ impl SweepBehavior {
         let inv = pose.inverse();
 
         // Targets interrupt inspection, exploration and escape.
-        if matches!(self.state, SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. })
-            && let Some(t) = self.pick_target(&pose, input.stamp_secs)
+        if matches!(
+            self.state,
+            SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. }
+        ) && let Some(t) = self.pick_target(&pose, input.stamp_secs)
         {
             self.events.push(SweepEvent::TargetChosen { track: t });
             self.state = SweepState::Targeting {
@@ -288,11 +311,13 @@ impl SweepBehavior {
         }
 
         // Timeouts on targets.
-        if let SweepState::Targeting { track, since_secs } | SweepState::Approach { track, since_secs } | SweepState::Detour { track, since_secs, .. } =
-            self.state
+        if let SweepState::Targeting { track, since_secs }
+        | SweepState::Approach { track, since_secs }
+        | SweepState::Detour { track, since_secs, .. } = self.state
             && input.stamp_secs - since_secs > self.cfg.target_timeout_secs
         {
-            self.tracker.mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
+            self.tracker
+                .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
             self.events.push(SweepEvent::TargetUnreachable { track });
             self.state = SweepState::Inspection {
                 turned_rad: 0.0,
@@ -326,7 +351,8 @@ impl SweepBehavior {
                     if bearing.abs() <= self.cfg.center_tolerance_rad {
                         self.state = SweepState::Approach { track, since_secs };
                     } else {
-                        let w = (self.cfg.heading_gain * bearing).clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+                        let w = (self.cfg.heading_gain * bearing)
+                            .clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
                         decision.w_radps = w.signum() * w.abs().max(0.3);
                     }
                 }
@@ -356,7 +382,8 @@ impl SweepBehavior {
                                 };
                             }
                             _ => {
-                                self.tracker.mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
+                                self.tracker
+                                    .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
                                 self.events.push(SweepEvent::TargetUnreachable { track });
                                 self.state = SweepState::Escape {
                                     direction: 1.0,
@@ -366,7 +393,11 @@ impl SweepBehavior {
                         }
                     } else {
                         // Slow down for the last stretch and creep onto litter near walls.
-                        let speed = if reach < 0.4 { self.cfg.approach_speed_mps * 0.6 } else { self.cfg.approach_speed_mps };
+                        let speed = if reach < 0.4 {
+                            self.cfg.approach_speed_mps * 0.6
+                        } else {
+                            self.cfg.approach_speed_mps
+                        };
                         if reach < 0.5 {
                             decision.stop_margin_m = self.cfg.creep_margin_m;
                         }
@@ -399,7 +430,10 @@ impl SweepBehavior {
                     decision.target = Some(track);
                 }
             }
-            SweepState::Exploration { heading_odom_rad, travelled_m } => {
+            SweepState::Exploration {
+                heading_odom_rad,
+                travelled_m,
+            } => {
                 let travelled_m = travelled_m + moved;
                 // Direction calibration: re-plan every frame, keeping to the current heading when it is as good.
                 let current = wrap_angle(heading_odom_rad - pose.yaw_rad) as f32;
@@ -426,11 +460,15 @@ impl SweepBehavior {
                     _ => {
                         self.events.push(SweepEvent::PathBlocked);
                         let profile = input.free.profile();
-                        let (l, r): (f32, f32) = profile
-                            .headings_rad
-                            .iter()
-                            .zip(&profile.free_m)
-                            .fold((0.0, 0.0), |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) });
+                        let (l, r): (f32, f32) =
+                            profile
+                                .headings_rad
+                                .iter()
+                                .zip(&profile.free_m)
+                                .fold(
+                                    (0.0, 0.0),
+                                    |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) },
+                                );
                         self.state = SweepState::Escape {
                             direction: if l >= r { 1.0 } else { -1.0 },
                             turned_rad: 0.0,
@@ -442,7 +480,9 @@ impl SweepBehavior {
                 let turned_rad = turned_rad + turned.abs();
                 let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
                 decision.free_direction = fd;
-                if fd.is_some_and(|f| f.free_distance_m > 0.8 && f.bearing_rad.abs() < 0.3) || turned_rad > std::f64::consts::TAU {
+                if fd.is_some_and(|f| f.free_distance_m > 0.8 && f.bearing_rad.abs() < 0.3)
+                    || turned_rad > std::f64::consts::TAU
+                {
                     self.state = SweepState::Exploration {
                         heading_odom_rad: pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
                         travelled_m: 0.0,

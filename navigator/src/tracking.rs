@@ -165,7 +165,10 @@ impl LitterTracker {
                 let margin_u = 0.05 * k.width_px as f32;
                 let margin_v = 0.05 * k.height_px as f32;
                 let in_view = px.is_some_and(|p| {
-                    p.x > margin_u && p.x < k.width_px as f32 - margin_u && p.y > margin_v && p.y < k.height_px as f32 - margin_v
+                    p.x > margin_u
+                        && p.x < k.width_px as f32 - margin_u
+                        && p.y > margin_v
+                        && p.y < k.height_px as f32 - margin_v
                 });
                 if in_view && range < cfg.visible_range_m {
                     t.misses += 1;
@@ -188,7 +191,10 @@ impl LitterTracker {
         let mut gone = Vec::new();
         self.tracks.retain(|t| {
             let r = robot_from_odom.transform_point(t.position());
-            let inside = r[0] >= f64::from(min.x) && r[0] <= f64::from(max.x) && r[1] >= f64::from(min.y) && r[1] <= f64::from(max.y);
+            let inside = r[0] >= f64::from(min.x)
+                && r[0] <= f64::from(max.x)
+                && r[1] >= f64::from(min.y)
+                && r[1] <= f64::from(max.y);
             if inside {
                 gone.push(t.id);
             }

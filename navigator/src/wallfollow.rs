@@ -169,9 +169,14 @@ pub struct WallObjectTrack {
 pub enum FollowState {
     Following,
     /// Turning in place away from the wall at an inside corner.
-    CornerTurn { turned_rad: f64 },
+    CornerTurn {
+        turned_rad: f64,
+    },
     /// No separation line: turning slowly towards the wall side to find it.
-    LineSearch { since_secs: f64, turned_rad: f64 },
+    LineSearch {
+        since_secs: f64,
+        turned_rad: f64,
+    },
     Done,
 }
 
@@ -289,28 +294,40 @@ impl WallFollower {
         let px = seg.pixels();
         let side = self.cfg.side.sign() as f32;
         let step = (w / 160).max(1);
+        let at = |u: u32, v: i64| px[v as usize * w as usize + u as usize];
+        // A transition counts when a short run above is mostly wall and a short
+        // run below mostly floor, so isolated mislabelled pixels do not.
+        const RUN: i64 = 3;
         for u in (0..w).step_by(step as usize) {
             let mut v = h as i64 - 2;
             while v >= 0 {
-                let here = px[v as usize * w as usize + u as usize];
-                let below = px[(v as usize + 1) * w as usize + u as usize];
-                if here == SegClass::Wall && below == SegClass::Floor {
-                    let img = [u as f32 + 0.5, v as f32 + 1.0];
-                    if let Some(p) = camera.floor_point(img[0], img[1])
-                        && f64::from(p.length()) < self.cfg.max_line_range_m
-                    {
-                        let keep = match prior {
-                            Some(l) => {
-                                let q = p.as_dvec2() - glam::DVec2::from(l.foot);
-                                q.perp_dot(glam::DVec2::from(l.direction)).abs() < 0.35
+                if at(u, v) == SegClass::Wall && at(u, v + 1) == SegClass::Floor {
+                    let walls = (v - RUN + 1..=v)
+                        .filter(|&y| y >= 0 && at(u, y) == SegClass::Wall)
+                        .count() as i64;
+                    let floors = (v + 1..=v + RUN)
+                        .filter(|&y| y < h as i64 && at(u, y) == SegClass::Floor)
+                        .count() as i64;
+                    let need_above = RUN.min(v + 1) - 1;
+                    let need_below = RUN.min(h as i64 - 1 - v) - 1;
+                    if walls >= need_above.max(1) && floors >= need_below.max(1) {
+                        let img = [u as f32 + 0.5, v as f32 + 1.0];
+                        if let Some(p) = camera.floor_point(img[0], img[1])
+                            && f64::from(p.length()) < self.cfg.max_line_range_m
+                        {
+                            let keep = match prior {
+                                Some(l) => {
+                                    let q = p.as_dvec2() - glam::DVec2::from(l.foot);
+                                    q.perp_dot(glam::DVec2::from(l.direction)).abs() < 0.35
+                                }
+                                None => p.y * side > 0.0,
+                            };
+                            if keep {
+                                self.boundary.push((p, img));
                             }
-                            None => p.y * side > 0.0,
-                        };
-                        if keep {
-                            self.boundary.push((p, img));
                         }
+                        break;
                     }
-                    break;
                 }
                 v -= 1;
             }
@@ -350,7 +367,11 @@ impl WallFollower {
                     continue;
                 }
             }
-            let count = self.boundary.iter().filter(|(p, _)| (*p - a).perp_dot(dir).abs() < tol).count();
+            let count = self
+                .boundary
+                .iter()
+                .filter(|(p, _)| (*p - a).perp_dot(dir).abs() < tol)
+                .count();
             if best.is_none_or(|(c, _, _)| count > c) {
                 best = Some((count, a, dir));
             }
@@ -454,7 +475,10 @@ impl WallFollower {
                     if d <= 0.0 || d > far_limit {
                         continue;
                     }
-                    let p = input.camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d).as_dvec3();
+                    let p = input
+                        .camera
+                        .point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d)
+                        .as_dvec3();
                     let q = glam::DVec2::new(p.x, p.y) - foot;
                     let off = q.dot(n);
                     // Only points between the wall (-2 cm) and 1.2 m out of it belong to the object.
@@ -495,12 +519,16 @@ impl WallFollower {
             let c_odom = input.odom_from_robot.transform_point([center_robot.x, center_robot.y]);
             let half = (0.5 * (along_max - along_min)).min(1.5);
             let existing = self.objects.iter_mut().find(|o| {
-                o.class == det.class && (o.center_odom[0] - c_odom[0]).hypot(o.center_odom[1] - c_odom[1]) < 0.4 + o.half_length_m
+                o.class == det.class
+                    && (o.center_odom[0] - c_odom[0]).hypot(o.center_odom[1] - c_odom[1]) < 0.4 + o.half_length_m
             });
             match existing {
                 Some(o) => {
                     // Nearer views are better: move towards the latest estimate.
-                    o.center_odom = [0.5 * (o.center_odom[0] + c_odom[0]), 0.5 * (o.center_odom[1] + c_odom[1])];
+                    o.center_odom = [
+                        0.5 * (o.center_odom[0] + c_odom[0]),
+                        0.5 * (o.center_odom[1] + c_odom[1]),
+                    ];
                     o.protrusion_m = o.protrusion_m.max(pmax);
                     o.half_length_m = 0.5 * (o.half_length_m + half);
                     o.height_min_m = o.height_min_m.min(zmin);
@@ -591,7 +619,10 @@ impl WallFollower {
     pub fn step(&mut self, input: &FollowInput<'_>) -> FollowDecision {
         let pose = input.odom_from_robot;
         let (moved, turned) = match self.last_pose {
-            Some(p) => ((pose.x_m - p.x_m).hypot(pose.y_m - p.y_m), wrap_angle(pose.yaw_rad - p.yaw_rad)),
+            Some(p) => (
+                (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m),
+                wrap_angle(pose.yaw_rad - p.yaw_rad),
+            ),
             None => (0.0, 0.0),
         };
         self.last_pose = Some(pose);
@@ -660,7 +691,10 @@ impl WallFollower {
             None => match self.last_line {
                 // Coast on the last line, carried along by odometry, through short
                 // occlusions (a wall ahead hiding the floor line, a passing obstacle).
-                Some((_, l, at)) if (pose.x_m - at.x_m).hypot(pose.y_m - at.y_m) < 0.6 && matches!(self.state, FollowState::Following) => {
+                Some((_, l, at))
+                    if (pose.x_m - at.x_m).hypot(pose.y_m - at.y_m) < 0.6
+                        && matches!(self.state, FollowState::Following) =>
+                {
                     carry_line(&l, &at, &pose)
                 }
                 _ => {
@@ -682,7 +716,11 @@ impl WallFollower {
         self.update_objects(input, &line, &mut decision);
         let protrusion = self.protrusion_ahead(input, &line);
         decision.protrusion_ahead_m = protrusion;
-        let offset = if protrusion > self.cfg.widen_threshold_m { self.cfg.offset_m + protrusion } else { self.cfg.offset_m };
+        let offset = if protrusion > self.cfg.widen_threshold_m {
+            self.cfg.offset_m + protrusion
+        } else {
+            self.cfg.offset_m
+        };
         decision.desired_offset_m = offset;
         decision.measured_offset_m = Some(line.distance_m - input.body_radius_m);
 
@@ -697,7 +735,8 @@ impl WallFollower {
         let k = 4.0 * v / self.cfg.lookahead_m;
         let w = (k * beta).clamp(-self.cfg.max_yaw_rate_radps, self.cfg.max_yaw_rate_radps);
         // Slow down when turning hard or when the way ahead is short.
-        let slow = (1.0 - beta.abs() / 1.2).clamp(0.2, 1.0) * ((front_free - self.cfg.corner_trigger_m) / 0.5).clamp(0.3, 1.0);
+        let slow =
+            (1.0 - beta.abs() / 1.2).clamp(0.2, 1.0) * ((front_free - self.cfg.corner_trigger_m) / 0.5).clamp(0.3, 1.0);
         decision.v_mps = v * slow;
         decision.w_radps = w;
         decision
@@ -709,7 +748,10 @@ fn carry_line(l: &WallLine, at: &Pose2, now: &Pose2) -> WallLine {
     let foot_odom = at.transform_point(l.foot);
     let dir_odom = {
         let (s, c) = at.yaw_rad.sin_cos();
-        [c * l.direction[0] - s * l.direction[1], s * l.direction[0] + c * l.direction[1]]
+        [
+            c * l.direction[0] - s * l.direction[1],
+            s * l.direction[0] + c * l.direction[1],
+        ]
     };
     let inv = now.inverse();
     let p = glam::DVec2::from(inv.transform_point(foot_odom));
@@ -767,7 +809,10 @@ mod tests {
         let peak = gaps.iter().copied().fold(f64::MIN, f64::max);
         assert!(peak < 0.30 + 0.005, "overshoot to {peak}");
         // Monotone approach: no oscillation about the target.
-        let crossings = gaps.windows(2).filter(|w| (w[0] - 0.30).signum() != (w[1] - 0.30).signum()).count();
+        let crossings = gaps
+            .windows(2)
+            .filter(|w| (w[0] - 0.30).signum() != (w[1] - 0.30).signum())
+            .count();
         assert!(crossings <= 1, "{crossings} crossings of the target");
         // Settles within 3 look-aheads of travel (~2.5 % band).
         let settle_idx = gaps.iter().rposition(|g| (g - 0.30).abs() > 0.0025).unwrap_or(0);

@@ -135,7 +135,11 @@ impl<'a> Canvas<'a> {
             return;
         }
         let miny = pts.iter().map(|p| p.1).fold(f32::INFINITY, f32::min).max(0.0) as i32;
-        let maxy = pts.iter().map(|p| p.1).fold(f32::NEG_INFINITY, f32::max).min(self.height() as f32) as i32;
+        let maxy = pts
+            .iter()
+            .map(|p| p.1)
+            .fold(f32::NEG_INFINITY, f32::max)
+            .min(self.height() as f32) as i32;
         let mut xs = Vec::new();
         for y in miny..=maxy {
             let py = y as f32 + 0.5;
@@ -181,7 +185,14 @@ impl<'a> Canvas<'a> {
     /// Text on a translucent dark backdrop, for labels over images.
     pub fn label(&mut self, x: f32, y: f32, size_px: f32, c: Rgb, s: &str) {
         let w = text_width(size_px, s);
-        self.fill_rect(x as i32 - 1, y as i32, (x + w) as i32 + 2, (y + size_px * 1.2) as i32, BLACK, 0.55);
+        self.fill_rect(
+            x as i32 - 1,
+            y as i32,
+            (x + w) as i32 + 2,
+            (y + size_px * 1.2) as i32,
+            BLACK,
+            0.55,
+        );
         self.text(x, y, size_px, c, s);
     }
 }
@@ -196,10 +207,32 @@ pub fn text_width(size_px: f32, s: &str) -> f32 {
 
 /// Perceptually ordered false colour (Google's Turbo, polynomial fit), `t` in 0..1.
 pub fn turbo(t: f32) -> Rgb {
-    let t = t.clamp(0.0, 1.0);
-    let r = 0.13572138 + t * (4.6153926 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
-    let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
-    let b = 0.1066733 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    let t = f64::from(t.clamp(0.0, 1.0));
+    let poly = |c: [f64; 6]| c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+    let r = poly([
+        0.135_721_38,
+        4.615_392_6,
+        -42.660_322_58,
+        132.131_082_34,
+        -152.942_393_96,
+        59.286_379_43,
+    ]);
+    let g = poly([
+        0.091_402_61,
+        2.194_188_39,
+        4.842_966_58,
+        -14.185_033_33,
+        4.277_298_57,
+        2.829_566_04,
+    ]);
+    let b = poly([
+        0.106_673_3,
+        12.641_946_08,
+        -60.582_048_36,
+        110.362_767_71,
+        -89.903_109_12,
+        27.348_249_73,
+    ]);
     [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
@@ -212,5 +245,9 @@ pub fn id_color(id: u32) -> Rgb {
     x ^= x >> 13;
     x = x.wrapping_mul(0x5bd1_e995);
     x ^= x >> 15;
-    [(x & 0xff) as u8 | 0x30, ((x >> 8) & 0xff) as u8 | 0x30, ((x >> 16) & 0xff) as u8 | 0x30]
+    [
+        (x & 0xff) as u8 | 0x30,
+        ((x >> 8) & 0xff) as u8 | 0x30,
+        ((x >> 16) & 0xff) as u8 | 0x30,
+    ]
 }

@@ -6,12 +6,12 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
+use navigator::Frame;
 use navigator::image::DepthImage;
 use navigator::perception::{
     DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask, WallFloorSegmenter,
     WallObjectClass, WallObjectDetector,
 };
-use navigator::Frame;
 
 use crate::render::RenderedFrame;
 use crate::world::SemanticClass;
@@ -29,7 +29,10 @@ fn check_seq(truth: &GroundTruth, frame: &Frame, module: &str) -> Result<(), Per
     if truth.seq != frame.seq || !truth.frame.depth.same_size(&frame.rgb) {
         return Err(PerceptionError::Mismatch {
             module: module.to_string(),
-            reason: format!("ground truth is for frame {} but frame {} was given", truth.seq, frame.seq),
+            reason: format!(
+                "ground truth is for frame {} but frame {} was given",
+                truth.seq, frame.seq
+            ),
         });
     }
     Ok(())
@@ -78,7 +81,11 @@ impl WallObjectDetector for OracleWallObjects {
         "oracle"
     }
 
-    fn detect(&mut self, frame: &Frame, _segmentation: Option<&SegMask>) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
+    fn detect(
+        &mut self,
+        frame: &Frame,
+        _segmentation: Option<&SegMask>,
+    ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
         let t = self.truth.borrow();
         check_seq(&t, frame, "oracle wall-object detector")?;
         Ok(t.frame
@@ -112,7 +119,9 @@ impl WallFloorSegmenter for OracleSegmenter {
         let (w, h) = t.frame.semantic.dimensions();
         out.reset(w, h, SegClass::Other);
         for (o, s) in out.pixels_mut().iter_mut().zip(t.frame.semantic.pixels()) {
-            *o = SemanticClass::from_u8(*s).map(SemanticClass::seg_class).unwrap_or(SegClass::Other);
+            *o = SemanticClass::from_u8(*s)
+                .map(SemanticClass::seg_class)
+                .unwrap_or(SegClass::Other);
         }
         Ok(())
     }
@@ -128,7 +137,12 @@ impl DepthEstimator for OracleDepth {
         "oracle"
     }
 
-    fn estimate(&mut self, frame: &Frame, _previous: Option<&Frame>, out: &mut DepthImage) -> Result<(), PerceptionError> {
+    fn estimate(
+        &mut self,
+        frame: &Frame,
+        _previous: Option<&Frame>,
+        out: &mut DepthImage,
+    ) -> Result<(), PerceptionError> {
         let t = self.truth.borrow();
         check_seq(&t, frame, "oracle depth")?;
         out.clone_from(&t.frame.depth);

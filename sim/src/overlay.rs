@@ -2,10 +2,10 @@
 //! over the camera image, beside the depth it planned with.
 
 use glam::Vec3;
+use navigator::Frame;
 use navigator::image::RgbImage;
 use navigator::navigator::DebugRecord;
 use navigator::perception::SegClass;
-use navigator::Frame;
 
 use crate::draw::{self, Canvas};
 use crate::render::RenderedFrame;
@@ -53,12 +53,24 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
         for d in &dbg.litter {
             let b = d.bbox;
             c.rect(b.x_min, b.y_min, b.x_max, b.y_max, draw::YELLOW, 1.5);
-            c.label(b.x_min, (b.y_min - font * 1.2).max(0.0), font * 0.8, draw::YELLOW, d.class.name());
+            c.label(
+                b.x_min,
+                (b.y_min - font * 1.2).max(0.0),
+                font * 0.8,
+                draw::YELLOW,
+                d.class.name(),
+            );
         }
         for d in &dbg.wall_objects {
             let b = d.bbox;
             c.rect(b.x_min, b.y_min, b.x_max, b.y_max, draw::ORANGE, 1.5);
-            c.label(b.x_min, (b.y_min - font * 1.2).max(0.0), font * 0.8, draw::ORANGE, d.class.name());
+            c.label(
+                b.x_min,
+                (b.y_min - font * 1.2).max(0.0),
+                font * 0.8,
+                draw::ORANGE,
+                d.class.name(),
+            );
         }
         let cam = frame.camera();
         if let Some(fd) = dbg.free_direction {
@@ -76,7 +88,14 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
         }
         if let Some(f) = &dbg.follow {
             if let Some(l) = f.line {
-                c.line(l.image_p0[0], l.image_p0[1], l.image_p1[0], l.image_p1[1], draw::YELLOW, 3.0);
+                c.line(
+                    l.image_p0[0],
+                    l.image_p0[1],
+                    l.image_p1[0],
+                    l.image_p1[1],
+                    draw::YELLOW,
+                    3.0,
+                );
             }
             if let Some(g) = f.goal_point_robot
                 && let Some(p) = cam.project_robot_point(Vec3::new(g[0] as f32, g[1] as f32, 0.0))
@@ -86,7 +105,9 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
             let text = format!(
                 "D_L {:.2} m  gap {}",
                 f.desired_offset_m,
-                f.measured_offset_m.map(|m| format!("{m:.3} m")).unwrap_or_else(|| "?".into())
+                f.measured_offset_m
+                    .map(|m| format!("{m:.3} m"))
+                    .unwrap_or_else(|| "?".into())
             );
             c.label(2.0, h as f32 - font * 1.3, font * 0.85, draw::WHITE, &text);
         }
@@ -107,9 +128,17 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
         dbg.seq,
         dbg.state,
         dbg.front_clearance_m,
-        dbg.safety_limited_mps.map(|v| format!("  safety cap {v:.2} m/s")).unwrap_or_default()
+        dbg.safety_limited_mps
+            .map(|v| format!("  safety cap {v:.2} m/s"))
+            .unwrap_or_default()
     );
     c.text(4.0, 2.0, font, draw::WHITE, &cmd);
-    c.text(w as f32 + 4.0, header as f32 + 2.0, font * 0.8, draw::WHITE, "depth (0-5 m)");
+    c.text(
+        w as f32 + 4.0,
+        header as f32 + 2.0,
+        font * 0.8,
+        draw::WHITE,
+        "depth (0-5 m)",
+    );
     out
 }

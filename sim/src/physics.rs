@@ -156,16 +156,19 @@ impl RobotSim {
         // Fixtures and obstacles collide with exactly the solid parts the camera sees.
         for part in crate::scene::world_parts(world).iter().filter(|p| p.solid) {
             let c = match part.shape {
-                Shape::Box { center, axes, half } => ColliderBuilder::cuboid(half.x, half.y, half.z)
-                    .position(Pose::from_parts(center, Quat::from_mat3(&Mat3::from_cols(axes[0], axes[1], axes[2])))),
+                Shape::Box { center, axes, half } => ColliderBuilder::cuboid(half.x, half.y, half.z).position(
+                    Pose::from_parts(center, Quat::from_mat3(&Mat3::from_cols(axes[0], axes[1], axes[2]))),
+                ),
                 Shape::Cylinder {
                     base,
                     axis,
                     radius_base,
                     radius_top,
                     length,
-                } => ColliderBuilder::cylinder(0.5 * length, radius_base.max(radius_top))
-                    .position(Pose::from_parts(base + axis * (0.5 * length), Quat::from_rotation_arc(Vec3::Y, axis))),
+                } => ColliderBuilder::cylinder(0.5 * length, radius_base.max(radius_top)).position(Pose::from_parts(
+                    base + axis * (0.5 * length),
+                    Quat::from_rotation_arc(Vec3::Y, axis),
+                )),
                 Shape::Sphere { center, radius } => ColliderBuilder::ball(radius).translation(center),
             };
             add_static(&mut pw, c.user_data(u128::from(part.instance)).friction(0.3).build());
@@ -173,9 +176,15 @@ impl RobotSim {
         let h = spec.body_height_m;
         let body = pw.insert_body(
             RigidBodyBuilder::dynamic()
-                .translation(Vec3::new(world_from_robot.x_m as f32, world_from_robot.y_m as f32, 0.5 * h))
+                .translation(Vec3::new(
+                    world_from_robot.x_m as f32,
+                    world_from_robot.y_m as f32,
+                    0.5 * h,
+                ))
                 .rotation(Vec3::new(0.0, 0.0, world_from_robot.yaw_rad as f32))
-                .locked_axes(LockedAxes::TRANSLATION_LOCKED_Z | LockedAxes::ROTATION_LOCKED_X | LockedAxes::ROTATION_LOCKED_Y)
+                .locked_axes(
+                    LockedAxes::TRANSLATION_LOCKED_Z | LockedAxes::ROTATION_LOCKED_X | LockedAxes::ROTATION_LOCKED_Y,
+                )
                 .ccd_enabled(true)
                 .can_sleep(false),
         );
@@ -220,7 +229,7 @@ impl RobotSim {
             wheel_angle_rad: [0.0; 2],
             time_secs: 0.0,
             steps: 0,
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F_5117),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x005E_ED0F_5117),
             slip_noise,
             litter,
             touching: BTreeSet::new(),
@@ -412,7 +421,11 @@ impl RobotSim {
         let pose = self.pose();
         for l in self.litter.iter_mut().filter(|l| l.collected_at_secs.is_none()) {
             let p = pose.inverse_transform_point([f64::from(l.x_m), f64::from(l.y_m)]);
-            if p[0] >= f64::from(min_m[0]) && p[0] <= f64::from(max_m[0]) && p[1] >= f64::from(min_m[1]) && p[1] <= f64::from(max_m[1]) {
+            if p[0] >= f64::from(min_m[0])
+                && p[0] <= f64::from(max_m[0])
+                && p[1] >= f64::from(min_m[1])
+                && p[1] <= f64::from(max_m[1])
+            {
                 l.collected_at_secs = Some(self.time_secs);
             }
         }

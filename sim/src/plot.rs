@@ -7,8 +7,8 @@ use crate::draw::{self, Canvas, Rgb};
 use crate::physics::{CollisionEvent, LitterState};
 use crate::scenario::report::{AlertRecord, WallFollowReport};
 use crate::scenario::runner::TrajectorySample;
-use crate::world::geom2::Footprint;
 use crate::world::World;
+use crate::world::geom2::Footprint;
 
 struct MapFrame {
     lo: glam::Vec2,
@@ -19,7 +19,10 @@ struct MapFrame {
 
 impl MapFrame {
     fn px(&self, x: f32, y: f32) -> (f32, f32) {
-        (self.margin + (x - self.lo.x) * self.ppm, self.height - self.margin - (y - self.lo.y) * self.ppm)
+        (
+            self.margin + (x - self.lo.x) * self.ppm,
+            self.height - self.margin - (y - self.lo.y) * self.ppm,
+        )
     }
 }
 
@@ -101,8 +104,14 @@ pub fn map(
         c.fill_polygon(&poly(&Footprint::Rect(r)), col, 1.0);
     }
     // Paths.
-    let truth: Vec<(f32, f32)> = trajectory.iter().map(|s| f.px(s.truth.x_m as f32, s.truth.y_m as f32)).collect();
-    let odom: Vec<(f32, f32)> = trajectory.iter().map(|s| f.px(s.odom_in_world.x_m as f32, s.odom_in_world.y_m as f32)).collect();
+    let truth: Vec<(f32, f32)> = trajectory
+        .iter()
+        .map(|s| f.px(s.truth.x_m as f32, s.truth.y_m as f32))
+        .collect();
+    let odom: Vec<(f32, f32)> = trajectory
+        .iter()
+        .map(|s| f.px(s.odom_in_world.x_m as f32, s.odom_in_world.y_m as f32))
+        .collect();
     c.polyline(&odom, draw::ORANGE, 1.5);
     c.polyline(&truth, draw::BLUE, 2.0);
     for (l, reach) in litter.iter().zip(reachable.iter().chain(std::iter::repeat(&false))) {
@@ -116,7 +125,11 @@ pub fn map(
             }
         }
     }
-    let at_time = |t: f64| trajectory.iter().min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs()));
+    let at_time = |t: f64| {
+        trajectory
+            .iter()
+            .min_by(|a, b| (a.time_secs - t).abs().total_cmp(&(b.time_secs - t).abs()))
+    };
     for col in collisions {
         if let Some(s) = at_time(col.time_secs) {
             let (x, y) = f.px(s.truth.x_m as f32, s.truth.y_m as f32);
@@ -127,7 +140,11 @@ pub fn map(
     for a in alerts {
         if let Some(s) = at_time(a.time_secs) {
             let (x, y) = f.px(s.truth.x_m as f32, s.truth.y_m as f32);
-            c.fill_polygon(&[(x, y - 8.0), (x - 6.0, y + 4.0), (x + 6.0, y + 4.0)], draw::MAGENTA, 1.0);
+            c.fill_polygon(
+                &[(x, y - 8.0), (x - 6.0, y + 4.0), (x + 6.0, y + 4.0)],
+                draw::MAGENTA,
+                1.0,
+            );
         }
     }
     if let (Some(first), Some(last)) = (trajectory.first(), trajectory.last()) {
@@ -145,7 +162,10 @@ pub fn map(
     let ly = h_map + 6.0;
     let mut x = 10.0;
     let items: Vec<(Rgb, String)> = {
-        let mut v = vec![(draw::BLUE, "true path".to_string()), (draw::ORANGE, "odometry".to_string())];
+        let mut v = vec![
+            (draw::BLUE, "true path".to_string()),
+            (draw::ORANGE, "odometry".to_string()),
+        ];
         if !litter.is_empty() {
             v.push((draw::GREEN, "litter collected".into()));
             v.push((draw::RED, "litter missed".into()));
@@ -233,7 +253,14 @@ pub fn dl_plot(wf: &WallFollowReport, alerts: &[AlertRecord]) -> RgbImage {
         if !win[0].straight {
             let (xa, _) = ax.px(win[0].time_secs, 0.0);
             let (xb, _) = ax.px(win[1].time_secs, 0.0);
-            c.fill_rect(xa as i32, ax.y0 as i32, xb.ceil() as i32, ax.y1 as i32, [238, 238, 238], 1.0);
+            c.fill_rect(
+                xa as i32,
+                ax.y0 as i32,
+                xb.ceil() as i32,
+                ax.y1 as i32,
+                [238, 238, 238],
+                1.0,
+            );
         }
     }
     // Grid and ticks.
@@ -281,10 +308,34 @@ pub fn dl_plot(wf: &WallFollowReport, alerts: &[AlertRecord]) -> RgbImage {
     for (i, a) in alerts.iter().enumerate() {
         let (x, _) = ax.px(a.time_secs, 0.0);
         c.line(x, ax.y0, x, ax.y1, draw::MAGENTA, 1.5);
-        c.label(x + 3.0, ax.y0 + 2.0 + 14.0 * (i % 4) as f32, 11.0, draw::MAGENTA, &format!("{} ({})", a.class, a.kind.replace('_', " ")));
+        c.label(
+            x + 3.0,
+            ax.y0 + 2.0 + 14.0 * (i % 4) as f32,
+            11.0,
+            draw::MAGENTA,
+            &format!("{} ({})", a.class, a.kind.replace('_', " ")),
+        );
     }
-    c.text(ax.x0, 10.0, 15.0, draw::BLACK, "D_L (orange), true gap to the wall (blue), camera estimate (green)  [m]");
-    c.text(0.5 * (ax.x0 + ax.x1) - 40.0, h as f32 - 26.0, 13.0, draw::BLACK, "time [s]");
-    c.text(ax.x0 + 4.0, h as f32 - 26.0, 11.0, draw::GREY, "shaded: near obstacles or corners (not scored)");
+    c.text(
+        ax.x0,
+        10.0,
+        15.0,
+        draw::BLACK,
+        "D_L (orange), true gap to the wall (blue), camera estimate (green)  [m]",
+    );
+    c.text(
+        0.5 * (ax.x0 + ax.x1) - 40.0,
+        h as f32 - 26.0,
+        13.0,
+        draw::BLACK,
+        "time [s]",
+    );
+    c.text(
+        ax.x0 + 4.0,
+        h as f32 - 26.0,
+        11.0,
+        draw::GREY,
+        "shaded: near obstacles or corners (not scored)",
+    );
     img
 }

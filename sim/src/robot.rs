@@ -7,11 +7,11 @@
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
-use navigator::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
 use navigator::DriveModel;
+use navigator::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
 use serde::{Deserialize, Serialize};
 
-use crate::world::{parse_toml, LoadError};
+use crate::world::{LoadError, parse_toml};
 
 const BUILTIN: [(&str, &str); 2] = [
     ("turtlebot2", include_str!("../../assets/robots/turtlebot2.toml")),
@@ -163,7 +163,10 @@ impl RobotSpec {
         pos("body.mass_kg", f64::from(raw.body.mass_kg))?;
         let c = &raw.camera;
         if !(c.hfov_rad > 0.05 && c.hfov_rad < 3.0) {
-            return Err(err("camera.hfov_rad", format!("must lie in 0.05..3.0 rad, got {}", c.hfov_rad)));
+            return Err(err(
+                "camera.hfov_rad",
+                format!("must lie in 0.05..3.0 rad, got {}", c.hfov_rad),
+            ));
         }
         if let Some(v) = c.vfov_rad
             && !(v > 0.05 && v < 3.0)
@@ -198,7 +201,10 @@ impl RobotSpec {
                 max_height_m,
             } => {
                 if !(*reach_m > 0.0 && max_height_m > min_height_m) {
-                    return Err(err("tool.reach_m", "needs reach_m > 0 and max_height_m > min_height_m".into()));
+                    return Err(err(
+                        "tool.reach_m",
+                        "needs reach_m > 0 and max_height_m > min_height_m".into(),
+                    ));
                 }
             }
         }

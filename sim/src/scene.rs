@@ -163,6 +163,26 @@ impl PartList<'_> {
     }
 }
 
+/// Colours of shelf items and pictures (a fixed palette keeps the material table small).
+const ITEM_COLORS: [[f32; 3]; 16] = [
+    [0.8, 0.2, 0.15],
+    [0.15, 0.35, 0.75],
+    [0.9, 0.75, 0.2],
+    [0.2, 0.6, 0.3],
+    [0.55, 0.3, 0.6],
+    [0.9, 0.9, 0.85],
+    [0.12, 0.12, 0.14],
+    [0.6, 0.45, 0.3],
+    [0.3, 0.7, 0.8],
+    [0.85, 0.5, 0.2],
+    [0.45, 0.45, 0.5],
+    [0.7, 0.15, 0.4],
+    [0.25, 0.25, 0.55],
+    [0.75, 0.8, 0.5],
+    [0.5, 0.2, 0.1],
+    [0.95, 0.6, 0.65],
+];
+
 const METAL: Look = Look::new([0.55, 0.56, 0.58], [0.45, 0.46, 0.48], Tex::Metal, 0.05);
 const DARK_METAL: Look = Look::new([0.12, 0.12, 0.13], [0.2, 0.2, 0.21], Tex::Metal, 0.05);
 const WHITE_PLASTIC: Look = Look::flat([0.9, 0.9, 0.87]);
@@ -209,9 +229,24 @@ pub fn fixture_parts(f: &Fixture, out: &mut Vec<Part>) {
         FixtureClass::Door => {
             let jamb = 0.05f32.min(0.15 * w);
             let frame_look = custom(f.color, pick(&[WHITE_PLASTIC, wood(id, 1)], id, 2));
-            p.cuboid(Vec3::new(-0.5 * w + 0.5 * jamb, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * jamb, 0.5 * d, 0.5 * h), frame_look, true);
-            p.cuboid(Vec3::new(0.5 * w - 0.5 * jamb, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * jamb, 0.5 * d, 0.5 * h), frame_look, true);
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + h - 0.5 * jamb), Vec3::new(0.5 * w, 0.5 * d, 0.5 * jamb), frame_look, true);
+            p.cuboid(
+                Vec3::new(-0.5 * w + 0.5 * jamb, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * jamb, 0.5 * d, 0.5 * h),
+                frame_look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.5 * w - 0.5 * jamb, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * jamb, 0.5 * d, 0.5 * h),
+                frame_look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + h - 0.5 * jamb),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * jamb),
+                frame_look,
+                true,
+            );
             let panel_d = 0.6 * d;
             let panel = custom(f.color, wood(id, 3));
             p.cuboid(
@@ -226,34 +261,121 @@ pub fn fixture_parts(f: &Fixture, out: &mut Vec<Part>) {
                 ..panel
             };
             for zc in [m + 0.3 * h, m + 0.72 * h] {
-                p.cuboid(Vec3::new(0.0, panel_d + 0.002, zc), Vec3::new(0.33 * w - jamb, 0.002, 0.16 * h), inset, false);
+                p.cuboid(
+                    Vec3::new(0.0, panel_d + 0.002, zc),
+                    Vec3::new(0.33 * w - jamb, 0.002, 0.16 * h),
+                    inset,
+                    false,
+                );
             }
             let hx = 0.5 * w - jamb - 0.1;
-            p.cuboid(Vec3::new(hx, panel_d + 0.01, m + 1.0), Vec3::new(0.03, 0.01, 0.03), METAL, true);
-            p.cuboid(Vec3::new(hx - 0.04, panel_d + 0.045, m + 1.0), Vec3::new(0.065, 0.012, 0.01), METAL, true);
+            p.cuboid(
+                Vec3::new(hx, panel_d + 0.01, m + 1.0),
+                Vec3::new(0.03, 0.01, 0.03),
+                METAL,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(hx - 0.04, panel_d + 0.045, m + 1.0),
+                Vec3::new(0.065, 0.012, 0.01),
+                METAL,
+                true,
+            );
         }
         FixtureClass::Window => {
             let t = 0.05f32.min(0.1 * w.min(h));
             let fl = custom(f.color, pick(&[WHITE_PLASTIC, DARK_METAL, wood(id, 4)], id, 5));
-            p.cuboid(Vec3::new(-0.5 * w + 0.5 * t, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), fl, true);
-            p.cuboid(Vec3::new(0.5 * w - 0.5 * t, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), fl, true);
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + h - 0.5 * t), Vec3::new(0.5 * w, 0.5 * d, 0.5 * t), fl, true);
-            p.cuboid(Vec3::new(0.0, 0.5 * (d + 0.04), m + 0.5 * t), Vec3::new(0.5 * w + 0.03, 0.5 * (d + 0.04), 0.5 * t), fl, true);
-            p.cuboid(Vec3::new(0.0, 0.3 * d, m + 0.5 * h), Vec3::new(0.5 * w - t, 0.002, 0.5 * h - t), Look::new([0.55, 0.72, 0.85], [0.85, 0.92, 0.97], Tex::Glass, 1.0), false);
-            p.cuboid(Vec3::new(0.0, 0.45 * d, m + 0.5 * h), Vec3::new(0.015, 0.35 * d, 0.5 * h - t), fl, false);
-            p.cuboid(Vec3::new(0.0, 0.45 * d, m + 0.55 * h), Vec3::new(0.5 * w - t, 0.35 * d, 0.015), fl, false);
+            p.cuboid(
+                Vec3::new(-0.5 * w + 0.5 * t, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * t, 0.5 * d, 0.5 * h),
+                fl,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.5 * w - 0.5 * t, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * t, 0.5 * d, 0.5 * h),
+                fl,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + h - 0.5 * t),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * t),
+                fl,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * (d + 0.04), m + 0.5 * t),
+                Vec3::new(0.5 * w + 0.03, 0.5 * (d + 0.04), 0.5 * t),
+                fl,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.3 * d, m + 0.5 * h),
+                Vec3::new(0.5 * w - t, 0.002, 0.5 * h - t),
+                Look::new([0.55, 0.72, 0.85], [0.85, 0.92, 0.97], Tex::Glass, 1.0),
+                false,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.45 * d, m + 0.5 * h),
+                Vec3::new(0.015, 0.35 * d, 0.5 * h - t),
+                fl,
+                false,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.45 * d, m + 0.55 * h),
+                Vec3::new(0.5 * w - t, 0.35 * d, 0.015),
+                fl,
+                false,
+            );
         }
         FixtureClass::FireExtinguisher => {
             let r = 0.5 * w.min(d) * 0.95;
-            let red = custom(f.color, Look::new([0.78, 0.05, 0.04], [0.6, 0.03, 0.03], Tex::Metal, 0.05));
+            let red = custom(
+                f.color,
+                Look::new([0.78, 0.05, 0.04], [0.6, 0.03, 0.03], Tex::Metal, 0.05),
+            );
             let body_h = 0.78 * h;
             p.cylinder(Vec3::new(0.0, d - r, m), Vec3::Z, r, r, body_h, red, true);
-            p.cylinder(Vec3::new(0.0, d - r, m + body_h), Vec3::Z, 0.45 * r, 0.3 * r, 0.1 * h, BLACK, true);
-            p.cuboid(Vec3::new(0.0, d - r, m + body_h + 0.13 * h), Vec3::new(0.6 * r, 0.15 * r, 0.03 * h), BLACK, true);
+            p.cylinder(
+                Vec3::new(0.0, d - r, m + body_h),
+                Vec3::Z,
+                0.45 * r,
+                0.3 * r,
+                0.1 * h,
+                BLACK,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, d - r, m + body_h + 0.13 * h),
+                Vec3::new(0.6 * r, 0.15 * r, 0.03 * h),
+                BLACK,
+                true,
+            );
             // Hose down the side and a label band.
-            p.cylinder(Vec3::new(0.9 * r, d - 0.6 * r, m + 0.25 * h), Vec3::new(0.1, 0.0, 1.0), 0.12 * r, 0.12 * r, 0.62 * h, BLACK, false);
-            p.cylinder(Vec3::new(0.0, d - r, m + 0.35 * h), Vec3::Z, 1.01 * r, 1.01 * r, 0.2 * h, Look::new([0.92, 0.9, 0.85], [0.1, 0.1, 0.1], Tex::Sign, 0.05), false);
-            p.cuboid(Vec3::new(0.0, 0.01, m + 0.6 * h), Vec3::new(0.5 * r, 0.01, 0.05), METAL, true);
+            p.cylinder(
+                Vec3::new(0.9 * r, d - 0.6 * r, m + 0.25 * h),
+                Vec3::new(0.1, 0.0, 1.0),
+                0.12 * r,
+                0.12 * r,
+                0.62 * h,
+                BLACK,
+                false,
+            );
+            p.cylinder(
+                Vec3::new(0.0, d - r, m + 0.35 * h),
+                Vec3::Z,
+                1.01 * r,
+                1.01 * r,
+                0.2 * h,
+                Look::new([0.92, 0.9, 0.85], [0.1, 0.1, 0.1], Tex::Sign, 0.05),
+                false,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.01, m + 0.6 * h),
+                Vec3::new(0.5 * r, 0.01, 0.05),
+                METAL,
+                true,
+            );
         }
         FixtureClass::SignBoard => {
             let look = custom(
@@ -269,44 +391,122 @@ pub fn fixture_parts(f: &Fixture, out: &mut Vec<Part>) {
                     6,
                 ),
             );
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * w, 0.5 * d, 0.5 * h), look, true);
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
         }
         FixtureClass::PhotoFrame => {
             let border = 0.04f32.min(0.15 * w.min(h));
-            let fl = custom(f.color, pick(&[wood(id, 7), BLACK, Look::flat([0.8, 0.68, 0.3])], id, 8));
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * w, 0.5 * d, 0.5 * h), fl, true);
-            let pic = Look::new(
-                [hash01(id, 9), hash01(id, 10), hash01(id, 11)],
-                [hash01(id, 12), hash01(id, 13), hash01(id, 14)],
-                Tex::Picture,
-                0.1 + 0.2 * hash01(id, 15),
+            let fl = custom(
+                f.color,
+                pick(&[wood(id, 7), BLACK, Look::flat([0.8, 0.68, 0.3])], id, 8),
             );
-            p.cuboid(Vec3::new(0.0, d + 0.001, m + 0.5 * h), Vec3::new(0.5 * w - border, 0.001, 0.5 * h - border), pic, false);
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * h),
+                fl,
+                true,
+            );
+            let pic = Look::new(
+                pick(&ITEM_COLORS, id, 9),
+                pick(&ITEM_COLORS, id, 12),
+                Tex::Picture,
+                0.1 + 0.05 * (hash01(id, 15) * 4.0).floor(),
+            );
+            p.cuboid(
+                Vec3::new(0.0, d + 0.001, m + 0.5 * h),
+                Vec3::new(0.5 * w - border, 0.001, 0.5 * h - border),
+                pic,
+                false,
+            );
         }
         FixtureClass::WallOrnament => {
-            let variant = f.variant.as_deref().unwrap_or(if hash01(id, 16) < 0.5 { "clock" } else { "light" });
+            let variant = f
+                .variant
+                .as_deref()
+                .unwrap_or(if hash01(id, 16) < 0.5 { "clock" } else { "light" });
             if variant == "light" {
                 let base = custom(f.color, METAL);
-                p.cuboid(Vec3::new(0.0, 0.015, m + 0.5 * h), Vec3::new(0.2 * w, 0.015, 0.2 * h), base, true);
-                p.cylinder(Vec3::new(0.0, 0.0, m + 0.5 * h), Vec3::Y, 0.04 * w, 0.04 * w, 0.6 * d, base, true);
-                p.sphere(Vec3::new(0.0, 0.6 * d + 0.3 * w.min(h), m + 0.5 * h), 0.3 * w.min(h), Look::flat([1.0, 0.93, 0.75]));
+                p.cuboid(
+                    Vec3::new(0.0, 0.015, m + 0.5 * h),
+                    Vec3::new(0.2 * w, 0.015, 0.2 * h),
+                    base,
+                    true,
+                );
+                p.cylinder(
+                    Vec3::new(0.0, 0.0, m + 0.5 * h),
+                    Vec3::Y,
+                    0.04 * w,
+                    0.04 * w,
+                    0.6 * d,
+                    base,
+                    true,
+                );
+                p.sphere(
+                    Vec3::new(0.0, 0.6 * d + 0.3 * w.min(h), m + 0.5 * h),
+                    0.3 * w.min(h),
+                    Look::flat([1.0, 0.93, 0.75]),
+                );
             } else {
                 let r = 0.5 * w.min(h);
                 let rim = custom(f.color, pick(&[BLACK, wood(id, 17), METAL], id, 18));
                 p.cylinder(Vec3::new(0.0, 0.0, m + 0.5 * h), Vec3::Y, r, r, d, rim, true);
-                p.cylinder(Vec3::new(0.0, d, m + 0.5 * h), Vec3::Y, 0.9 * r, 0.9 * r, 0.002, Look::new([0.95, 0.95, 0.93], [0.05, 0.05, 0.05], Tex::Clock, r), false);
+                p.cylinder(
+                    Vec3::new(0.0, d, m + 0.5 * h),
+                    Vec3::Y,
+                    0.9 * r,
+                    0.9 * r,
+                    0.002,
+                    Look::new([0.95, 0.95, 0.93], [0.05, 0.05, 0.05], Tex::Clock, r),
+                    false,
+                );
             }
         }
         FixtureClass::SwitchBox => {
             let look = custom(f.color, WHITE_PLASTIC);
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * w, 0.5 * d, 0.5 * h), look, true);
-            p.cuboid(Vec3::new(0.0, d + 0.005, m + 0.5 * h), Vec3::new(0.18 * w, 0.005, 0.28 * h), Look::flat([0.75, 0.75, 0.72]), false);
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, d + 0.005, m + 0.5 * h),
+                Vec3::new(0.18 * w, 0.005, 0.28 * h),
+                Look::flat([0.75, 0.75, 0.72]),
+                false,
+            );
         }
         FixtureClass::SafetyBox => {
-            let look = custom(f.color, pick(&[Look::new([0.75, 0.1, 0.08], [0.6, 0.08, 0.06], Tex::Metal, 0.05), METAL], id, 19));
-            p.cuboid(Vec3::new(0.0, 0.5 * d, m + 0.5 * h), Vec3::new(0.5 * w, 0.5 * d, 0.5 * h), look, true);
-            p.cuboid(Vec3::new(0.0, d + 0.002, m + 0.72 * h), Vec3::new(0.3 * w, 0.002, 0.12 * h), Look::new([0.96, 0.96, 0.95], [0.8, 0.1, 0.1], Tex::Sign, 1.0), false);
-            p.cuboid(Vec3::new(0.38 * w, d + 0.015, m + 0.45 * h), Vec3::new(0.015, 0.015, 0.06 * h), DARK_METAL, true);
+            let look = custom(
+                f.color,
+                pick(
+                    &[Look::new([0.75, 0.1, 0.08], [0.6, 0.08, 0.06], Tex::Metal, 0.05), METAL],
+                    id,
+                    19,
+                ),
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d, m + 0.5 * h),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, d + 0.002, m + 0.72 * h),
+                Vec3::new(0.3 * w, 0.002, 0.12 * h),
+                Look::new([0.96, 0.96, 0.95], [0.8, 0.1, 0.1], Tex::Sign, 1.0),
+                false,
+            );
+            p.cuboid(
+                Vec3::new(0.38 * w, d + 0.015, m + 0.45 * h),
+                Vec3::new(0.015, 0.015, 0.06 * h),
+                DARK_METAL,
+                true,
+            );
         }
         FixtureClass::Pipe => {
             let r = 0.5 * w;
@@ -314,8 +514,21 @@ pub fn fixture_parts(f: &Fixture, out: &mut Vec<Part>) {
             p.cylinder(Vec3::new(0.0, d - r, m), Vec3::Z, r, r, h, look, true);
             let mut z = m + 0.4;
             while z < m + h - 0.2 {
-                p.cuboid(Vec3::new(0.0, 0.5 * (d - r), z), Vec3::new(0.6 * r, 0.5 * (d - r) + 0.005, 0.02), METAL, true);
-                p.cylinder(Vec3::new(0.0, d - r, z - 0.03), Vec3::Z, 1.12 * r, 1.12 * r, 0.06, look, false);
+                p.cuboid(
+                    Vec3::new(0.0, 0.5 * (d - r), z),
+                    Vec3::new(0.6 * r, 0.5 * (d - r) + 0.005, 0.02),
+                    METAL,
+                    true,
+                );
+                p.cylinder(
+                    Vec3::new(0.0, d - r, z - 0.03),
+                    Vec3::Z,
+                    1.12 * r,
+                    1.12 * r,
+                    0.06,
+                    look,
+                    false,
+                );
                 z += 0.8;
             }
         }
@@ -362,26 +575,72 @@ pub fn obstacle_parts(o: &Obstacle, out: &mut Vec<Part>) {
                     true,
                 );
             }
-            p.cuboid(Vec3::new(0.0, 0.0, seat_z + 0.025), Vec3::new(0.5 * w, 0.5 * d, 0.025), fabric, true);
+            p.cuboid(
+                Vec3::new(0.0, 0.0, seat_z + 0.025),
+                Vec3::new(0.5 * w, 0.5 * d, 0.025),
+                fabric,
+                true,
+            );
             let back_h = h - seat_z - 0.05;
             if back_h > 0.05 {
-                p.cuboid(Vec3::new(-0.5 * w + 0.025, 0.0, seat_z + 0.05 + 0.5 * back_h), Vec3::new(0.025, 0.5 * d, 0.5 * back_h), fabric, true);
+                p.cuboid(
+                    Vec3::new(-0.5 * w + 0.025, 0.0, seat_z + 0.05 + 0.5 * back_h),
+                    Vec3::new(0.025, 0.5 * d, 0.5 * back_h),
+                    fabric,
+                    true,
+                );
             }
         }
         ObstacleClass::Rack | ObstacleClass::ShoeRack => {
             let shoe = o.class == ObstacleClass::ShoeRack;
-            let look = custom(o.color, if shoe { pick(&[wood(id, 24), WHITE_PLASTIC, METAL], id, 25) } else { wood(id, 26) });
+            let look = custom(
+                o.color,
+                if shoe {
+                    pick(&[wood(id, 24), WHITE_PLASTIC, METAL], id, 25)
+                } else {
+                    wood(id, 26)
+                },
+            );
             let t = 0.025f32;
-            p.cuboid(Vec3::new(-0.5 * w + 0.5 * t, 0.0, 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), look, true);
-            p.cuboid(Vec3::new(0.5 * w - 0.5 * t, 0.0, 0.5 * h), Vec3::new(0.5 * t, 0.5 * d, 0.5 * h), look, true);
-            p.cuboid(Vec3::new(0.0, 0.5 * d - 0.005, 0.5 * h), Vec3::new(0.5 * w, 0.005, 0.5 * h), look, true);
+            p.cuboid(
+                Vec3::new(-0.5 * w + 0.5 * t, 0.0, 0.5 * h),
+                Vec3::new(0.5 * t, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.5 * w - 0.5 * t, 0.0, 0.5 * h),
+                Vec3::new(0.5 * t, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.5 * d - 0.005, 0.5 * h),
+                Vec3::new(0.5 * w, 0.005, 0.5 * h),
+                look,
+                true,
+            );
             // A kick plate closes the front below the bottom shelf.
             let plinth = 0.08f32.min(0.2 * h);
-            p.cuboid(Vec3::new(0.0, -0.5 * d + 0.01, 0.5 * plinth), Vec3::new(0.5 * w - t, 0.01, 0.5 * plinth), look, true);
+            p.cuboid(
+                Vec3::new(0.0, -0.5 * d + 0.01, 0.5 * plinth),
+                Vec3::new(0.5 * w - t, 0.01, 0.5 * plinth),
+                look,
+                true,
+            );
             let shelves = if shoe { 3 } else { 5 };
             for k in 0..shelves {
-                let z = if k == 0 { plinth + 0.5 * t } else { plinth + (h - plinth) * k as f32 / (shelves - 1) as f32 - 0.5 * t };
-                p.cuboid(Vec3::new(0.0, 0.0, z), Vec3::new(0.5 * w - t, 0.5 * d, 0.5 * t), look, true);
+                let z = if k == 0 {
+                    plinth + 0.5 * t
+                } else {
+                    plinth + (h - plinth) * k as f32 / (shelves - 1) as f32 - 0.5 * t
+                };
+                p.cuboid(
+                    Vec3::new(0.0, 0.0, z),
+                    Vec3::new(0.5 * w - t, 0.5 * d, 0.5 * t),
+                    look,
+                    true,
+                );
                 if k + 1 == shelves {
                     break;
                 }
@@ -394,9 +653,18 @@ pub fn obstacle_parts(o: &Obstacle, out: &mut Vec<Part>) {
                     let x = -0.5 * w + t + iw * (j as f32 + 0.5);
                     let ih = gap * (0.3 + 0.5 * hash01(id, salt));
                     let color = if shoe {
-                        pick(&[[0.08, 0.06, 0.05], [0.35, 0.2, 0.1], [0.85, 0.85, 0.85], [0.6, 0.1, 0.1]], id, salt + 1)
+                        pick(
+                            &[
+                                [0.08, 0.06, 0.05],
+                                [0.35, 0.2, 0.1],
+                                [0.85, 0.85, 0.85],
+                                [0.6, 0.1, 0.1],
+                            ],
+                            id,
+                            salt + 1,
+                        )
                     } else {
-                        [hash01(id, salt + 2), hash01(id, salt + 3), hash01(id, salt + 4)]
+                        pick(&ITEM_COLORS, id, salt + 2)
                     };
                     let ih = if shoe { 0.1f32.min(ih) } else { ih };
                     p.cuboid(
@@ -424,15 +692,50 @@ pub fn obstacle_parts(o: &Obstacle, out: &mut Vec<Part>) {
                 ),
             );
             p.cylinder(Vec3::ZERO, Vec3::Z, 0.85 * r, r, h, look, true);
-            p.cylinder(Vec3::new(0.0, 0.0, h - 0.03), Vec3::Z, 1.04 * r, 1.04 * r, 0.03, look, false);
-            p.cylinder(Vec3::new(0.0, 0.0, h - 0.06), Vec3::Z, 0.97 * r, 0.97 * r, 0.04, BLACK, false);
+            p.cylinder(
+                Vec3::new(0.0, 0.0, h - 0.03),
+                Vec3::Z,
+                1.04 * r,
+                1.04 * r,
+                0.03,
+                look,
+                false,
+            );
+            p.cylinder(
+                Vec3::new(0.0, 0.0, h - 0.06),
+                Vec3::Z,
+                0.97 * r,
+                0.97 * r,
+                0.04,
+                BLACK,
+                false,
+            );
         }
         ObstacleClass::PlantPot => {
             let r = 0.5 * w;
             let pot_h = 0.38 * h;
-            let pot = custom(o.color, pick(&[Look::new([0.7, 0.35, 0.2], [0.6, 0.3, 0.17], Tex::Concrete, 0.1), Look::flat([0.9, 0.9, 0.88]), Look::flat([0.15, 0.15, 0.16])], id, 28));
+            let pot = custom(
+                o.color,
+                pick(
+                    &[
+                        Look::new([0.7, 0.35, 0.2], [0.6, 0.3, 0.17], Tex::Concrete, 0.1),
+                        Look::flat([0.9, 0.9, 0.88]),
+                        Look::flat([0.15, 0.15, 0.16]),
+                    ],
+                    id,
+                    28,
+                ),
+            );
             p.cylinder(Vec3::ZERO, Vec3::Z, 0.75 * r, r, pot_h, pot, true);
-            p.cylinder(Vec3::new(0.0, 0.0, pot_h), Vec3::Z, 0.3 * r, 0.3 * r, 0.15 * h, Look::flat([0.35, 0.25, 0.12]), true);
+            p.cylinder(
+                Vec3::new(0.0, 0.0, pot_h),
+                Vec3::Z,
+                0.3 * r,
+                0.3 * r,
+                0.15 * h,
+                Look::flat([0.35, 0.25, 0.12]),
+                true,
+            );
             let leaves = Look::new([0.15, 0.45, 0.12], [0.3, 0.6, 0.2], Tex::Foliage, 0.05);
             let n = 4 + (hash01(id, 29) * 3.0) as u32;
             for k in 0..n {
@@ -443,11 +746,27 @@ pub fn obstacle_parts(o: &Obstacle, out: &mut Vec<Part>) {
                 p.sphere(Vec3::new(rr * a.cos(), rr * a.sin(), z.min(h - s)), s.min(r), leaves);
             }
             // A solid core for the foliage.
-            p.cylinder(Vec3::new(0.0, 0.0, pot_h), Vec3::Z, 0.6 * r, 0.6 * r, h - pot_h, leaves, true);
+            p.cylinder(
+                Vec3::new(0.0, 0.0, pot_h),
+                Vec3::Z,
+                0.6 * r,
+                0.6 * r,
+                h - pot_h,
+                leaves,
+                true,
+            );
         }
         ObstacleClass::Box => {
-            let look = custom(o.color, Look::new([0.66, 0.5, 0.32], [0.75, 0.68, 0.55], Tex::Cardboard, 0.3));
-            p.cuboid(Vec3::new(0.0, 0.0, 0.5 * h), Vec3::new(0.5 * w, 0.5 * d, 0.5 * h), look, true);
+            let look = custom(
+                o.color,
+                Look::new([0.66, 0.5, 0.32], [0.75, 0.68, 0.55], Tex::Cardboard, 0.3),
+            );
+            p.cuboid(
+                Vec3::new(0.0, 0.0, 0.5 * h),
+                Vec3::new(0.5 * w, 0.5 * d, 0.5 * h),
+                look,
+                true,
+            );
         }
     }
 }

@@ -8,8 +8,8 @@
 //! (anisotropic diffusion) is robot-side and lives in the navigator.
 
 use glam::{Affine3A, Quat, Vec3};
-use navigator::image::{DepthImage, RgbImage};
 use navigator::Pose2;
+use navigator::image::{DepthImage, RgbImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -115,7 +115,7 @@ impl SensorModel {
         Self {
             config,
             robot_range_m,
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5E45_0A),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x005E_450A),
             scratch: Vec::new(),
         }
     }
@@ -164,7 +164,8 @@ impl SensorModel {
                     let d = px[i];
                     let jump = |j: usize| (px[j] - d).abs() > cfg.edge_hole_jump_m;
                     // The far side of a jump falls in the sensor's shadow.
-                    let far_edge = (x + 1 < w && jump(i + 1) && px[i + 1] < d) || (x > 0 && jump(i - 1) && px[i - 1] < d);
+                    let far_edge =
+                        (x + 1 < w && jump(i + 1) && px[i + 1] < d) || (x > 0 && jump(i - 1) && px[i - 1] < d);
                     self.scratch[i] = far_edge;
                 }
             }
@@ -175,7 +176,11 @@ impl SensorModel {
             if *d <= 0.0 {
                 continue;
             }
-            if *d < lo || *d > hi || (use_edges && self.scratch[i]) || (cfg.dropout_prob > 0.0 && n.uniform() < cfg.dropout_prob) {
+            if *d < lo
+                || *d > hi
+                || (use_edges && self.scratch[i])
+                || (cfg.dropout_prob > 0.0 && n.uniform() < cfg.dropout_prob)
+            {
                 *d = 0.0;
                 continue;
             }

@@ -1,3 +1,422 @@
-//! Benchmarks behind `sim bench`.
+//! Benchmarks behind `sim bench`: rendering, physics, SLIC against
+//! scikit-image, one navigator step, and the closed loop. Each prints a table
+//! and writes a JSON file; all times are medians over repetitions.
 
 pub mod slic;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use navigator::{Pose2, WheelCommand};
+use serde::Serialize;
+
+use crate::physics::{PhysicsConfig, RobotSim};
+use crate::render::{CameraView, Gpu, Renderer};
+use crate::robot::RobotSpec;
+use crate::scenario::Scenario;
+use crate::scenario::runner::{FramePolicy, RunOptions};
+use crate::sensor::world_from_robot;
+use crate::world::World;
+
+pub fn repo_root() -> PathBuf {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().unwrap_or(manifest).to_path_buf()
+}
+
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn write_json<T: Serialize>(out_dir: &Path, name: &str, value: &T) -> Result<()> {
+    let json = serde_json::to_vec_pretty(value)?;
+    crate::dump::write_atomic(&out_dir.join(name), &json)?;
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+pub struct RenderRow {
+    pub width_px: u32,
+    pub height_px: u32,
+    pub triangles: usize,
+    pub median_ms: f64,
+    pub frames_per_sec: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct RenderBench {
+    pub adapter: String,
+    pub office: Vec<RenderRow>,
+    /// 320x240, growing triangle counts.
+    pub triangle_scaling: Vec<RenderRow>,
+}
+
+fn office_poses() -> Vec<Pose2> {
+    (0..20)
+        .map(|i| {
+            let a = i as f64 / 20.0 * std::f64::consts::TAU;
+            Pose2::new(3.0 + 1.6 * a.cos(), 2.5 + 1.2 * a.sin(), a + 1.2)
+        })
+        .collect()
+}
+
+fn time_views(r: &mut Renderer, views: &[CameraView], reps: usize) -> Result<f64> {
+    let mut frame = crate::render::RenderedFrame::default();
+    r.render_into(&views[0], &mut frame)?;
+    let mut times = Vec::new();
+    for _ in 0..reps {
+        for v in views {
+            let t = Instant::now();
+            r.render_into(v, &mut frame)?;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(median(&mut times))
+}
+
+/// Frames per second with all outputs read back (colour, depth, instances,
+/// semantic map and boxes) in the office, and how cost grows with triangles.
+pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
+    let gpu = Gpu::new()?;
+    let world = World::from_file(&repo_root().join("worlds/office.toml"), 1)?;
+    let robot = RobotSpec::builtin("turtlebot2").context("turtlebot2")??;
+    let mut r = Renderer::new(gpu.clone(), &world)?;
+    let reps = if quick { 3 } else { 15 };
+    let mut office = Vec::new();
+    for (w, h) in [(160, 120), (320, 240), (640, 480)] {
+        let views: Vec<CameraView> = office_poses()
+            .iter()
+            .map(|p| CameraView {
+                intrinsics: robot.camera.intrinsics(w, h),
+                world_from_camera: world_from_robot(p) * robot.camera.robot_from_camera(0.0, robot.camera.tilt_rad),
+            })
+            .collect();
+        let ms = time_views(&mut r, &views, reps)?;
+        office.push(RenderRow {
+            width_px: w,
+            height_px: h,
+            triangles: r.triangle_count(),
+            median_ms: ms,
+            frames_per_sec: 1e3 / ms,
+        });
+    }
+    let mut triangle_scaling = Vec::new();
+    for grid in [0usize, 6, 12, 24] {
+        let mut text = String::from(
+            "ambient = 0.35\n[[rooms]]\nname = \"hall\"\npolygon = [[0, 0], [14, 0], [14, 14], [0, 14]]\n[[lights]]\nposition = [7, 7, 2.4]\nintensity = 6.0\n",
+        );
+        for i in 0..grid {
+            for j in 0..grid {
+                let x = 1.0 + 12.0 * (i as f64 + 0.5) / grid as f64;
+                let y = 1.0 + 12.0 * (j as f64 + 0.5) / grid as f64;
+                let class = ["chair", "rack", "dustbin", "plant_pot", "box", "shoe_rack"][(i + j) % 6];
+                text.push_str(&format!(
+                    "[[obstacles]]\nclass = \"{class}\"\nposition = [{x:.3}, {y:.3}]\nsize_m = [0.3, 0.3, 0.5]\n"
+                ));
+            }
+        }
+        let w = World::from_str(&text, Path::new("bench_hall.toml"), 0)?;
+        let mut rr = Renderer::new(gpu.clone(), &w)?;
+        let views: Vec<CameraView> = (0..12)
+            .map(|i| {
+                let a = i as f64 / 12.0 * std::f64::consts::TAU;
+                let p = Pose2::new(7.0 + 5.5 * a.cos(), 7.0 + 5.5 * a.sin(), a + std::f64::consts::PI);
+                CameraView {
+                    intrinsics: robot.camera.intrinsics(320, 240),
+                    world_from_camera: world_from_robot(&p)
+                        * robot.camera.robot_from_camera(0.0, robot.camera.tilt_rad),
+                }
+            })
+            .collect();
+        let ms = time_views(&mut rr, &views, reps)?;
+        triangle_scaling.push(RenderRow {
+            width_px: 320,
+            height_px: 240,
+            triangles: rr.triangle_count(),
+            median_ms: ms,
+            frames_per_sec: 1e3 / ms,
+        });
+    }
+    let b = RenderBench {
+        adapter: gpu.adapter_summary(),
+        office,
+        triangle_scaling,
+    };
+    write_json(out_dir, "render_bench.json", &b)?;
+    Ok(b)
+}
+
+impl RenderBench {
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "render benchmark on {}\n  office, all outputs read back:\n",
+            self.adapter
+        );
+        for r in &self.office {
+            s += &format!(
+                "    {:>4}x{:<4} {:>6} tris  {:>7.3} ms  {:>7.0} frames/s\n",
+                r.width_px, r.height_px, r.triangles, r.median_ms, r.frames_per_sec
+            );
+        }
+        s += "  triangle scaling at 320x240:\n";
+        for r in &self.triangle_scaling {
+            s += &format!(
+                "    {:>7} tris  {:>7.3} ms  {:>7.0} frames/s\n",
+                r.triangles, r.median_ms, r.frames_per_sec
+            );
+        }
+        s
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct PhysicsBench {
+    pub world: String,
+    pub dt_secs: f64,
+    pub steps_per_sec: f64,
+    pub real_time_factor: f64,
+}
+
+/// Physics steps per second for one robot in the office.
+pub fn physics(out_dir: &Path, quick: bool) -> Result<PhysicsBench> {
+    let world = World::from_file(&repo_root().join("worlds/office.toml"), 1)?;
+    let robot = RobotSpec::builtin("turtlebot2").context("turtlebot2")??;
+    let cfg = PhysicsConfig::default();
+    let mut rates = Vec::new();
+    for _ in 0..if quick { 2 } else { 7 } {
+        let mut sim = RobotSim::new(&world, &robot, Pose2::new(2.6, 2.2, 0.0), cfg, 0);
+        let steps = 4000;
+        let t = Instant::now();
+        for k in 0..steps {
+            // Drive in arcs, bumping into things now and then.
+            let w = if (k / 400) % 2 == 0 { 0.6 } else { -0.4 };
+            let (l, r) = robot.drive.wheel_speeds(0.4, w);
+            sim.set_command(WheelCommand {
+                v_mps: 0.4,
+                w_radps: w,
+                left_wheel_radps: l,
+                right_wheel_radps: r,
+            });
+            sim.step();
+        }
+        rates.push(f64::from(steps) / t.elapsed().as_secs_f64());
+    }
+    let sps = median(&mut rates);
+    let b = PhysicsBench {
+        world: world.name.clone(),
+        dt_secs: cfg.dt_secs,
+        steps_per_sec: sps,
+        real_time_factor: sps * cfg.dt_secs,
+    };
+    write_json(out_dir, "physics_bench.json", &b)?;
+    Ok(b)
+}
+
+#[derive(Debug, Serialize)]
+pub struct ClosedRow {
+    pub scenario: String,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub rate_hz: f64,
+    pub sim_secs: f64,
+    pub real_time_factor: f64,
+    pub render_ms: f64,
+    pub navigator_ms: f64,
+    pub physics_ms_per_sim_sec: f64,
+    /// Wall time per simulated second, split: render, navigator, physics, the rest.
+    pub share_render: f64,
+    pub share_navigator: f64,
+    pub share_physics: f64,
+    pub peak_rss_mb: Option<f64>,
+}
+
+/// Closed-loop real-time factor of shipped scenarios at several camera
+/// resolutions and rates (oracle perception unless the scenario says otherwise).
+pub fn closed(out_dir: &Path, quick: bool, scenarios: &[&str]) -> Result<Vec<ClosedRow>> {
+    let mut rows = Vec::new();
+    let sim_secs: f64 = if quick { 20.0 } else { 60.0 };
+    let configs: Vec<(u32, u32, f64)> = vec![
+        (160, 120, 10.0),
+        (320, 240, 10.0),
+        (640, 480, 10.0),
+        (320, 240, 5.0),
+        (320, 240, 20.0),
+    ];
+    for name in scenarios {
+        let path = repo_root().join("scenarios").join(format!("{name}.toml"));
+        let base = Scenario::from_file(&path)?;
+        for (w, h, hz) in &configs {
+            let mut sc = base.clone();
+            sc.camera.width_px = *w;
+            sc.camera.height_px = *h;
+            sc.camera.rate_hz = *hz;
+            sc.time_limit_secs = sim_secs.min(base.time_limit_secs);
+            let opts = RunOptions {
+                out_dir: out_dir.join(format!("closed_{name}_{w}x{h}_{hz}hz")),
+                frames: FramePolicy::None,
+                progress: false,
+            };
+            let rep = crate::scenario::runner::run(&sc, &opts, &AtomicBool::new(false))?;
+            let t = &rep.timing;
+            let per_sim = t.wall_time_secs / rep.sim_time_secs.max(1e-9) * 1e3;
+            let frames_per_sim = rep.frames as f64 / rep.sim_time_secs.max(1e-9);
+            let r_ms = t.render_ms.mean * frames_per_sim;
+            let n_ms = t.navigator_ms.mean * frames_per_sim;
+            rows.push(ClosedRow {
+                scenario: name.to_string(),
+                width_px: *w,
+                height_px: *h,
+                rate_hz: *hz,
+                sim_secs: rep.sim_time_secs,
+                real_time_factor: t.real_time_factor,
+                render_ms: t.render_ms.median,
+                navigator_ms: t.navigator_ms.median,
+                physics_ms_per_sim_sec: t.physics_ms_per_sim_sec,
+                share_render: r_ms / per_sim,
+                share_navigator: n_ms / per_sim,
+                share_physics: t.physics_ms_per_sim_sec / per_sim,
+                peak_rss_mb: t.peak_rss_mb,
+            });
+        }
+    }
+    write_json(out_dir, "closed_bench.json", &rows)?;
+    Ok(rows)
+}
+
+pub fn closed_table(rows: &[ClosedRow]) -> String {
+    let mut s = String::from(
+        "closed loop (median per frame; shares of wall time)\n  scenario              size     rate   RTF     render   navigator  physics/sim-s  [render nav physics other]\n",
+    );
+    for r in rows {
+        s += &format!(
+            "  {:<20} {:>4}x{:<4} {:>4.0}Hz {:>6.1}x {:>7.2}ms {:>8.2}ms {:>8.2}ms      [{:.0}% {:.0}% {:.0}% {:.0}%]\n",
+            r.scenario,
+            r.width_px,
+            r.height_px,
+            r.rate_hz,
+            r.real_time_factor,
+            r.render_ms,
+            r.navigator_ms,
+            r.physics_ms_per_sim_sec,
+            100.0 * r.share_render,
+            100.0 * r.share_navigator,
+            100.0 * r.share_physics,
+            100.0 * (1.0 - r.share_render - r.share_navigator - r.share_physics).max(0.0)
+        );
+    }
+    s
+}
+
+#[derive(Debug, Serialize)]
+pub struct NavRow {
+    pub task: String,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub median_ms: f64,
+    pub p90_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct NavBench {
+    pub rows: Vec<NavRow>,
+}
+
+impl NavBench {
+    pub fn table(&self) -> String {
+        let mut s = String::from(
+            "navigator step with oracle perception (depth repair, free space, SLIC or line fit, behaviour)\n",
+        );
+        for r in &self.rows {
+            s += &format!(
+                "  {:<12} {:>4}x{:<4}  median {:>6.3} ms  p90 {:>6.3} ms\n",
+                r.task, r.width_px, r.height_px, r.median_ms, r.p90_ms
+            );
+        }
+        s
+    }
+}
+
+/// One full navigator step per frame, on frames rendered along a path
+/// beforehand (oracle perception answers from their ground truth).
+pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    let gpu = Gpu::new()?;
+    let mut rows = Vec::new();
+    for (scenario, task) in [("office_sweep", "sweep"), ("wall_door_right", "wall_follow")] {
+        let sc = Scenario::from_file(&repo_root().join("scenarios").join(format!("{scenario}.toml")))?;
+        for (w, h) in [(160u32, 120u32), (320, 240)] {
+            let mut r = Renderer::new(gpu.clone(), &sc.world)?;
+            let k = sc.robot.camera.intrinsics(w, h);
+            let rfc = sc.robot.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
+            // A path: forward from the start with a gentle turn.
+            let frames: Vec<(navigator::Frame, crate::render::RenderedFrame)> = (0..60u64)
+                .map(|i| {
+                    let s = i as f64 * 0.03;
+                    let yaw = sc.start.yaw_rad + if task == "sweep" { 0.02 * i as f64 } else { 0.0 };
+                    let pose = Pose2::new(sc.start.x_m + s * yaw.cos(), sc.start.y_m + s * yaw.sin(), yaw);
+                    let view = CameraView {
+                        intrinsics: k,
+                        world_from_camera: world_from_robot(&pose) * rfc,
+                    };
+                    let gt = r.render(&view)?;
+                    let frame = navigator::Frame {
+                        seq: i,
+                        stamp_secs: i as f64 * 0.1,
+                        rgb: gt.rgb.clone(),
+                        depth: sc.robot.camera.has_depth.then(|| gt.depth.clone()),
+                        intrinsics: k,
+                        robot_from_camera: rfc,
+                    };
+                    Ok((frame, gt))
+                })
+                .collect::<Result<_>>()?;
+            let mut times = Vec::new();
+            for _ in 0..if quick { 2 } else { 6 } {
+                let truth = Rc::new(RefCell::new(crate::oracle::GroundTruth::default()));
+                let perception = crate::scenario::runner::build_perception(&sc, &truth)?;
+                let mut nav = navigator::Navigator::new(
+                    crate::scenario::runner::robot_model(&sc.robot),
+                    sc.task.clone(),
+                    sc.navigator,
+                    perception,
+                )?;
+                for (i, (frame, gt)) in frames.iter().enumerate() {
+                    {
+                        let mut t = truth.borrow_mut();
+                        t.seq = frame.seq;
+                        t.frame.clone_from(gt);
+                    }
+                    let ticks = (i as u16).wrapping_mul(20);
+                    let t0 = Instant::now();
+                    nav.step(navigator::SensorInput {
+                        frame,
+                        encoders: navigator::WheelEncoders {
+                            left_ticks: ticks,
+                            right_ticks: ticks,
+                        },
+                    })?;
+                    times.push(t0.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            let mut sorted = times.clone();
+            sorted.sort_by(f64::total_cmp);
+            rows.push(NavRow {
+                task: task.into(),
+                width_px: w,
+                height_px: h,
+                median_ms: median(&mut times),
+                p90_ms: sorted[sorted.len() * 9 / 10],
+            });
+        }
+    }
+    let b = NavBench { rows };
+    write_json(out_dir, "navigator_bench.json", &b)?;
+    Ok(b)
+}

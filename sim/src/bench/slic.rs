@@ -35,9 +35,7 @@ use navigator::image::{DepthImage, Image};
 use navigator::slic::{INVALID_DEPTH_FEATURE, Slic, SlicParams, Superpixels};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::superpixel::{
-    achievable_segmentation_accuracy, boundary_recall, undersegmentation_error,
-};
+use crate::metrics::superpixel::{achievable_segmentation_accuracy, boundary_recall, undersegmentation_error};
 use crate::render::{CameraView, Gpu, Renderer};
 use crate::robot::RobotSpec;
 use crate::world::World;
@@ -319,8 +317,7 @@ pub fn run(opts: &SlicBenchOptions) -> Result<SlicBenchReport> {
         ..SlicParams::default()
     };
     let depth_dir = opts.out_dir.join("depth");
-    std::fs::create_dir_all(&depth_dir)
-        .with_context(|| format!("creating {}", depth_dir.display()))?;
+    std::fs::create_dir_all(&depth_dir).with_context(|| format!("creating {}", depth_dir.display()))?;
 
     let (images, renderer) = render_images(opts, &depth_dir)?;
     let manifest = Manifest {
@@ -350,8 +347,7 @@ pub fn run(opts: &SlicBenchOptions) -> Result<SlicBenchReport> {
 
     // Our side, single-threaded.
     let ours_dir = opts.out_dir.join("ours");
-    std::fs::create_dir_all(&ours_dir)
-        .with_context(|| format!("creating {}", ours_dir.display()))?;
+    std::fs::create_dir_all(&ours_dir).with_context(|| format!("creating {}", ours_dir.display()))?;
     let mut slic = Slic::new(params);
     let mut out = Superpixels::default();
     let mut results = Vec::with_capacity(images.len());
@@ -399,12 +395,7 @@ pub fn run(opts: &SlicBenchOptions) -> Result<SlicBenchReport> {
                         img.truth.height()
                     );
                 }
-                res.skimage = Some(score(
-                    &labels,
-                    &img.truth,
-                    p.median_ms,
-                    count_labels(&labels),
-                ));
+                res.skimage = Some(score(&labels, &img.truth, p.median_ms, count_labels(&labels)));
             }
             ReferenceStatus::Ran {
                 skimage_version: py.skimage_version,
@@ -480,9 +471,7 @@ impl SlicBenchReport {
             "segs",
             "segs sk"
         );
-        let opt = |v: Option<f64>, prec: usize| {
-            v.map_or_else(|| "-".to_string(), |v| format!("{v:.prec$}"))
-        };
+        let opt = |v: Option<f64>, prec: usize| v.map_or_else(|| "-".to_string(), |v| format!("{v:.prec$}"));
         for r in &self.resolutions {
             let sk = r.skimage.as_ref();
             s += &format!(
@@ -491,8 +480,7 @@ impl SlicBenchReport {
                 r.images,
                 r.ours.median_ms,
                 opt(sk.map(|m| m.median_ms), 3),
-                r.speed_ratio
-                    .map_or_else(|| "-".to_string(), |v| format!("{v:.1}x")),
+                r.speed_ratio.map_or_else(|| "-".to_string(), |v| format!("{v:.1}x")),
                 r.ours.mean_boundary_recall,
                 opt(sk.map(|m| m.mean_boundary_recall), 3),
                 r.ours.mean_undersegmentation_error,
@@ -515,13 +503,8 @@ impl SlicBenchReport {
                      ratio = skimage time / ours"
                 );
             }
-            ReferenceStatus::Skipped {
-                reason,
-                install_hint,
-            } => {
-                s += &format!(
-                    "scikit-image comparison SKIPPED: {reason}\n  to enable it: {install_hint} (then rerun)"
-                );
+            ReferenceStatus::Skipped { reason, install_hint } => {
+                s += &format!("scikit-image comparison SKIPPED: {reason}\n  to enable it: {install_hint} (then rerun)");
             }
         }
         s
@@ -538,8 +521,7 @@ fn render_images(opts: &SlicBenchOptions, depth_dir: &Path) -> Result<(Vec<Bench
         let spec = view_spec(v);
         if !worlds.iter().any(|(n, _)| *n == spec.world) {
             let path = opts.worlds_dir.join(format!("{}.toml", spec.world));
-            let world = World::from_file(&path, 0)
-                .with_context(|| format!("loading {}", path.display()))?;
+            let world = World::from_file(&path, 0).with_context(|| format!("loading {}", path.display()))?;
             worlds.push((spec.world, Renderer::new(gpu.clone(), &world)?));
         }
         let Some((_, renderer)) = worlds.iter_mut().find(|(n, _)| *n == spec.world) else {
@@ -579,10 +561,7 @@ fn render_images(opts: &SlicBenchOptions, depth_dir: &Path) -> Result<(Vec<Bench
 }
 
 fn run_reference(opts: &SlicBenchOptions, manifest: &Path) -> Result<PyTimings> {
-    let python = opts
-        .python
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("python3"));
+    let python = opts.python.clone().unwrap_or_else(|| PathBuf::from("python3"));
     if !opts.script.exists() {
         bail!("the reference runner {} is missing", opts.script.display());
     }
@@ -608,8 +587,7 @@ fn run_reference(opts: &SlicBenchOptions, manifest: &Path) -> Result<PyTimings> 
     }
     let dir = manifest.parent().unwrap_or(Path::new("."));
     let path = dir.join("skimage/timings.json");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
@@ -624,10 +602,7 @@ fn score(labels: &Image<u32>, truth: &Image<u32>, median_ms: f64, segments: usiz
 }
 
 fn summarise(results: &[ImageResult], w: u32, h: u32) -> ResolutionSummary {
-    let rs: Vec<&ImageResult> = results
-        .iter()
-        .filter(|r| r.width_px == w && r.height_px == h)
-        .collect();
+    let rs: Vec<&ImageResult> = results.iter().filter(|r| r.width_px == w && r.height_px == h).collect();
     let ours = method_summary(rs.iter().map(|r| r.ours));
     let skimage = if !rs.is_empty() && rs.iter().all(|r| r.skimage.is_some()) {
         Some(method_summary(rs.iter().filter_map(|r| r.skimage)))
@@ -766,10 +741,7 @@ fn parse_npy_labels(bytes: &[u8]) -> Result<Image<u32>> {
     };
     let data = bytes.get(data_start..).context("truncated .npy data")?;
     if data.len() != w * h * size {
-        bail!(
-            "{} bytes of data for a {h}x{w} array of {size}-byte items",
-            data.len()
-        );
+        bail!("{} bytes of data for a {h}x{w} array of {size}-byte items", data.len());
     }
     let mut labels = Vec::with_capacity(w * h);
     for item in data.chunks_exact(size) {
@@ -781,11 +753,7 @@ fn parse_npy_labels(bytes: &[u8]) -> Result<Image<u32>> {
         };
         labels.push(u32::try_from(v).with_context(|| format!("label {v} does not fit in u32"))?);
     }
-    Ok(Image::from_vec(
-        u32::try_from(w)?,
-        u32::try_from(h)?,
-        labels,
-    )?)
+    Ok(Image::from_vec(u32::try_from(w)?, u32::try_from(h)?, labels)?)
 }
 
 #[cfg(test)]
@@ -793,8 +761,7 @@ mod tests {
     use super::*;
 
     fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
-        let mut header =
-            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
         while (10 + header.len() + 1) % 64 != 0 {
             header.push(' ');
         }
@@ -817,10 +784,7 @@ mod tests {
 
     #[test]
     fn npy_labels_parse() {
-        let data: Vec<u8> = [0u32, 1, 2, 3, 4, 5]
-            .iter()
-            .flat_map(|v| v.to_le_bytes())
-            .collect();
+        let data: Vec<u8> = [0u32, 1, 2, 3, 4, 5].iter().flat_map(|v| v.to_le_bytes()).collect();
         let img = parse_npy_labels(&npy("<u4", "(2, 3)", &data)).expect("parse");
         assert_eq!(img.dimensions(), (3, 2));
         assert_eq!(img.pixels(), &[0, 1, 2, 3, 4, 5]);

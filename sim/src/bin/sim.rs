@@ -16,7 +16,11 @@ use sim::scenario::runner::{FramePolicy, RunOptions};
 use sim::world::World;
 
 #[derive(Parser, Debug)]
-#[command(name = "sim", version, about = "Simulation-backed development environment for vision-only cleaning robots")]
+#[command(
+    name = "sim",
+    version,
+    about = "Simulation-backed development environment for vision-only cleaning robots"
+)]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
@@ -135,8 +139,13 @@ fn render(args: &RenderArgs) -> Result<()> {
         (Some(p), _) => parse_pose(p)?,
         (None, name) => {
             let s = match name {
-                Some(n) => world.spawn(n).with_context(|| format!("{}: no spawn named `{n}`", args.world.display()))?,
-                None => world.spawns.first().with_context(|| format!("{}: no spawns; pass --pose", args.world.display()))?,
+                Some(n) => world
+                    .spawn(n)
+                    .with_context(|| format!("{}: no spawn named `{n}`", args.world.display()))?,
+                None => world
+                    .spawns
+                    .first()
+                    .with_context(|| format!("{}: no spawns; pass --pose", args.world.display()))?,
             };
             Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
         }
@@ -150,7 +159,10 @@ fn render(args: &RenderArgs) -> Result<()> {
     let view = CameraView {
         intrinsics: robot.camera.intrinsics(w, h),
         world_from_camera: sim::sensor::world_from_robot(&pose)
-            * robot.camera.robot_from_camera(args.pan.unwrap_or(robot.camera.pan_rad), args.tilt.unwrap_or(robot.camera.tilt_rad)),
+            * robot.camera.robot_from_camera(
+                args.pan.unwrap_or(robot.camera.pan_rad),
+                args.tilt.unwrap_or(robot.camera.tilt_rad),
+            ),
     };
     let frame = renderer.render(&view)?;
     let max_depth = robot.camera.depth_range_m.map(|r| r.1).unwrap_or(8.0);
@@ -183,8 +195,14 @@ fn run(args: &RunArgs) -> Result<u8> {
         }
         scenario.time_limit_secs = t;
     }
-    let frames: FramePolicy = args.frames.parse().map_err(|e: String| anyhow::anyhow!("--frames {e}"))?;
-    let out_dir = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
+    let frames: FramePolicy = args
+        .frames
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("--frames {e}"))?;
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&scenario.name));
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = Arc::clone(&stop);
@@ -232,8 +250,34 @@ fn run(args: &RunArgs) -> Result<u8> {
 }
 
 fn bench(args: &BenchArgs) -> Result<()> {
-    let _ = (args.what, &args.out, args.quick);
-    bail!("this benchmark is not wired in yet")
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    match args.what {
+        BenchWhat::Render => println!("{}", sim::bench::render(&args.out, args.quick)?.table()),
+        BenchWhat::Physics => {
+            let b = sim::bench::physics(&args.out, args.quick)?;
+            println!(
+                "physics: {:.0} steps/s for one robot in {} (dt {} s: {:.0}x real time)",
+                b.steps_per_sec, b.world, b.dt_secs, b.real_time_factor
+            );
+        }
+        BenchWhat::Slic => {
+            let mut opts = sim::bench::slic::SlicBenchOptions {
+                out_dir: args.out.join("slic"),
+                ..Default::default()
+            };
+            if args.quick {
+                opts.views = 4;
+                opts.repetitions = 5;
+            }
+            println!("{}", sim::bench::slic::run(&opts)?.table());
+        }
+        BenchWhat::Navigator => println!("{}", sim::bench::navigator(&args.out, args.quick)?.table()),
+        BenchWhat::Closed => {
+            let rows = sim::bench::closed(&args.out, args.quick, &["office_sweep", "wall_door_right"])?;
+            println!("{}", sim::bench::closed_table(&rows));
+        }
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {

@@ -100,19 +100,12 @@ pub fn boundary_recall(labels: &Image<u32>, ground_truth: &Image<u32>, tolerance
             hit += u64::from(*n);
         }
     }
-    if total == 0 {
-        1.0
-    } else {
-        hit as f64 / total as f64
-    }
+    if total == 0 { 1.0 } else { hit as f64 / total as f64 }
 }
 
 /// Intersection sizes `|S ∩ G|` keyed by `(superpixel, ground truth)`, and
 /// the superpixel sizes.
-fn intersections(
-    labels: &Image<u32>,
-    ground_truth: &Image<u32>,
-) -> (HashMap<(u32, u32), u64>, HashMap<u32, u64>) {
+fn intersections(labels: &Image<u32>, ground_truth: &Image<u32>) -> (HashMap<(u32, u32), u64>, HashMap<u32, u64>) {
     let mut inter: HashMap<(u32, u32), u64> = HashMap::new();
     let mut sizes: HashMap<u32, u64> = HashMap::new();
     // Runs of equal pairs are common; count them before touching the maps.
@@ -253,16 +246,8 @@ mod tests {
         // 7x7, GT boundary at a single vertical line between columns 0 and 1;
         // the superpixel boundary is between columns 4 and 5 (SP boundary
         // pixels in columns 4 and 5). GT boundary pixels: columns 0 and 1.
-        let gt = img(
-            7,
-            7,
-            &(0..49).map(|i| u32::from(i % 7 >= 1)).collect::<Vec<_>>(),
-        );
-        let sp = img(
-            7,
-            7,
-            &(0..49).map(|i| u32::from(i % 7 >= 5)).collect::<Vec<_>>(),
-        );
+        let gt = img(7, 7, &(0..49).map(|i| u32::from(i % 7 >= 1)).collect::<Vec<_>>());
+        let sp = img(7, 7, &(0..49).map(|i| u32::from(i % 7 >= 5)).collect::<Vec<_>>());
         assert_eq!(boundary_recall(&sp, &gt, 2), 0.0);
         // r = 3 reaches column 4 from column 1 only.
         assert_eq!(boundary_recall(&sp, &gt, 3), 0.5);

@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 use glam::{Vec2, Vec3};
 use navigator::perception::LitterClass;
 
-use crate::scene::{self, hash01, Look, Part, Shape, Tex};
+use crate::scene::{self, Look, Part, Shape, Tex, hash01};
 use crate::world::{InstanceId, Litter, World};
 
 /// GPU vertex: world position, Lambert irradiance baked from the world's
@@ -59,7 +59,12 @@ impl MaterialTable {
     pub fn get(&mut self, look: &Look) -> u32 {
         let m = GpuMaterial {
             color: [look.color[0], look.color[1], look.color[2], look.scale_m],
-            color2: [look.color2[0], look.color2[1], look.color2[2], look.texture as u32 as f32],
+            color2: [
+                look.color2[0],
+                look.color2[1],
+                look.color2[2],
+                look.texture as u32 as f32,
+            ],
         };
         let key: [u32; 8] = bytemuck::cast([m.color, m.color2]);
         *self.index.entry(key).or_insert_with(|| {
@@ -103,8 +108,12 @@ impl MeshBuilder {
     /// a grid of cells no longer than [`MAX_EDGE_M`].
     pub fn quad(&mut self, p: [Vec3; 4], uv: [Vec2; 4], normal: Vec3, material: u32, instance: InstanceId) {
         let n = [normal; 3];
-        let nu = ((p[1] - p[0]).length().max((p[2] - p[3]).length()) / MAX_EDGE_M).ceil().max(1.0) as u32;
-        let nv = ((p[3] - p[0]).length().max((p[2] - p[1]).length()) / MAX_EDGE_M).ceil().max(1.0) as u32;
+        let nu = ((p[1] - p[0]).length().max((p[2] - p[3]).length()) / MAX_EDGE_M)
+            .ceil()
+            .max(1.0) as u32;
+        let nv = ((p[3] - p[0]).length().max((p[2] - p[1]).length()) / MAX_EDGE_M)
+            .ceil()
+            .max(1.0) as u32;
         let at = |i: u32, j: u32| -> (Vec3, Vec2) {
             let (a, b) = (i as f32 / nu as f32, j as f32 / nv as f32);
             let bottom = p[0].lerp(p[1], a);
@@ -158,7 +167,17 @@ impl MeshBuilder {
 
     /// Frustum with smooth sides and flat caps.
     #[allow(clippy::too_many_arguments)]
-    pub fn cylinder(&mut self, base: Vec3, axis: Vec3, r0: f32, r1: f32, length: f32, segments: u32, material: u32, instance: InstanceId) {
+    pub fn cylinder(
+        &mut self,
+        base: Vec3,
+        axis: Vec3,
+        r0: f32,
+        r1: f32,
+        length: f32,
+        segments: u32,
+        material: u32,
+        instance: InstanceId,
+    ) {
         let axis = axis.normalize();
         let (e1, e2) = axis.any_orthonormal_pair();
         let top = base + axis * length;
@@ -176,18 +195,55 @@ impl MeshBuilder {
             let ub = (k + 1) as f32 / segments as f32 * circumference;
             let (p0, p1, p2, p3) = (base + ra * r0, base + rb * r0, top + rb * r1, top + ra * r1);
             let facing = (ra + rb).normalize();
-            self.tri([p0, p1, p2], [na, nb, nb], [Vec2::new(ua, 0.0), Vec2::new(ub, 0.0), Vec2::new(ub, length)], facing, material, instance);
-            self.tri([p0, p2, p3], [na, nb, na], [Vec2::new(ua, 0.0), Vec2::new(ub, length), Vec2::new(ua, length)], facing, material, instance);
+            self.tri(
+                [p0, p1, p2],
+                [na, nb, nb],
+                [Vec2::new(ua, 0.0), Vec2::new(ub, 0.0), Vec2::new(ub, length)],
+                facing,
+                material,
+                instance,
+            );
+            self.tri(
+                [p0, p2, p3],
+                [na, nb, na],
+                [Vec2::new(ua, 0.0), Vec2::new(ub, length), Vec2::new(ua, length)],
+                facing,
+                material,
+                instance,
+            );
             // Caps: surface coordinates centred on the axis (used by the clock face).
             let cap_uv = |r: Vec3, rad: f32| Vec2::new(r.dot(e1) * rad, r.dot(e2) * rad);
-            self.tri([top, top + ra * r1, top + rb * r1], [axis; 3], [Vec2::ZERO, cap_uv(ra, r1), cap_uv(rb, r1)], axis, material, instance);
-            self.tri([base, base + rb * r0, base + ra * r0], [-axis; 3], [Vec2::ZERO, cap_uv(rb, r0), cap_uv(ra, r0)], -axis, material, instance);
+            self.tri(
+                [top, top + ra * r1, top + rb * r1],
+                [axis; 3],
+                [Vec2::ZERO, cap_uv(ra, r1), cap_uv(rb, r1)],
+                axis,
+                material,
+                instance,
+            );
+            self.tri(
+                [base, base + rb * r0, base + ra * r0],
+                [-axis; 3],
+                [Vec2::ZERO, cap_uv(rb, r0), cap_uv(ra, r0)],
+                -axis,
+                material,
+                instance,
+            );
         }
     }
 
     /// UV sphere with an optional radial displacement `bump(unit_dir) -> factor`.
     #[allow(clippy::too_many_arguments)]
-    pub fn sphere(&mut self, center: Vec3, radius: Vec3, rings: u32, segments: u32, material: u32, instance: InstanceId, bump: &dyn Fn(Vec3) -> f32) {
+    pub fn sphere(
+        &mut self,
+        center: Vec3,
+        radius: Vec3,
+        rings: u32,
+        segments: u32,
+        material: u32,
+        instance: InstanceId,
+        bump: &dyn Fn(Vec3) -> f32,
+    ) {
         let point = |i: u32, j: u32| -> Vec3 {
             let theta = i as f32 / rings as f32 * std::f32::consts::PI;
             let phi = j as f32 / segments as f32 * std::f32::consts::TAU;
@@ -205,7 +261,11 @@ impl MeshBuilder {
                     if n.length_squared() < 1e-14 {
                         continue;
                     }
-                    let n = if n.dot(outward) < 0.0 { -n.normalize() } else { n.normalize() };
+                    let n = if n.dot(outward) < 0.0 {
+                        -n.normalize()
+                    } else {
+                        n.normalize()
+                    };
                     self.tri([a, b, c], [n; 3], [uv(a), uv(b), uv(c)], outward, material, instance);
                 }
             }
@@ -463,20 +523,30 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
     match l.class {
         LitterClass::Paper => {
             let tint = 0.88 + 0.1 * hash01(id, 2);
-            let look = Look::new([tint, tint, tint * 0.97], [tint * 0.8, tint * 0.8, tint * 0.78], Tex::Paper, 0.02);
+            let look = Look::new(
+                [tint, tint, tint * 0.97],
+                [tint * 0.8, tint * 0.8, tint * 0.78],
+                Tex::Paper,
+                0.02,
+            );
             let m = mats.get(&look);
             if variant < 0.6 {
                 // Crumpled ball.
                 let seed = id as f32;
                 let bump = move |d: Vec3| {
-                    0.75 + 0.25 * ((d.x * 9.0 + seed).sin() * (d.y * 7.0 - seed).cos() + (d.z * 11.0 + 0.5 * seed).sin()).abs().min(1.0)
+                    0.75 + 0.25
+                        * ((d.x * 9.0 + seed).sin() * (d.y * 7.0 - seed).cos() + (d.z * 11.0 + 0.5 * seed).sin())
+                            .abs()
+                            .min(1.0)
                 };
                 mb.sphere(local(0.0, 0.0, 0.8 * r), Vec3::new(r, r, 0.8 * r), 6, 10, m, id, &bump);
             } else {
                 // A sheet crumpled into a low relief.
                 let n = 5;
                 let (hw, hd) = (r, 0.75 * r);
-                let h = |i: i32, j: i32| 0.004 + 0.012 * r / 0.04 * hash01(id, 10 + (i * 7 + j) as u32) * ((i + j) % 2) as f32;
+                let h = |i: i32, j: i32| {
+                    0.004 + 0.012 * r / 0.04 * hash01(id, 10 + (i * 7 + j) as u32) * ((i + j) % 2) as f32
+                };
                 for i in 0..n {
                     for j in 0..n {
                         let x0 = -hw + 2.0 * hw * i as f32 / n as f32;
@@ -489,7 +559,12 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
                             local(x1, y1, h(i + 1, j + 1)),
                             local(x0, y1, h(i, j + 1)),
                         ];
-                        let uv = [Vec2::new(x0, y0), Vec2::new(x1, y0), Vec2::new(x1, y1), Vec2::new(x0, y1)];
+                        let uv = [
+                            Vec2::new(x0, y0),
+                            Vec2::new(x1, y0),
+                            Vec2::new(x1, y1),
+                            Vec2::new(x0, y1),
+                        ];
                         let nrm = (p[1] - p[0]).cross(p[3] - p[0]).normalize_or_zero();
                         let nrm = if nrm.z < 0.0 { -nrm } else { nrm };
                         mb.quad_two_sided(p, uv, nrm, m, id);
@@ -523,13 +598,24 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
                             local(x1 + px * w1, y1 + py * w1, lift(t1)),
                             local(x0 + px * w0, y0 + py * w0, lift(t0)),
                         ];
-                        let uv = [Vec2::new(t0 * r, 0.0), Vec2::new(t1 * r, 0.0), Vec2::new(t1 * r, w1), Vec2::new(t0 * r, w0)];
+                        let uv = [
+                            Vec2::new(t0 * r, 0.0),
+                            Vec2::new(t1 * r, 0.0),
+                            Vec2::new(t1 * r, w1),
+                            Vec2::new(t0 * r, w0),
+                        ];
                         let nrm = (p[1] - p[0]).cross(p[3] - p[0]).normalize_or_zero();
                         let nrm = if nrm.z < 0.0 { -nrm } else { nrm };
                         mb.quad_two_sided(p, uv, nrm, m, id);
                     }
                 }
-                mb.cuboid(local(0.0, 0.0, 0.012), [Vec3::X, Vec3::Y, Vec3::Z], Vec3::new(0.12 * r, 0.12 * r, 0.012), mats.get(&Look::flat([0.3, 0.22, 0.08])), id);
+                mb.cuboid(
+                    local(0.0, 0.0, 0.012),
+                    [Vec3::X, Vec3::Y, Vec3::Z],
+                    Vec3::new(0.12 * r, 0.12 * r, 0.012),
+                    mats.get(&Look::flat([0.3, 0.22, 0.08])),
+                    id,
+                );
             } else {
                 // Orange peel: curved pieces (sections of a hollow sphere).
                 let look = Look::new([0.95, 0.5, 0.08], [0.98, 0.85, 0.6], Tex::Peel, 0.006);
@@ -541,7 +627,15 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
                     let pc = local(off * a.cos(), off * a.sin(), 0.0);
                     let pr = 0.45 * r;
                     let bowl = |d: Vec3| if d.z < 0.0 { 0.0 } else { 1.0 };
-                    mb.sphere(pc + Vec3::Z * 0.002, Vec3::new(pr, pr * 0.8, 0.45 * pr), 3, 8, m, id, &bowl);
+                    mb.sphere(
+                        pc + Vec3::Z * 0.002,
+                        Vec3::new(pr, pr * 0.8, 0.45 * pr),
+                        3,
+                        8,
+                        m,
+                        id,
+                        &bowl,
+                    );
                 }
             }
         }
@@ -566,7 +660,12 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
                             local(x1, y1, f(i + 1, j + 1)),
                             local(x0, y1, f(i, j + 1)),
                         ];
-                        let uv = [Vec2::new(x0, y0), Vec2::new(x1, y0), Vec2::new(x1, y1), Vec2::new(x0, y1)];
+                        let uv = [
+                            Vec2::new(x0, y0),
+                            Vec2::new(x1, y0),
+                            Vec2::new(x1, y1),
+                            Vec2::new(x0, y1),
+                        ];
                         let nrm = (p[1] - p[0]).cross(p[3] - p[0]).normalize_or_zero();
                         let nrm = if nrm.z < 0.0 { -nrm } else { nrm };
                         mb.quad_two_sided(p, uv, nrm, m, id);
@@ -574,14 +673,25 @@ fn add_litter(mb: &mut MeshBuilder, mats: &mut MaterialTable, l: &Litter) {
                 }
                 // Twisted ends.
                 for sx in [-1.0f32, 1.0] {
-                    mb.cuboid(local(sx * (hw + 0.15 * r), 0.0, 0.008), [Vec3::X, Vec3::Y, Vec3::Z], Vec3::new(0.15 * r, 0.3 * hd, 0.006), m, id);
+                    mb.cuboid(
+                        local(sx * (hw + 0.15 * r), 0.0, 0.008),
+                        [Vec3::X, Vec3::Y, Vec3::Z],
+                        Vec3::new(0.15 * r, 0.3 * hd, 0.006),
+                        m,
+                        id,
+                    );
                 }
             } else {
                 // Crumbs: a cluster of small brown bits.
                 let n = 7 + (hash01(id, 8) * 6.0) as u32;
                 for k in 0..n {
                     let shade = 0.35 + 0.3 * hash01(id, 100 + k);
-                    let m = mats.get(&Look::new([shade, shade * 0.7, shade * 0.4], [shade * 0.8, shade * 0.55, shade * 0.3], Tex::Concrete, 0.005));
+                    let m = mats.get(&Look::new(
+                        [shade, shade * 0.7, shade * 0.4],
+                        [shade * 0.8, shade * 0.55, shade * 0.3],
+                        Tex::Concrete,
+                        0.005,
+                    ));
                     let a = hash01(id, 120 + k) * std::f32::consts::TAU;
                     let rr = r * hash01(id, 140 + k).sqrt();
                     let sz = (0.006 + 0.01 * hash01(id, 160 + k)) * (r / 0.035).clamp(0.5, 2.0);

@@ -18,7 +18,7 @@ use serde::Serialize;
 use wgpu::util::DeviceExt;
 
 use crate::world::{InstanceId, SemanticClass, World};
-use mesh::{GpuMaterial, Vertex, MAX_MATERIALS};
+use mesh::{GpuMaterial, MAX_MATERIALS, Vertex};
 
 const NEAR_M: f32 = 0.02;
 const FAR_M: f32 = 100.0;
@@ -94,13 +94,20 @@ impl Gpu {
         let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
         if let Ok(wanted) = std::env::var("WGPU_ADAPTER_NAME") {
             let w = wanted.to_lowercase();
-            let names: Vec<String> = adapters.iter().map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend)).collect();
+            let names: Vec<String> = adapters
+                .iter()
+                .map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend))
+                .collect();
             return adapters
                 .into_iter()
                 .find(|a| a.get_info().name.to_lowercase().contains(&w))
                 .ok_or(RenderError::AdapterNotFound {
                     wanted,
-                    available: if names.is_empty() { "none".into() } else { names.join(", ") },
+                    available: if names.is_empty() {
+                        "none".into()
+                    } else {
+                        names.join(", ")
+                    },
                 });
         }
         match instance
@@ -254,7 +261,7 @@ impl Renderer {
             label: Some("scene bind group layout"),
             entries: &[
                 uniform_entry(0, wgpu::ShaderStages::VERTEX_FRAGMENT),
-                uniform_entry(1, wgpu::ShaderStages::FRAGMENT),
+                uniform_entry(1, wgpu::ShaderStages::VERTEX),
             ],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -262,7 +269,8 @@ impl Renderer {
             bind_group_layouts: &[Some(&bgl)],
             immediate_size: 0,
         });
-        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32, 4 => Uint32];
+        let attributes =
+            wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32, 4 => Uint32];
         let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("scene pipeline"),
             layout: Some(&layout),
@@ -310,7 +318,13 @@ impl Renderer {
             mapped_at_creation: false,
         });
         let mut materials = mesh.materials.clone();
-        materials.resize(MAX_MATERIALS, GpuMaterial { color: [0.0; 4], color2: [0.0; 4] });
+        materials.resize(
+            MAX_MATERIALS,
+            GpuMaterial {
+                color: [0.0; 4],
+                color2: [0.0; 4],
+            },
+        );
         let material_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("materials"),
             contents: bytemuck::cast_slice(&materials),
@@ -388,7 +402,11 @@ impl Renderer {
                 max: self.gpu.max_texture_side,
             });
         }
-        if self.targets.as_ref().is_some_and(|t| t.width == width && t.height == height) {
+        if self
+            .targets
+            .as_ref()
+            .is_some_and(|t| t.width == width && t.height == height)
+        {
             return Ok(());
         }
         let device = &self.gpu.device;
@@ -418,7 +436,11 @@ impl Renderer {
             color: tex("color", wgpu::TextureFormat::Rgba8Unorm, rt),
             depth_bits: tex("linear depth", wgpu::TextureFormat::R32Uint, rt),
             instance: tex("instance", wgpu::TextureFormat::R32Uint, rt),
-            zbuffer: tex("z buffer", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT),
+            zbuffer: tex(
+                "z buffer",
+                wgpu::TextureFormat::Depth32Float,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            ),
             readback: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("readback"),
                 size: 3 * plane,
@@ -446,11 +468,14 @@ impl Renderer {
             params: [self.exposure, 0.0, 0.0, 0.0],
         };
         let gpu = Arc::clone(&self.gpu);
-        gpu.queue.write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&uniforms));
+        gpu.queue
+            .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&uniforms));
         let Some(t) = self.targets.as_ref() else {
             return Err(RenderError::Readback("render targets missing".into()));
         };
-        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         {
             let cv = t.color.create_view(&Default::default());
             let dv = t.depth_bits.create_view(&Default::default());
@@ -549,7 +574,9 @@ impl Renderer {
             .map_err(|e| RenderError::Readback(e.to_string()))?
             .map_err(|e| RenderError::Readback(e.to_string()))?;
         {
-            let data = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
+            let data = slice
+                .get_mapped_range()
+                .map_err(|e| RenderError::Readback(e.to_string()))?;
             let (w, h) = (t.width, t.height);
             let row = t.padded_row as usize;
             out.rgb.reset(w, h, [0, 0, 0]);

@@ -22,6 +22,7 @@ struct Material {
 @group(0) @binding(0) var<uniform> frame: FrameUniforms;
 @group(0) @binding(1) var<uniform> materials: array<Material, 512>;
 
+
 struct VsIn {
     @location(0) position: vec3<f32>,
     @location(1) irradiance: vec3<f32>,
@@ -35,8 +36,11 @@ struct VsOut {
     @location(0) world: vec3<f32>,
     @location(1) irradiance: vec3<f32>,
     @location(2) uv: vec2<f32>,
-    @location(3) @interpolate(flat) material: u32,
-    @location(4) @interpolate(flat) instance: u32,
+    // The material travels as flat varyings: the vertex stage reads the table,
+    // which is far cheaper than a per-pixel lookup on a CPU rasterizer.
+    @location(3) @interpolate(flat) color1: vec4<f32>,
+    @location(4) @interpolate(flat) color2: vec4<f32>,
+    @location(5) @interpolate(flat) instance: u32,
 }
 
 struct FsOut {
@@ -52,7 +56,9 @@ fn vs_main(v: VsIn) -> VsOut {
     o.world = v.position;
     o.irradiance = v.irradiance;
     o.uv = v.uv;
-    o.material = v.material;
+    let m = materials[v.material];
+    o.color1 = m.color;
+    o.color2 = m.color2;
     o.instance = v.instance;
     return o;
 }
@@ -91,6 +97,18 @@ fn albedo(m: Material, uv: vec2<f32>, world: vec3<f32>, instance: u32) -> vec3<f
     let cell = floor(t);
     let f = fract(t);
     let h = hash2(vec2<i32>(cell));
+    // Painted walls and tiles cover most pixels: keep them free of value noise.
+    if (kind == 1u) {
+        let wave = sin(uv.x * 2.1 + 1.3 * sin(uv.y * 1.7)) * sin(uv.y * 2.9 + 0.7 * uv.x);
+        return c1 * (0.96 + 0.04 * wave + 0.02 * h);
+    }
+    if (kind == 2u) {
+        let gw = 0.004 / scale;
+        if (min(f.x, f.y) < gw || max(f.x, f.y) > 1.0 - gw) {
+            return c2;
+        }
+        return c1 * (0.9 + 0.16 * h);
+    }
     var q = t * 3.0;
     if (kind == 3u) {
         q = vec2<f32>(uv.x * 2.5 + h * 5.0, t.y * 30.0);
@@ -194,7 +212,9 @@ fn albedo(m: Material, uv: vec2<f32>, world: vec3<f32>, instance: u32) -> vec3<f
 
 @fragment
 fn fs_main(in: VsOut) -> FsOut {
-    let m = materials[in.material];
+    var m: Material;
+    m.color = in.color1;
+    m.color2 = in.color2;
     let base = albedo(m, in.uv, in.world, in.instance);
     let linear = base * in.irradiance * frame.params.x;
     // Display encoding with gamma 2.

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::physics::PhysicsConfig;
 use crate::robot::{CleaningTool, RobotSpec};
 use crate::sensor::SensorConfig;
-use crate::world::{parse_toml, LoadError, World};
+use crate::world::{LoadError, World, parse_toml};
 
 /// The scenario `sim` runs when given none.
 pub const DEFAULT_SCENARIO: &str = "scenarios/default.toml";
@@ -28,14 +28,23 @@ pub const DEFAULT_SCENARIO: &str = "scenarios/default.toml";
 /// Shipped scenarios and worlds compiled into the binary, so the default run
 /// works from any directory.
 const EMBEDDED: &[(&str, &str)] = &[
-    ("scenarios/default.toml", include_str!("../../../scenarios/default.toml")),
+    (
+        "scenarios/default.toml",
+        include_str!("../../../scenarios/default.toml"),
+    ),
     ("worlds/office.toml", include_str!("../../../worlds/office.toml")),
     ("worlds/flat.toml", include_str!("../../../worlds/flat.toml")),
     ("worlds/dim_room.toml", include_str!("../../../worlds/dim_room.toml")),
     ("worlds/wall_door.toml", include_str!("../../../worlds/wall_door.toml")),
     ("worlds/wall_pipe.toml", include_str!("../../../worlds/wall_pipe.toml")),
-    ("worlds/corridor_shoe_rack.toml", include_str!("../../../worlds/corridor_shoe_rack.toml")),
-    ("worlds/corridor_long.toml", include_str!("../../../worlds/corridor_long.toml")),
+    (
+        "worlds/corridor_shoe_rack.toml",
+        include_str!("../../../worlds/corridor_shoe_rack.toml"),
+    ),
+    (
+        "worlds/corridor_long.toml",
+        include_str!("../../../worlds/corridor_long.toml"),
+    ),
 ];
 
 /// Reads a file, falling back to the embedded copy of a shipped file.
@@ -247,6 +256,8 @@ pub struct Scenario {
     pub name: String,
     pub description: String,
     pub source: PathBuf,
+    /// The scenario text as loaded (for reseeding and for the record).
+    pub source_text: String,
     pub world_path: PathBuf,
     pub world: World,
     pub robot: RobotSpec,
@@ -284,7 +295,10 @@ impl Scenario {
         let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
         let world_path = base.join(&raw.world);
         let world_text = read_with_embedded(&world_path).map_err(|e| match e {
-            LoadError::Io { source, .. } => err("world", format!("cannot read world file {}: {source}", world_path.display())),
+            LoadError::Io { source, .. } => err(
+                "world",
+                format!("cannot read world file {}: {source}", world_path.display()),
+            ),
             other => other,
         })?;
         let world = World::from_str(&world_text, &world_path, raw.seed)?;
@@ -297,7 +311,10 @@ impl Scenario {
             (Some(name), None) => {
                 let s = world.spawn(name).ok_or_else(|| {
                     let names: Vec<&str> = world.spawns.iter().map(|s| s.name.as_str()).collect();
-                    err("spawn", format!("world has no spawn `{name}`; it has: {}", names.join(", ")))
+                    err(
+                        "spawn",
+                        format!("world has no spawn `{name}`; it has: {}", names.join(", ")),
+                    )
                 })?;
                 Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
             }
@@ -311,16 +328,25 @@ impl Scenario {
                 Pose2::new(p[0], p[1], p[2])
             }
             (None, None) => {
-                let s = world.spawns.first().ok_or_else(|| err("spawn", "world has no spawns; give `pose`".into()))?;
+                let s = world
+                    .spawns
+                    .first()
+                    .ok_or_else(|| err("spawn", "world has no spawns; give `pose`".into()))?;
                 Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
             }
         };
         if !(raw.time_limit_secs.is_finite() && raw.time_limit_secs > 0.0 && raw.time_limit_secs <= 86_400.0) {
-            return Err(err("time_limit_secs", format!("must lie in (0, 86400], got {}", raw.time_limit_secs)));
+            return Err(err(
+                "time_limit_secs",
+                format!("must lie in (0, 86400], got {}", raw.time_limit_secs),
+            ));
         }
         let c = &raw.camera;
         if !(c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 100.0) {
-            return Err(err("camera.rate_hz", format!("must lie in (0, 100], got {}", c.rate_hz)));
+            return Err(err(
+                "camera.rate_hz",
+                format!("must lie in (0, 100], got {}", c.rate_hz),
+            ));
         }
         for (f, v) in [("camera.width_px", c.width_px), ("camera.height_px", c.height_px)] {
             if !(8..=4096).contains(&v) {
@@ -349,14 +375,23 @@ impl Scenario {
         }
         let l = raw.latency;
         if !(l.mean_secs.is_finite() && l.mean_secs >= 0.0 && l.mean_secs <= 5.0) {
-            return Err(err("latency.mean_secs", format!("must lie in 0..=5 s, got {}", l.mean_secs)));
+            return Err(err(
+                "latency.mean_secs",
+                format!("must lie in 0..=5 s, got {}", l.mean_secs),
+            ));
         }
         if !(l.jitter_secs.is_finite() && l.jitter_secs >= 0.0 && l.jitter_secs <= 5.0) {
-            return Err(err("latency.jitter_secs", format!("must lie in 0..=5 s, got {}", l.jitter_secs)));
+            return Err(err(
+                "latency.jitter_secs",
+                format!("must lie in 0..=5 s, got {}", l.jitter_secs),
+            ));
         }
         let physics = raw.physics.unwrap_or_default();
         if !(physics.dt_secs > 0.0 && physics.dt_secs <= 0.02) {
-            return Err(err("physics.dt_secs", format!("must lie in (0, 0.02], got {}", physics.dt_secs)));
+            return Err(err(
+                "physics.dt_secs",
+                format!("must lie in (0, 0.02], got {}", physics.dt_secs),
+            ));
         }
         let slip = physics.slip;
         for (f, v) in [("physics.slip.left", slip.left), ("physics.slip.right", slip.right)] {
@@ -365,49 +400,79 @@ impl Scenario {
             }
         }
         if !(slip.noise_std.is_finite() && (0.0..0.5).contains(&slip.noise_std)) {
-            return Err(err("physics.slip.noise_std", format!("must lie in 0..0.5, got {}", slip.noise_std)));
+            return Err(err(
+                "physics.slip.noise_std",
+                format!("must lie in 0..0.5, got {}", slip.noise_std),
+            ));
         }
         if let Some(r) = raw.sensor.rgb {
             if !(r.exposure.is_finite() && r.exposure > 0.0 && r.exposure < 20.0) {
-                return Err(err("sensor.rgb.exposure", format!("must lie in (0, 20), got {}", r.exposure)));
+                return Err(err(
+                    "sensor.rgb.exposure",
+                    format!("must lie in (0, 20), got {}", r.exposure),
+                ));
             }
             if !(r.noise_std.is_finite() && r.noise_std >= 0.0 && r.noise_std < 128.0) {
-                return Err(err("sensor.rgb.noise_std", format!("must lie in 0..128 levels, got {}", r.noise_std)));
+                return Err(err(
+                    "sensor.rgb.noise_std",
+                    format!("must lie in 0..128 levels, got {}", r.noise_std),
+                ));
             }
         }
         if let Some(d) = raw.sensor.depth
             && !(d.dropout_prob >= 0.0 && d.dropout_prob < 1.0 && d.sigma_base_m >= 0.0 && d.sigma_per_m2 >= 0.0)
         {
-            return Err(err("sensor.depth", "dropout_prob must lie in 0..1 and the noise terms be non-negative".into()));
+            return Err(err(
+                "sensor.depth",
+                "dropout_prob must lie in 0..1 and the noise terms be non-negative".into(),
+            ));
         }
         let p = raw.perception;
         let task = match raw.task {
             RawTask::Sweep(s) => {
                 if !matches!(robot.tool, CleaningTool::Intake { .. }) {
-                    return Err(err("task.kind", format!("sweeping needs a robot with an intake; `{}` has none", robot.name)));
+                    return Err(err(
+                        "task.kind",
+                        format!("sweeping needs a robot with an intake; `{}` has none", robot.name),
+                    ));
                 }
                 if p.litter == ModuleChoice::None {
-                    return Err(err("perception.litter", "sweeping needs a litter detector (`oracle` or `learned`)".into()));
+                    return Err(err(
+                        "perception.litter",
+                        "sweeping needs a litter detector (`oracle` or `learned`)".into(),
+                    ));
                 }
                 if s.cruise_speed_mps <= 0.0 || s.approach_speed_mps <= 0.0 {
                     return Err(err("task.cruise_speed_mps", "speeds must be positive".into()));
                 }
-                Task::Sweep(SweepConfig { seed: s.seed ^ raw.seed, ..s })
+                Task::Sweep(SweepConfig {
+                    seed: s.seed ^ raw.seed,
+                    ..s
+                })
             }
             RawTask::WallFollow(w) => {
                 if p.segmenter == ModuleChoice::None {
-                    return Err(err("perception.segmenter", "wall following needs a wall/floor segmenter".into()));
+                    return Err(err(
+                        "perception.segmenter",
+                        "wall following needs a wall/floor segmenter".into(),
+                    ));
                 }
                 if !(w.offset_m.is_finite() && w.offset_m >= 0.0 && w.offset_m < 2.0) {
                     return Err(err("task.offset_m", format!("must lie in 0..2 m, got {}", w.offset_m)));
                 }
                 if !(w.lookahead_m > 0.05 && w.lookahead_m < 5.0) {
-                    return Err(err("task.lookahead_m", format!("must lie in 0.05..5 m, got {}", w.lookahead_m)));
+                    return Err(err(
+                        "task.lookahead_m",
+                        format!("must lie in 0.05..5 m, got {}", w.lookahead_m),
+                    ));
                 }
                 if !(w.speed_mps > 0.0 && w.speed_mps <= robot.drive.max_speed_mps) {
                     return Err(err(
                         "task.speed_mps",
-                        format!("must lie in (0, {}] (the robot's limit), got {}", robot.drive.max_speed_mps, w.speed_mps),
+                        format!(
+                            "must lie in (0, {}] (the robot's limit), got {}",
+                            robot.drive.max_speed_mps, w.speed_mps
+                        ),
                     ));
                 }
                 if let Some(d) = w.distance_m
@@ -419,10 +484,16 @@ impl Scenario {
             }
         };
         if p.depth == DepthChoice::Sensor && !robot.camera.has_depth {
-            return Err(err("perception.depth", format!("`sensor` needs an RGB-D camera; `{}` has a plain camera", robot.name)));
+            return Err(err(
+                "perception.depth",
+                format!("`sensor` needs an RGB-D camera; `{}` has a plain camera", robot.name),
+            ));
         }
         if raw.sensor.depth.is_some() && !robot.camera.has_depth {
-            return Err(err("sensor.depth", format!("`{}` has no depth sensor to add noise to", robot.name)));
+            return Err(err(
+                "sensor.depth",
+                format!("`{}` has no depth sensor to add noise to", robot.name),
+            ));
         }
         let cr = &raw.criteria;
         if let Some(s) = cr.min_litter_share
@@ -438,7 +509,11 @@ impl Scenario {
                 ));
             }
         }
-        let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into()));
+        let name = raw.name.unwrap_or_else(|| {
+            file.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".into())
+        });
         if name.is_empty() || name.contains(['/', '\\']) {
             return Err(err("name", "must be non-empty and contain no path separators".into()));
         }
@@ -446,6 +521,7 @@ impl Scenario {
             name,
             description: raw.description.unwrap_or_default(),
             source: file.to_path_buf(),
+            source_text: text.to_string(),
             world_path,
             world,
             robot,
@@ -465,8 +541,8 @@ impl Scenario {
 
     /// The same scenario file loaded with another seed (litter scatter, noise, slip).
     pub fn reseeded(&self, seed: u64) -> Result<Scenario, LoadError> {
-        let text = read_with_embedded(&self.source)?;
-        let mut value: toml::Table = toml::from_str(&text).map_err(|e| LoadError::invalid(&self.source, "(document)", e.to_string()))?;
+        let mut value: toml::Table = toml::from_str(&self.source_text)
+            .map_err(|e| LoadError::invalid(&self.source, "(document)", e.to_string()))?;
         value.insert("seed".into(), toml::Value::Integer(seed as i64));
         let text = toml::to_string(&value).map_err(|e| LoadError::invalid(&self.source, "seed", e.to_string()))?;
         Scenario::from_str(&text, &self.source)

@@ -23,9 +23,9 @@ use crate::oracle::{self, GroundTruth, SharedTruth};
 use crate::physics::RobotSim;
 use crate::render::{CameraView, Gpu, RenderError, Renderer};
 use crate::robot::CleaningTool;
-use crate::sensor::{world_from_robot, SensorModel};
-use crate::world::geom2::{Footprint, OrientedRect};
+use crate::sensor::{SensorModel, world_from_robot};
 use crate::world::World;
+use crate::world::geom2::{Footprint, OrientedRect};
 
 /// When to write annotated frames.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,7 +47,9 @@ impl std::str::FromStr for FramePolicy {
             "events" => Ok(FramePolicy::Events),
             _ if s.starts_with("window:") => {
                 let spec = &s["window:".len()..];
-                let parsed = spec.split_once('-').and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)));
+                let parsed = spec
+                    .split_once('-')
+                    .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)));
                 match parsed {
                     Some((a, b)) if a.is_finite() && b.is_finite() && b >= a => Ok(FramePolicy::Window(a, b)),
                     _ => Err(format!("`{s}`: expected `window:T0-T1` with T0 <= T1 in seconds")),
@@ -228,9 +230,18 @@ pub fn protruding_footprints(world: &World, max_height_m: f32) -> Vec<Footprint>
                     let low = center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>();
                     (r, low)
                 }
-                crate::scene::Shape::Cylinder { base, axis, radius_base, radius_top, length } => {
+                crate::scene::Shape::Cylinder {
+                    base,
+                    axis,
+                    radius_base,
+                    radius_top,
+                    length,
+                } => {
                     let mid = base + axis * (0.5 * length);
-                    ((mid - face).dot(n) + radius_base.max(radius_top) + 0.5 * length * axis.dot(n).abs(), base.z.min(base.z + axis.z * length))
+                    (
+                        (mid - face).dot(n) + radius_base.max(radius_top) + 0.5 * length * axis.dot(n).abs(),
+                        base.z.min(base.z + axis.z * length),
+                    )
                 }
                 crate::scene::Shape::Sphere { center, radius } => ((center - face).dot(n) + radius, center.z - radius),
             };
@@ -251,7 +262,13 @@ pub fn protruding_footprints(world: &World, max_height_m: f32) -> Vec<Footprint>
 
 /// Ground-truth gap between the body and the followed wall, and whether the
 /// robot is on a straight stretch away from obstacles and corners.
-pub fn wall_gap(wall_rects: &[OrientedRect], protruding: &[Footprint], pose: &navigator::Pose2, side: Side, radius_m: f32) -> (Option<f64>, bool) {
+pub fn wall_gap(
+    wall_rects: &[OrientedRect],
+    protruding: &[Footprint],
+    pose: &navigator::Pose2,
+    side: Side,
+    radius_m: f32,
+) -> (Option<f64>, bool) {
     let c = Vec2::new(pose.x_m as f32, pose.y_m as f32);
     let fwd = Vec2::from_angle(pose.yaw_rad as f32);
     let left = fwd.perp();
@@ -354,7 +371,13 @@ pub struct TrajectorySample {
     pub command: WheelCommand,
 }
 
-fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Report, wall_start: Instant) -> Result<(), RunError> {
+fn run_loop(
+    sc: &Scenario,
+    opts: &RunOptions,
+    stop: &AtomicBool,
+    report: &mut Report,
+    wall_start: Instant,
+) -> Result<(), RunError> {
     let world = &sc.world;
     let spec = &sc.robot;
     let mut sim = RobotSim::new(world, spec, sc.start, sc.physics, sc.seed);
@@ -377,11 +400,20 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
         CleaningTool::SideBrush { .. } => 0.0,
     };
     let reachable = if matches!(sc.task, Task::Sweep(_)) {
-        reachable_litter(world, Vec2::new(sc.start.x_m as f32, sc.start.y_m as f32), spec.body_radius_m, reach)
+        reachable_litter(
+            world,
+            Vec2::new(sc.start.x_m as f32, sc.start.y_m as f32),
+            spec.body_radius_m,
+            reach,
+        )
     } else {
         vec![false; world.litter.len()]
     };
-    let wall_rects: Vec<OrientedRect> = world.walls.iter().flat_map(|w| w.piece_rects().collect::<Vec<_>>()).collect();
+    let wall_rects: Vec<OrientedRect> = world
+        .walls
+        .iter()
+        .flat_map(|w| w.piece_rects().collect::<Vec<_>>())
+        .collect();
     let protruding = protruding_footprints(world, spec.body_height_m + 0.05);
     let side = match &sc.task {
         Task::WallFollow(w) => Some((w.side, w.offset_m)),
@@ -517,7 +549,7 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
                 || seq == 0;
             let dump_now = match opts.frames {
                 FramePolicy::None => false,
-                FramePolicy::Every(n) => seq % n == 0,
+                FramePolicy::Every(n) => seq.is_multiple_of(n),
                 FramePolicy::Events => event,
                 FramePolicy::Window(a, b) => t >= a && t <= b,
             };
@@ -553,7 +585,11 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
         last_pose = pose_now;
         physics_secs += p0.elapsed().as_secs_f64();
         // Collected litter disappears from the camera's view.
-        let now_collected: Vec<(u32, f64)> = sim.litter().iter().filter_map(|l| l.collected_at_secs.map(|t| (l.instance, t))).collect();
+        let now_collected: Vec<(u32, f64)> = sim
+            .litter()
+            .iter()
+            .filter_map(|l| l.collected_at_secs.map(|t| (l.instance, t)))
+            .collect();
         if now_collected.len() != collected_seen {
             for (id, _) in &now_collected {
                 renderer.set_litter_visible(*id, false);
@@ -562,12 +598,21 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
             collected_over_time.push((sim.time_secs(), collected_seen));
         }
         if let Some(pb) = &progress
-            && sim.steps() % 20 == 0
+            && sim.steps().is_multiple_of(20)
         {
             let wall = wall_start.elapsed().as_secs_f64().max(1e-9);
             pb.set_position((sim.time_secs() * 10.0) as u64);
-            let litter = if world.litter.is_empty() { String::new() } else { format!(", litter {collected_seen}/{}", world.litter.len()) };
-            pb.set_message(format!("{:.1}/{:.0} s, RTF {:.1}x{litter}", sim.time_secs(), sc.time_limit_secs, sim.time_secs() / wall));
+            let litter = if world.litter.is_empty() {
+                String::new()
+            } else {
+                format!(", litter {collected_seen}/{}", world.litter.len())
+            };
+            pb.set_message(format!(
+                "{:.1}/{:.0} s, RTF {:.1}x{litter}",
+                sim.time_secs(),
+                sc.time_limit_secs,
+                sim.time_secs() / wall
+            ));
         }
         if finished {
             break;
@@ -587,7 +632,8 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
     report.contact_time_secs = sim.contact_time_secs();
     report.max_penetration_m = f64::from(sim.max_penetration_m());
     if let Some(last) = trajectory.last() {
-        report.final_odometry_error_m = (last.truth.x_m - last.odom_in_world.x_m).hypot(last.truth.y_m - last.odom_in_world.y_m);
+        report.final_odometry_error_m =
+            (last.truth.x_m - last.odom_in_world.x_m).hypot(last.truth.y_m - last.odom_in_world.y_m);
     }
     let mut criteria = Vec::new();
     if matches!(sc.task, Task::Sweep(_)) {
@@ -605,8 +651,15 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
             })
             .collect();
         let n_reach = items.iter().filter(|i| i.reachable).count();
-        let collected_reachable = items.iter().filter(|i| i.reachable && i.collected_at_secs.is_some()).count();
-        let share = if n_reach == 0 { 1.0 } else { collected_reachable as f64 / n_reach as f64 };
+        let collected_reachable = items
+            .iter()
+            .filter(|i| i.reachable && i.collected_at_secs.is_some())
+            .count();
+        let share = if n_reach == 0 {
+            1.0
+        } else {
+            collected_reachable as f64 / n_reach as f64
+        };
         if let Some(min) = sc.criteria.min_litter_share {
             criteria.push(CriterionResult::at_least("litter_share_of_reachable", share, min));
         }
@@ -621,16 +674,28 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
         });
     }
     if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
-        let err_straight: Vec<f64> = trace.iter().filter(|s| s.straight).filter_map(|s| s.true_m.map(|g| g - nominal)).collect();
+        let err_straight: Vec<f64> = trace
+            .iter()
+            .filter(|s| s.straight)
+            .filter_map(|s| s.true_m.map(|g| g - nominal))
+            .collect();
         let err_all: Vec<f64> = trace.iter().filter_map(|s| s.true_m.map(|g| g - nominal)).collect();
         let est: Vec<f64> = trace.iter().filter_map(|s| Some(s.estimated_m? - s.true_m?)).collect();
         let distance = nav.wall_follower().map(|f| f.travelled_m()).unwrap_or(0.0);
         let straight = Stats::of(&err_straight);
         if let Some(b) = sc.criteria.max_offset_rms_m {
-            criteria.push(CriterionResult::at_most("offset_rms_m", if straight.count > 0 { straight.rms } else { f64::NAN }, b));
+            criteria.push(CriterionResult::at_most(
+                "offset_rms_m",
+                if straight.count > 0 { straight.rms } else { f64::NAN },
+                b,
+            ));
         }
         if let Some(b) = sc.criteria.max_offset_error_m {
-            criteria.push(CriterionResult::at_most("offset_max_error_m", if straight.count > 0 { straight.max_abs } else { f64::NAN }, b));
+            criteria.push(CriterionResult::at_most(
+                "offset_max_error_m",
+                if straight.count > 0 { straight.max_abs } else { f64::NAN },
+                b,
+            ));
         }
         if let Some(b) = sc.criteria.min_distance_m {
             criteria.push(CriterionResult::at_least("distance_along_wall_m", distance, b));
@@ -648,10 +713,18 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
         let _ = cfg;
     }
     if let Some(max) = sc.criteria.max_collisions {
-        criteria.push(CriterionResult::at_most("collisions", report.collisions.len() as f64, f64::from(max)));
+        criteria.push(CriterionResult::at_most(
+            "collisions",
+            report.collisions.len() as f64,
+            f64::from(max),
+        ));
     }
     if sc.criteria.must_finish {
-        criteria.push(CriterionResult::at_least("finished", if finished { 1.0 } else { 0.0 }, 1.0));
+        criteria.push(CriterionResult::at_least(
+            "finished",
+            if finished { 1.0 } else { 0.0 },
+            1.0,
+        ));
     }
     for req in &sc.criteria.required_alerts {
         let n = report
@@ -680,11 +753,27 @@ fn run_loop(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool, report: &mut Re
     for s in &trajectory {
         csv.push_str(&format!(
             "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3}\n",
-            s.time_secs, s.truth.x_m, s.truth.y_m, s.truth.yaw_rad, s.odom_in_world.x_m, s.odom_in_world.y_m, s.odom_in_world.yaw_rad, s.command.v_mps, s.command.w_radps
+            s.time_secs,
+            s.truth.x_m,
+            s.truth.y_m,
+            s.truth.yaw_rad,
+            s.odom_in_world.x_m,
+            s.odom_in_world.y_m,
+            s.odom_in_world.yaw_rad,
+            s.command.v_mps,
+            s.command.w_radps
         ));
     }
     dump::write_atomic(&opts.out_dir.join("trajectory.csv"), csv.as_bytes())?;
-    let map = crate::plot::map(world, &trajectory, sim.litter(), &reachable, sim.collisions(), &report.alerts, side.map(|s| s.0));
+    let map = crate::plot::map(
+        world,
+        &trajectory,
+        sim.litter(),
+        &reachable,
+        sim.collisions(),
+        &report.alerts,
+        side.map(|s| s.0),
+    );
     dump::save_rgb(&opts.out_dir.join("map.png"), &map)?;
     if let Some(wf) = &report.wall_follow {
         let img = crate::plot::dl_plot(wf, &report.alerts);

@@ -118,7 +118,12 @@ mod tests {
 
     #[test]
     fn polygon_tests() {
-        let sq = [Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(2.0, 2.0), Vec2::new(0.0, 2.0)];
+        let sq = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            Vec2::new(2.0, 2.0),
+            Vec2::new(0.0, 2.0),
+        ];
         assert!(signed_area2(&sq) > 0.0);
         assert!(point_in_polygon(Vec2::new(1.0, 1.0), &sq));
         assert!(!point_in_polygon(Vec2::new(3.0, 1.0), &sq));

@@ -74,7 +74,11 @@ impl LoadError {
 /// names the key path and the line.
 pub fn parse_toml<T: serde::de::DeserializeOwned>(file: &Path, text: &str) -> Result<T, LoadError> {
     let de = toml::Deserializer::parse(text).map_err(|e| {
-        LoadError::invalid(file, "(document)", format!("TOML syntax error: {}", one_line(&e.to_string())))
+        LoadError::invalid(
+            file,
+            "(document)",
+            format!("TOML syntax error: {}", one_line(&e.to_string())),
+        )
     })?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -495,13 +499,24 @@ impl<'a> Builder<'a> {
                 return Err(self.err(format!("{f}.name"), "must be non-empty and contain no `.`"));
             }
             let poly = self.polygon(&format!("{f}.polygon"), &room.polygon)?;
-            let height = self.positive(&format!("{f}.wall_height_m"), room.wall_height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M))?;
+            let height = self.positive(
+                &format!("{f}.wall_height_m"),
+                room.wall_height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M),
+            )?;
             let thick = self.positive(
                 &format!("{f}.wall_thickness_m"),
                 room.wall_thickness_m.unwrap_or(DEFAULT_WALL_THICKNESS_M),
             )?;
-            let wall_mat = find_material(&format!("{f}.wall_material"), room.wall_material.as_deref(), DEFAULT_WALL_MATERIAL)?;
-            let floor_mat = find_material(&format!("{f}.floor_material"), room.floor_material.as_deref(), DEFAULT_FLOOR_MATERIAL)?;
+            let wall_mat = find_material(
+                &format!("{f}.wall_material"),
+                room.wall_material.as_deref(),
+                DEFAULT_WALL_MATERIAL,
+            )?;
+            let floor_mat = find_material(
+                &format!("{f}.floor_material"),
+                room.floor_material.as_deref(),
+                DEFAULT_FLOOR_MATERIAL,
+            )?;
             let ccw = geom2::signed_area2(&poly) > 0.0;
             // Interior is on the left of each edge for CCW outlines.
             let inside_sign = if ccw { 1.0 } else { -1.0 };
@@ -510,13 +525,23 @@ impl<'a> Builder<'a> {
             for (oi, o) in room.openings.iter().enumerate() {
                 let of = format!("{f}.openings[{oi}]");
                 if o.edge >= n {
-                    return Err(self.err(format!("{of}.edge"), format!("room has edges 0..{}, got {}", n - 1, o.edge)));
+                    return Err(self.err(
+                        format!("{of}.edge"),
+                        format!("room has edges 0..{}, got {}", n - 1, o.edge),
+                    ));
                 }
                 let len = poly[o.edge].distance(poly[(o.edge + 1) % n]);
-                if !(o.from_m.is_finite() && o.to_m.is_finite()) || o.from_m < 0.0 || o.to_m > len + 1e-4 || o.to_m <= o.from_m {
+                if !(o.from_m.is_finite() && o.to_m.is_finite())
+                    || o.from_m < 0.0
+                    || o.to_m > len + 1e-4
+                    || o.to_m <= o.from_m
+                {
                     return Err(self.err(
                         format!("{of}.from_m"),
-                        format!("opening must satisfy 0 <= from_m < to_m <= {len:.3} (edge length), got {}..{}", o.from_m, o.to_m),
+                        format!(
+                            "opening must satisfy 0 <= from_m < to_m <= {len:.3} (edge length), got {}..{}",
+                            o.from_m, o.to_m
+                        ),
                     ));
                 }
                 gaps_per_edge[o.edge].push((o.from_m, o.to_m));
@@ -602,7 +627,10 @@ impl<'a> Builder<'a> {
                 return Err(self.err(format!("{f}.name"), "must not be empty"));
             }
             if let Some(prev) = names.get(&w.name) {
-                return Err(self.err(format!("{f}.name"), format!("wall name `{}` is already used by {prev}", w.name)));
+                return Err(self.err(
+                    format!("{f}.name"),
+                    format!("wall name `{}` is already used by {prev}", w.name),
+                ));
             }
             let a = self.finite2(&format!("{f}.from"), w.from)?;
             let b = self.finite2(&format!("{f}.to"), w.to)?;
@@ -611,7 +639,10 @@ impl<'a> Builder<'a> {
                 return Err(self.err(format!("{f}.to"), "wall is shorter than 1 cm"));
             }
             let height = self.positive(&format!("{f}.height_m"), w.height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M))?;
-            let thick = self.positive(&format!("{f}.thickness_m"), w.thickness_m.unwrap_or(DEFAULT_WALL_THICKNESS_M))?;
+            let thick = self.positive(
+                &format!("{f}.thickness_m"),
+                w.thickness_m.unwrap_or(DEFAULT_WALL_THICKNESS_M),
+            )?;
             let mat = find_material(&format!("{f}.material"), w.material.as_deref(), DEFAULT_WALL_MATERIAL)?;
             let instance = self.new_instance(SemanticClass::Wall, w.name.clone());
             walls.push(Wall {
@@ -636,10 +667,14 @@ impl<'a> Builder<'a> {
 
         let max_wall_height = walls.iter().map(|w| w.height_m).fold(0.0, f32::max);
         let ceiling = match raw.ceiling_height_m {
-            Some(h) if h == 0.0 => None,
+            Some(0.0) => None,
             Some(h) => {
                 let h = self.positive("ceiling_height_m", h)?;
-                let mat = find_material("ceiling_material", raw.ceiling_material.as_deref(), DEFAULT_CEILING_MATERIAL)?;
+                let mat = find_material(
+                    "ceiling_material",
+                    raw.ceiling_material.as_deref(),
+                    DEFAULT_CEILING_MATERIAL,
+                )?;
                 let instance = self.new_instance(SemanticClass::Ceiling, "ceiling".into());
                 Some(Ceiling {
                     height_m: h,
@@ -648,7 +683,11 @@ impl<'a> Builder<'a> {
                 })
             }
             None if max_wall_height > 0.0 => {
-                let mat = find_material("ceiling_material", raw.ceiling_material.as_deref(), DEFAULT_CEILING_MATERIAL)?;
+                let mat = find_material(
+                    "ceiling_material",
+                    raw.ceiling_material.as_deref(),
+                    DEFAULT_CEILING_MATERIAL,
+                )?;
                 let instance = self.new_instance(SemanticClass::Ceiling, "ceiling".into());
                 Some(Ceiling {
                     height_m: max_wall_height,
@@ -665,7 +704,10 @@ impl<'a> Builder<'a> {
             let f = format!("fixtures[{xi}]");
             let Some(wall_idx) = walls.iter().position(|w| w.name == x.wall) else {
                 let known: Vec<&str> = walls.iter().map(|w| w.name.as_str()).collect();
-                return Err(self.err(format!("{f}.wall"), format!("no wall named `{}`; walls are: {}", x.wall, known.join(", "))));
+                return Err(self.err(
+                    format!("{f}.wall"),
+                    format!("no wall named `{}`; walls are: {}", x.wall, known.join(", ")),
+                ));
             };
             let wall = &walls[wall_idx];
             let frame = &frames[wall_idx];
@@ -690,13 +732,20 @@ impl<'a> Builder<'a> {
             if let Some(g) = frame.gaps.iter().find(|g| hi > g.0 && lo < g.1) {
                 return Err(self.err(
                     format!("{f}.along_m"),
-                    format!("fixture overlaps the opening {:.3}..{:.3} m of wall `{}`", g.0, g.1, wall.name),
+                    format!(
+                        "fixture overlaps the opening {:.3}..{:.3} m of wall `{}`",
+                        g.0, g.1, wall.name
+                    ),
                 ));
             }
             if mount + height > wall.height_m + 1e-4 {
                 return Err(self.err(
                     format!("{f}.height_m"),
-                    format!("fixture top at {:.3} m is above the {:.3} m wall", mount + height, wall.height_m),
+                    format!(
+                        "fixture top at {:.3} m is above the {:.3} m wall",
+                        mount + height,
+                        wall.height_m
+                    ),
                 ));
             }
             let face_sign = match (x.face, frame.default_face) {
@@ -704,7 +753,10 @@ impl<'a> Builder<'a> {
                 (Some(Face::Right), _) => -1.0,
                 (None, Some(s)) => s,
                 (None, None) => {
-                    return Err(self.err(format!("{f}.face"), "required for free-standing walls: `left` or `right`"));
+                    return Err(self.err(
+                        format!("{f}.face"),
+                        "required for free-standing walls: `left` or `right`",
+                    ));
                 }
             };
             let normal = frame.dir.perp() * face_sign;
@@ -712,7 +764,10 @@ impl<'a> Builder<'a> {
             let centre_line_point = wall.start + frame.dir * (frame.along_offset_m + x.along_m);
             let face_center = centre_line_point + normal * (0.5 * wall.thickness_m);
             let color = x.color.map(|c| self.color(&format!("{f}.color"), c)).transpose()?;
-            let name = x.name.clone().unwrap_or_else(|| format!("{}#{xi}", x.class.semantic().name()));
+            let name = x
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("{}#{xi}", x.class.semantic().name()));
             let instance = self.new_instance(x.class.semantic(), name.clone());
             fixtures.push(Fixture {
                 class: x.class,
@@ -748,10 +803,16 @@ impl<'a> Builder<'a> {
                 self.positive(&format!("{f}.size_m[{k}]"), *s)?;
             }
             if !on_floor(pos) {
-                return Err(self.err(format!("{f}.position"), format!("({:.3}, {:.3}) is not on any floor", pos.x, pos.y)));
+                return Err(self.err(
+                    format!("{f}.position"),
+                    format!("({:.3}, {:.3}) is not on any floor", pos.x, pos.y),
+                ));
             }
             let color = o.color.map(|c| self.color(&format!("{f}.color"), c)).transpose()?;
-            let name = o.name.clone().unwrap_or_else(|| format!("{}#{oi}", o.class.semantic().name()));
+            let name = o
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("{}#{oi}", o.class.semantic().name()));
             let size_m = if o.class.is_round() {
                 Vec3::new(size[0], size[0], size[2])
             } else {
@@ -767,7 +828,10 @@ impl<'a> Builder<'a> {
                 instance: 0,
             };
             if let Some((wi, _)) = wall_rects.iter().find(|(_, r)| r.signed_distance(pos) < 0.0) {
-                return Err(self.err(format!("{f}.position"), format!("obstacle centre is inside wall `{}`", walls[*wi].name)));
+                return Err(self.err(
+                    format!("{f}.position"),
+                    format!("obstacle centre is inside wall `{}`", walls[*wi].name),
+                ));
             }
             let instance = self.new_instance(o.class.semantic(), candidate.name.clone());
             obstacles.push(Obstacle { instance, ..candidate });
@@ -778,7 +842,11 @@ impl<'a> Builder<'a> {
             .iter()
             .map(|(i, r)| (format!("wall `{}`", walls[*i].name), Footprint::Rect(*r)))
             .collect();
-        blockers.extend(obstacles.iter().map(|o| (format!("obstacle `{}`", o.name), o.footprint())));
+        blockers.extend(
+            obstacles
+                .iter()
+                .map(|o| (format!("obstacle `{}`", o.name), o.footprint())),
+        );
         blockers.extend(
             fixtures
                 .iter()
@@ -791,15 +859,27 @@ impl<'a> Builder<'a> {
         for (li, l) in raw.litter.iter().enumerate() {
             let f = format!("litter[{li}]");
             let pos = self.finite2(&format!("{f}.position"), l.position)?;
-            let size = self.positive(&format!("{f}.size_m"), l.size_m.unwrap_or(class::litter_default_size_m(l.class)))?;
+            let size = self.positive(
+                &format!("{f}.size_m"),
+                l.size_m.unwrap_or(class::litter_default_size_m(l.class)),
+            )?;
             if size > 0.5 {
-                return Err(self.err(format!("{f}.size_m"), format!("litter larger than 0.5 m ({size}) is an obstacle, not litter")));
+                return Err(self.err(
+                    format!("{f}.size_m"),
+                    format!("litter larger than 0.5 m ({size}) is an obstacle, not litter"),
+                ));
             }
             if !on_floor(pos) {
-                return Err(self.err(format!("{f}.position"), format!("({:.3}, {:.3}) is not on any floor", pos.x, pos.y)));
+                return Err(self.err(
+                    format!("{f}.position"),
+                    format!("({:.3}, {:.3}) is not on any floor", pos.x, pos.y),
+                ));
             }
             if let Some((what, _)) = blockers.iter().find(|(_, fp)| fp.signed_distance(pos) < 0.5 * size) {
-                return Err(self.err(format!("{f}.position"), format!("litter at ({:.3}, {:.3}) is inside {what}", pos.x, pos.y)));
+                return Err(self.err(
+                    format!("{f}.position"),
+                    format!("litter at ({:.3}, {:.3}) is inside {what}", pos.x, pos.y),
+                ));
             }
             let instance = self.new_instance(class::litter_semantic(l.class), format!("{}#{li}", l.class.name()));
             litter.push(Litter {
@@ -828,7 +908,9 @@ impl<'a> Builder<'a> {
                 return Err(self.err(format!("{f}.mix"), "weights must be non-negative and not all zero"));
             }
             let total: f32 = mix.iter().map(|(_, w)| w).sum();
-            let seed = s.seed.unwrap_or_else(|| self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(si as u64));
+            let seed = s
+                .seed
+                .unwrap_or_else(|| self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(si as u64));
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut placed = 0;
             let mut attempts = 0u32;
@@ -854,8 +936,12 @@ impl<'a> Builder<'a> {
                 let yaw = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
                 let size = class::litter_default_size_m(cls) * rng.random_range(0.8..1.25);
                 if !on_floor(p)
-                    || blockers.iter().any(|(_, fp)| fp.signed_distance(p) < 0.5 * size + clearance)
-                    || litter.iter().any(|l| l.position.distance(p) < spacing.max(0.5 * (l.size_m + size)))
+                    || blockers
+                        .iter()
+                        .any(|(_, fp)| fp.signed_distance(p) < 0.5 * size + clearance)
+                    || litter
+                        .iter()
+                        .any(|l| l.position.distance(p) < spacing.max(0.5 * (l.size_m + size)))
                 {
                     continue;
                 }
@@ -899,7 +985,10 @@ impl<'a> Builder<'a> {
             }
             let p = Vec2::new(s.pose[0], s.pose[1]);
             if !on_floor(p) {
-                return Err(self.err(format!("{f}.pose"), format!("({:.3}, {:.3}) is not on any floor", p.x, p.y)));
+                return Err(self.err(
+                    format!("{f}.pose"),
+                    format!("({:.3}, {:.3}) is not on any floor", p.x, p.y),
+                ));
             }
             if let Some((what, _)) = blockers.iter().find(|(_, fp)| fp.signed_distance(p) < 0.0) {
                 return Err(self.err(format!("{f}.pose"), format!("spawn point is inside {what}")));

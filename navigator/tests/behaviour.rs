@@ -1,0 +1,371 @@
+//! Data-driven tests of the navigator's planning and control on crafted
+//! inputs: analytic depth maps, noisy segmentation masks, scripted detections.
+
+use glam::{Vec2, Vec3};
+use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner};
+use navigator::geometry::{CameraIntrinsics, CameraModel, Pose2, robot_from_camera_pan_tilt};
+use navigator::image::{DepthImage, Image};
+use navigator::perception::{BoundingBox, Detection, LitterClass, SegClass, SegMask};
+use navigator::slic::{Slic, SlicParams, SuperpixelStats, Superpixels};
+use navigator::sweep::{SweepBehavior, SweepConfig, SweepEvent, SweepInput, SweepState};
+use navigator::wallfollow::{FollowInput, Side, WallFollowConfig, WallFollower};
+
+/// Axis-aligned box in the robot frame.
+#[derive(Clone, Copy)]
+struct Aabb {
+    lo: Vec3,
+    hi: Vec3,
+}
+
+fn ray_box(o: Vec3, d: Vec3, b: &Aabb) -> Option<f32> {
+    let inv = d.recip();
+    let t0 = (b.lo - o) * inv;
+    let t1 = (b.hi - o) * inv;
+    let tmin = t0.min(t1).max_element();
+    let tmax = t0.max(t1).min_element();
+    (tmax >= tmin.max(0.0) && tmin > 0.0).then_some(tmin)
+}
+
+/// Renders optical-axis depth of a floor, an optional far wall at `x = wall_x`
+/// and boxes, all in the robot frame.
+fn depth_of(camera: &CameraModel, wall_x: Option<f32>, boxes: &[Aabb]) -> DepthImage {
+    let k = camera.intrinsics;
+    let mut d = DepthImage::filled(k.width_px, k.height_px, 0.0);
+    let o = Vec3::from(camera.robot_from_camera.translation);
+    for v in 0..k.height_px {
+        for u in 0..k.width_px {
+            let ray_cam = k.ray(u as f32 + 0.5, v as f32 + 0.5);
+            let dir = camera.robot_from_camera.transform_vector3(ray_cam);
+            let mut t = f32::INFINITY;
+            if dir.z < 0.0 {
+                t = t.min(-o.z / dir.z);
+            }
+            if let Some(x) = wall_x
+                && dir.x > 0.0
+            {
+                t = t.min((x - o.x) / dir.x);
+            }
+            for b in boxes {
+                if let Some(tb) = ray_box(o, dir, b) {
+                    t = t.min(tb);
+                }
+            }
+            if t.is_finite() {
+                d.pixels_mut()[(v * k.width_px + u) as usize] = t;
+            }
+        }
+    }
+    d
+}
+
+fn turtlebot_camera() -> CameraModel {
+    CameraModel {
+        intrinsics: CameraIntrinsics::from_hfov(160, 120, std::f32::consts::FRAC_PI_3),
+        robot_from_camera: robot_from_camera_pan_tilt(Vec3::new(0.1, 0.0, 0.3), 0.0, -0.21),
+    }
+}
+
+fn plan(camera: &CameraModel, depth: &DepthImage) -> (FreeSpacePlanner, Superpixels) {
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update(depth, camera, &Pose2::IDENTITY, 0.0);
+    let mut sp = Superpixels::default();
+    Slic::new(SlicParams::default())
+        .segment(depth, None, &mut sp)
+        .expect("slic");
+    (free, sp)
+}
+
+#[test]
+fn free_direction_avoids_a_box_ahead() {
+    let cam = turtlebot_camera();
+    let b = Aabb {
+        lo: Vec3::new(1.0, -0.3, 0.0),
+        hi: Vec3::new(1.4, 0.3, 0.35),
+    };
+    let depth = depth_of(&cam, Some(4.0), &[b]);
+    let (free, sp) = plan(&cam, &depth);
+    let straight = free.corridor_free_distance(0.0);
+    assert!(
+        straight < 0.9,
+        "corridor straight ahead should stop at the box, got {straight}"
+    );
+    let fd = free.choose(&sp, &cam, &|_| 1.0).expect("a direction");
+    assert!(
+        fd.bearing_rad.abs() > 0.25,
+        "chose bearing {} into the box",
+        fd.bearing_rad
+    );
+    assert!(
+        fd.free_distance_m > 1.5,
+        "chosen corridor only {} m free",
+        fd.free_distance_m
+    );
+}
+
+#[test]
+fn far_wall_seen_above_a_low_obstacle_is_not_free() {
+    // A long low bench across the whole view, a wall far behind it.
+    let cam = turtlebot_camera();
+    let bench = Aabb {
+        lo: Vec3::new(1.0, -5.0, 0.0),
+        hi: Vec3::new(1.3, 5.0, 0.25),
+    };
+    let depth = depth_of(&cam, Some(4.5), &[bench]);
+    let (free, sp) = plan(&cam, &depth);
+    // The paper's rule alone picks the far wall above the bench...
+    let deepest = sp.deepest().expect("superpixels");
+    assert!(sp.stats[deepest as usize].mean_depth_m > 3.5);
+    // ...the robot-aware choice knows every direction is blocked at the bench.
+    let fd = free.choose(&sp, &cam, &|_| 1.0).expect("a direction");
+    assert!(
+        fd.free_distance_m < 1.0,
+        "free distance {} past a bench",
+        fd.free_distance_m
+    );
+    assert!(fd.score < 1.0);
+}
+
+#[test]
+fn gap_narrower_than_the_robot_is_not_taken() {
+    // Two boxes ahead leave a 0.25 m gap (the robot is 0.35 m wide); open floor to the left.
+    let cam = turtlebot_camera();
+    let left = Aabb {
+        lo: Vec3::new(1.2, 0.125, 0.0),
+        hi: Vec3::new(1.6, 0.35, 0.4),
+    };
+    let right = Aabb {
+        lo: Vec3::new(1.2, -2.0, 0.0),
+        hi: Vec3::new(1.6, -0.125, 0.4),
+    };
+    let depth = depth_of(&cam, Some(4.0), &[left, right]);
+    let (free, sp) = plan(&cam, &depth);
+    assert!(free.corridor_free_distance(0.0) < 1.3, "the gap must not look passable");
+    let fd = free.choose(&sp, &cam, &|_| 1.0).expect("a direction");
+    assert!(
+        fd.bearing_rad > 0.25,
+        "should head left of the boxes, chose {}",
+        fd.bearing_rad
+    );
+}
+
+/// A wall/floor mask for a camera seeing a wall parallel to the robot at
+/// lateral `y = wall_y` (robot frame after rotating the robot by `yaw`),
+/// with boundary jitter and random label flips.
+fn wall_mask(camera: &CameraModel, wall_y: f32, yaw: f32, noise_seed: u64) -> (SegMask, DepthImage) {
+    let k = camera.intrinsics;
+    let mut mask = SegMask::filled(k.width_px, k.height_px, SegClass::Other);
+    let mut depth = DepthImage::filled(k.width_px, k.height_px, 0.0);
+    let o = Vec3::from(camera.robot_from_camera.translation);
+    let mut state = noise_seed | 1;
+    let mut rnd = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f32 / (1u64 << 53) as f32
+    };
+    // The wall plane in the robot frame: points p with n.p = c.
+    let n = Vec2::new(-yaw.sin(), yaw.cos());
+    let c = wall_y;
+    for v in 0..k.height_px {
+        for u in 0..k.width_px {
+            let dir = camera
+                .robot_from_camera
+                .transform_vector3(k.ray(u as f32 + 0.5, v as f32 + 0.5));
+            let t_floor = if dir.z < 0.0 { -o.z / dir.z } else { f32::INFINITY };
+            let denom = n.dot(Vec2::new(dir.x, dir.y));
+            let t_wall = if denom.abs() > 1e-6 {
+                (c - n.dot(Vec2::new(o.x, o.y))) / denom
+            } else {
+                f32::INFINITY
+            };
+            let t_wall = if t_wall > 0.0 { t_wall } else { f32::INFINITY };
+            let (class, t) = if t_floor < t_wall {
+                (SegClass::Floor, t_floor)
+            } else {
+                (SegClass::Wall, t_wall)
+            };
+            let i = (v * k.width_px + u) as usize;
+            if t.is_finite() {
+                depth.pixels_mut()[i] = t;
+                mask.pixels_mut()[i] = class;
+            }
+            // 2 % of pixels get a random label.
+            if rnd() < 0.02 {
+                mask.pixels_mut()[i] = if rnd() < 0.5 { SegClass::Wall } else { SegClass::Floor };
+            }
+        }
+    }
+    (mask, depth)
+}
+
+fn hsr_camera(pan: f32) -> CameraModel {
+    CameraModel {
+        intrinsics: CameraIntrinsics::from_fov(160, 120, 1.0123, std::f32::consts::FRAC_PI_4),
+        robot_from_camera: robot_from_camera_pan_tilt(Vec3::new(0.02, 0.0, 0.97), pan, -0.45),
+    }
+}
+
+#[test]
+fn wall_line_fit_recovers_distance_and_heading_from_noisy_masks() {
+    for (seed, (wall_y, yaw)) in [(-0.415f32, 0.0f32), (-0.6, 0.15), (-0.35, -0.2)]
+        .into_iter()
+        .enumerate()
+    {
+        let cam = hsr_camera(-0.4);
+        let (mask, depth) = wall_mask(&cam, wall_y, yaw, seed as u64 + 7);
+        let free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.215);
+        let mut f = WallFollower::new(WallFollowConfig {
+            side: Side::Right,
+            ..WallFollowConfig::default()
+        });
+        let d = f.step(&FollowInput {
+            stamp_secs: 0.0,
+            odom_from_robot: Pose2::IDENTITY,
+            camera: cam,
+            segmentation: &mask,
+            depth: &depth,
+            detections: &[],
+            free: &free,
+            body_radius_m: 0.215,
+        });
+        let line = d.line.expect("line found");
+        let true_distance = (wall_y * yaw.cos()).abs() as f64;
+        assert!(
+            (line.distance_m - true_distance).abs() < 0.015,
+            "case {seed}: distance {} vs {true_distance}",
+            line.distance_m
+        );
+        assert!(
+            (line.heading_rad - yaw as f64).abs() < 0.03,
+            "case {seed}: heading {} vs {yaw}",
+            line.heading_rad
+        );
+        assert!(line.inliers as f64 > 0.6 * line.points as f64);
+    }
+}
+
+#[test]
+fn no_wall_in_view_is_a_typed_failure_not_a_panic() {
+    let cam = hsr_camera(-0.4);
+    let mask = SegMask::filled(160, 120, SegClass::Floor);
+    let depth = DepthImage::filled(160, 120, 2.0);
+    let free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.215);
+    let mut f = WallFollower::new(WallFollowConfig::default());
+    let d = f.step(&FollowInput {
+        stamp_secs: 0.0,
+        odom_from_robot: Pose2::IDENTITY,
+        camera: cam,
+        segmentation: &mask,
+        depth: &depth,
+        detections: &[],
+        free: &free,
+        body_radius_m: 0.215,
+    });
+    assert_eq!(d.failure, Some(navigator::wallfollow::FollowFailure::NoLineFound));
+    assert_eq!(f.state().name(), "line_search");
+    assert_eq!(d.v_mps, 0.0, "no forward motion without a line");
+}
+
+/// One superpixel straight ahead, 3 m deep.
+fn open_ahead(camera: &CameraModel) -> Superpixels {
+    let k = camera.intrinsics;
+    Superpixels {
+        labels: Image::filled(k.width_px, k.height_px, 0),
+        stats: vec![SuperpixelStats {
+            pixel_count: k.width_px * k.height_px,
+            valid_depth_count: k.width_px * k.height_px,
+            mean_depth_m: 3.0,
+            centroid_x_px: k.cx_px,
+            centroid_y_px: k.cy_px,
+            x_min: 0,
+            y_min: 0,
+            x_max: k.width_px - 1,
+            y_max: k.height_px - 1,
+            mean_rgb: [0.0; 3],
+        }],
+    }
+}
+
+fn detection_at(camera: &CameraModel, pose: &Pose2, litter_odom: [f64; 2]) -> Option<Detection<LitterClass>> {
+    let r = pose.inverse_transform_point(litter_odom);
+    let px = camera.project_robot_point(Vec3::new(r[0] as f32, r[1] as f32, 0.0))?;
+    let k = camera.intrinsics;
+    if px.x < 0.0 || px.y < 0.0 || px.x >= k.width_px as f32 || px.y >= k.height_px as f32 {
+        return None;
+    }
+    Some(Detection {
+        bbox: BoundingBox {
+            x_min: px.x - 3.0,
+            y_min: px.y - 2.0,
+            x_max: px.x + 3.0,
+            y_max: px.y + 2.0,
+        },
+        class: LitterClass::Peel,
+        score: 0.9,
+    })
+}
+
+#[test]
+fn sweep_state_machine_follows_scripted_detections() {
+    let cam = turtlebot_camera();
+    let sp = open_ahead(&cam);
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update(&DepthImage::filled(160, 120, 0.0), &cam, &Pose2::IDENTITY, 0.0);
+    let mut b = SweepBehavior::new(SweepConfig::default());
+    let mut pose = Pose2::IDENTITY;
+    let dt = 0.1;
+    let mut states = Vec::new();
+    let mut events = Vec::new();
+    // Phase 1: nothing to see: a full inspection turn, then exploration.
+    // Phase 2 (from frame 150): litter appears 1.2 m away; the robot must target, approach and collect it.
+    let mut litter: Option<[f64; 2]> = None;
+    for frame in 0..400 {
+        if frame == 150 {
+            let a = pose.yaw_rad + 0.4;
+            litter = Some([pose.x_m + 1.2 * a.cos(), pose.y_m + 1.2 * a.sin()]);
+        }
+        let dets: Vec<_> = litter.and_then(|l| detection_at(&cam, &pose, l)).into_iter().collect();
+        let d = b.step(&SweepInput {
+            stamp_secs: frame as f64 * dt,
+            odom_from_robot: pose,
+            camera: cam,
+            detections: &dets,
+            superpixels: &sp,
+            free: &free,
+            intake_min: Vec2::new(-0.1, -0.13),
+            intake_max: Vec2::new(0.14, 0.13),
+        });
+        let name = b.state().name();
+        if states.last() != Some(&name) {
+            states.push(name);
+        }
+        events.extend(b.events().iter().cloned());
+        if events.iter().any(|e| matches!(e, SweepEvent::LitterCollected { .. })) {
+            litter = None;
+        }
+        // Kinematic robot following the decision exactly.
+        let step = Pose2::new(d.v_mps * dt, 0.0, d.w_radps * dt);
+        pose = pose.compose(&step);
+    }
+    assert_eq!(states[0], "inspection");
+    assert!(
+        states.contains(&"exploration"),
+        "after a fruitless full turn the robot explores: {states:?}"
+    );
+    let i_t = states
+        .iter()
+        .position(|s| *s == "targeting")
+        .expect("targets the litter");
+    let i_a = states.iter().position(|s| *s == "approach").expect("approaches it");
+    assert!(i_a > i_t, "targeting precedes approach: {states:?}");
+    assert!(events.iter().any(|e| matches!(e, SweepEvent::LitterSeen { .. })));
+    assert!(
+        events.iter().any(|e| matches!(e, SweepEvent::LitterCollected { .. })),
+        "drives over it: {events:?}"
+    );
+    assert_eq!(b.collected(), 1);
+    assert!(matches!(
+        b.state(),
+        SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. }
+    ));
+}

@@ -1,0 +1,174 @@
+//! The `sim` binary: exit codes, messages for bad input, and that nothing
+//! looking like a result is left behind by a run that did not happen.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn sim() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sim"))
+}
+
+fn out(name: &str) -> PathBuf {
+    let p = repo().join("target/test-runs/cli").join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// Each file in `tests/data/broken_scenarios` starts with
+/// `# expect: <phrase>`; running it must exit 2, print the phrase and the
+/// file, and write no report.
+#[test]
+fn broken_scenarios_exit_2_with_a_clear_message_and_no_result() {
+    let dir = repo().join("tests/data/broken_scenarios");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("corpus")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 12, "corpus too small");
+    for f in files {
+        let text = std::fs::read_to_string(&f).expect("readable");
+        let phrase = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{}: first line must be `# expect: phrase`", f.display()))
+            .trim()
+            .to_string();
+        let o = out(f.file_stem().and_then(|s| s.to_str()).unwrap_or("x"));
+        let res = sim()
+            .arg(&f)
+            .arg("--out")
+            .arg(&o)
+            .arg("--quiet")
+            .output()
+            .expect("runs");
+        let stderr = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(
+            res.status.code(),
+            Some(2),
+            "{}: exit {:?}, stderr: {stderr}",
+            f.display(),
+            res.status.code()
+        );
+        assert!(
+            stderr.contains(&phrase),
+            "{}: expected `{phrase}` in: {stderr}",
+            f.display()
+        );
+        let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
+        assert!(
+            stderr.contains(name),
+            "{}: the message must name the file: {stderr}",
+            f.display()
+        );
+        assert!(!stderr.contains("panicked"), "{}: panicked: {stderr}", f.display());
+        assert!(!o.join("report.json").exists(), "{}: a report was written", f.display());
+    }
+}
+
+#[test]
+fn missing_scenario_file_exits_2() {
+    let res = sim()
+        .arg("no/such/scenario.toml")
+        .arg("--quiet")
+        .output()
+        .expect("runs");
+    assert_eq!(res.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("no/such/scenario.toml"));
+}
+
+#[test]
+fn passing_run_exits_0_and_failing_run_exits_1_with_a_failed_report() {
+    let o = out("pass");
+    let res = sim()
+        .arg(repo().join("scenarios/wall_door_right.toml"))
+        .args(["--quiet", "--frames", "none", "--out"])
+        .arg(&o)
+        .output()
+        .expect("runs");
+    assert_eq!(res.status.code(), Some(0), "{}", String::from_utf8_lossy(&res.stderr));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(o.join("report.json")).expect("report")).expect("json");
+    assert_eq!(report["passed"], true);
+    assert_eq!(report["status"], "passed");
+
+    // Three seconds are not enough to sweep the office.
+    let o = out("fail");
+    let res = sim()
+        .arg(repo().join("scenarios/office_sweep.toml"))
+        .args(["--quiet", "--frames", "events", "--time-limit", "3", "--out"])
+        .arg(&o)
+        .output()
+        .expect("runs");
+    assert_eq!(res.status.code(), Some(1), "{}", String::from_utf8_lossy(&res.stderr));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(o.join("report.json")).expect("report")).expect("json");
+    assert_eq!(report["passed"], false);
+    assert_eq!(report["status"], "failed");
+    assert!(
+        o.join("frames").read_dir().expect("frames").count() > 0,
+        "event frames are dumped"
+    );
+}
+
+#[test]
+fn bad_command_line_values_exit_2() {
+    for args in [vec!["--frames", "sometimes"], vec!["--time-limit", "-4"]] {
+        let res = sim()
+            .arg(repo().join("scenarios/wall_door_right.toml"))
+            .args(&args)
+            .arg("--quiet")
+            .output()
+            .expect("runs");
+        assert_eq!(
+            res.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+    }
+}
+
+#[test]
+fn render_command_writes_every_output() {
+    let o = out("render");
+    let res = sim()
+        .arg("render")
+        .arg(repo().join("worlds/office.toml"))
+        .args([
+            "--robot",
+            "turtlebot2",
+            "--pose",
+            "2.0,2.0,0.5",
+            "--size",
+            "160x120",
+            "--out",
+        ])
+        .arg(&o)
+        .output()
+        .expect("runs");
+    assert_eq!(res.status.code(), Some(0), "{}", String::from_utf8_lossy(&res.stderr));
+    for f in [
+        "view_rgb.png",
+        "view_depth.png",
+        "view_depth_mm.png",
+        "view_semantic.png",
+        "view_instance.png",
+        "view_boxes.png",
+    ] {
+        assert!(o.join(f).exists(), "{f} missing");
+    }
+    let bad = sim()
+        .arg("render")
+        .arg(repo().join("worlds/office.toml"))
+        .args(["--pose", "1,2"])
+        .output()
+        .expect("runs");
+    assert_eq!(bad.status.code(), Some(2));
+}

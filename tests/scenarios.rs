@@ -1,0 +1,167 @@
+//! Every shipped scenario, headless, with oracle perception, must meet its
+//! criteria and the bounds; one scenario run twice gives the same
+//! report (timing aside).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use sim::scenario::Scenario;
+use sim::scenario::report::Report;
+use sim::scenario::runner::{FramePolicy, RunOptions, run};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    root().join("target/test-runs").join(name)
+}
+
+fn run_scenario(sc: &Scenario, out: &Path) -> Report {
+    let opts = RunOptions {
+        out_dir: out.to_path_buf(),
+        frames: FramePolicy::None,
+        progress: false,
+    };
+    run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
+}
+
+fn check_shipped(name: &str) {
+    let path = root().join("scenarios").join(format!("{name}.toml"));
+    let sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    let report = run_scenario(&sc, &out_dir(name));
+    let failed: Vec<_> = report.criteria.iter().filter(|c| !c.passed).collect();
+    assert!(report.passed, "{name} failed: {failed:#?}");
+    // The bounds, whatever the scenario file says.
+    assert!(
+        report.collisions.is_empty(),
+        "{name}: collisions {:?}",
+        report.collisions
+    );
+    if let Some(l) = &report.litter {
+        assert!(
+            l.share_of_reachable >= 0.95,
+            "{name}: collected {} of {} reachable",
+            l.collected_reachable,
+            l.reachable
+        );
+    }
+    if let Some(w) = &report.wall_follow
+        && sc.criteria.max_offset_rms_m.is_some()
+    {
+        let s = w.offset_error_straight;
+        assert!(s.count >= 20, "{name}: only {} straight samples", s.count);
+        assert!(s.rms <= 0.02, "{name}: offset RMS {} m", s.rms);
+        assert!(s.max_abs <= 0.05, "{name}: offset max {} m", s.max_abs);
+    }
+    for file in ["report.json", "map.png", "trajectory.csv"] {
+        assert!(out_dir(name).join(file).exists(), "{name}: {file} not written");
+    }
+    if report.wall_follow.is_some() {
+        assert!(out_dir(name).join("dl.png").exists());
+    }
+}
+
+macro_rules! shipped {
+    ($($test:ident => $name:literal),* $(,)?) => {
+        $(#[test] fn $test() { check_shipped($name); })*
+    };
+}
+
+shipped! {
+    office_sweep => "office_sweep",
+    flat_sweep => "flat_sweep",
+    dim_room_sweep => "dim_room_sweep",
+    wall_door_right => "wall_door_right",
+    wall_door_left => "wall_door_left",
+    wall_pipe_right => "wall_pipe_right",
+    wall_pipe_left => "wall_pipe_left",
+    corridor_shoe_rack_right => "corridor_shoe_rack_right",
+    corridor_shoe_rack_left => "corridor_shoe_rack_left",
+    corridor_long_right => "corridor_long_right",
+}
+
+#[test]
+fn every_scenario_file_is_covered_and_loads() {
+    let mut names: Vec<String> = std::fs::read_dir(root().join("scenarios"))
+        .expect("scenarios/")
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| {
+            Scenario::from_file(&p).unwrap_or_else(|e| panic!("{e}"));
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        })
+        .collect();
+    names.sort();
+    let tested = [
+        "corridor_long_right",
+        "corridor_shoe_rack_left",
+        "corridor_shoe_rack_right",
+        "default",
+        "dim_room_sweep",
+        "flat_sweep",
+        "office_sweep",
+        "wall_door_left",
+        "wall_door_right",
+        "wall_pipe_left",
+        "wall_pipe_right",
+    ];
+    assert_eq!(
+        names, tested,
+        "a scenario was added or removed: add it to the list and to `shipped!`"
+    );
+    // The default is the office sweep under another name.
+    let d = Scenario::from_file(&root().join("scenarios/default.toml")).expect("default");
+    let o = Scenario::from_file(&root().join("scenarios/office_sweep.toml")).expect("office");
+    assert_eq!(d.world.name, o.world.name);
+    assert_eq!(d.time_limit_secs, o.time_limit_secs);
+}
+
+/// Report JSON without the wall-clock fields.
+fn without_timing(report: &Report) -> String {
+    let mut v = serde_json::to_value(report).expect("serialisable");
+    if let Some(o) = v.as_object_mut() {
+        o.remove("timing");
+    }
+    serde_json::to_string_pretty(&v).expect("json")
+}
+
+fn noisy_scenario(text_extra: &str, base: &str, name: &str) -> Scenario {
+    let base_text = std::fs::read_to_string(root().join("scenarios").join(base)).expect("base scenario");
+    let text = format!("{base_text}\n{text_extra}");
+    let path = root().join("scenarios").join(format!("{name}.toml"));
+    Scenario::from_str(&text, &path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn same_scenario_and_seed_give_byte_identical_reports() {
+    // All randomness on: litter scatter, wheel slip noise, latency jitter, camera noise.
+    let extra = "[physics]\ndt_secs = 0.005\nslip = { left = 0.01, right = 0.0, noise_std = 0.02 }\n[sensor.rgb]\nnoise_std = 3.0\nexposure = 1.1\n";
+    let mut sc = noisy_scenario(extra, "office_sweep.toml", "determinism_sweep");
+    sc.time_limit_secs = 60.0;
+    let a = run_scenario(&sc, &out_dir("determinism_a"));
+    let b = run_scenario(&sc, &out_dir("determinism_b"));
+    assert_eq!(without_timing(&a), without_timing(&b));
+    let ta = std::fs::read(out_dir("determinism_a").join("trajectory.csv")).expect("trajectory");
+    let tb = std::fs::read(out_dir("determinism_b").join("trajectory.csv")).expect("trajectory");
+    assert_eq!(ta, tb);
+    // Another seed takes another path.
+    let c = run_scenario(&sc.reseeded(99).expect("reseed"), &out_dir("determinism_c"));
+    assert_ne!(without_timing(&a), without_timing(&c));
+}
+
+#[test]
+fn wall_following_with_depth_noise_is_deterministic() {
+    let extra = "[sensor.depth]\ndropout_prob = 0.02\nedge_hole_jump_m = 0.1\n[latency]\nmean_secs = 0.04\njitter_secs = 0.02\n";
+    let text = std::fs::read_to_string(root().join("scenarios/wall_door_right.toml")).expect("scenario");
+    let text = text.replace("[perception]", &format!("{extra}\n[perception]"));
+    let sc =
+        Scenario::from_str(&text, &root().join("scenarios/determinism_wall.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let a = run_scenario(&sc, &out_dir("determinism_wall_a"));
+    let b = run_scenario(&sc, &out_dir("determinism_wall_b"));
+    assert_eq!(without_timing(&a), without_timing(&b));
+    assert!(a.wall_follow.as_ref().is_some_and(|w| w.distance_along_wall_m > 1.0));
+}
