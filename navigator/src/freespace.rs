@@ -163,6 +163,7 @@ impl FreeSpacePlanner {
         let (w, h) = depth.dimensions();
         let step = cfg.sample_step_px.max(1);
         let cell = cfg.cell_m;
+        let robot_from_odom = odom_from_robot.inverse();
         let key = |p: [f64; 2]| {
             (
                 (p[0] / f64::from(cell)).floor() as i32,
@@ -181,16 +182,15 @@ impl FreeSpacePlanner {
                     let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
                     // Keep the point nearest to the robot within a cell: it bounds the free space.
                     let e = self.memory.cells.entry(key(q)).or_insert((q, stamp_secs));
-                    let near_new = f64::from(p.x).hypot(f64::from(p.y));
-                    let r_old = odom_from_robot.inverse().transform_point(e.0);
-                    if e.1 != stamp_secs || near_new < r_old[0].hypot(r_old[1]) {
+                    let near_new = f64::from(p.x * p.x + p.y * p.y);
+                    let r_old = robot_from_odom.transform_point(e.0);
+                    if e.1 != stamp_secs || near_new < r_old[0] * r_old[0] + r_old[1] * r_old[1] {
                         *e = (q, stamp_secs);
                     }
                 }
             }
         }
         // Clear remembered cells the camera now sees through; forget old or far ones.
-        let robot_from_odom = odom_from_robot.inverse();
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);

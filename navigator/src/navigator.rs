@@ -425,29 +425,21 @@ fn downsample_depth(src: &DepthImage, f: u32, out: &mut DepthImage) {
     let (w, h) = src.dimensions();
     let (sw, sh) = (w.div_ceil(f), h.div_ceil(f));
     out.reset(sw, sh, 0.0);
+    let f = f as usize;
     let dst = out.pixels_mut();
-    for y in 0..h {
-        let row = src.row(y);
-        let base = (y / f) as usize * sw as usize;
-        for (x, d) in row.iter().enumerate() {
-            if *d > 0.0 {
-                dst[base + x / f as usize] += *d;
+    for by in 0..sh as usize {
+        for bx in 0..sw as usize {
+            let (mut sum, mut n) = (0.0f32, 0u32);
+            for y in by * f..((by + 1) * f).min(h as usize) {
+                let row = src.row(y as u32);
+                for d in &row[bx * f..((bx + 1) * f).min(w as usize)] {
+                    if *d > 0.0 {
+                        sum += *d;
+                        n += 1;
+                    }
+                }
             }
-        }
-    }
-    // Second pass: divide by the number of valid pixels per block.
-    let mut counts = vec![0u32; (sw * sh) as usize];
-    for y in 0..h {
-        let base = (y / f) as usize * sw as usize;
-        for (x, d) in src.row(y).iter().enumerate() {
-            if *d > 0.0 {
-                counts[base + x / f as usize] += 1;
-            }
-        }
-    }
-    for (d, c) in dst.iter_mut().zip(counts) {
-        if c > 0 {
-            *d /= c as f32;
+            dst[by * sw as usize + bx] = if n > 0 { sum / n as f32 } else { 0.0 };
         }
     }
 }

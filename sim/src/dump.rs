@@ -61,6 +61,18 @@ pub fn save_rgb(path: &Path, img: &RgbImage) -> Result<(), DumpError> {
     encode_png(path, &buf)
 }
 
+/// 8-bit single-channel PNG (label maps).
+pub fn save_gray8(path: &Path, width: u32, height: u32, px: Vec<u8>) -> Result<(), DumpError> {
+    let buf: ImageBuffer<Luma<u8>, Vec<u8>> = ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
+    encode_png(path, &buf)
+}
+
+/// 16-bit single-channel PNG (instance maps).
+pub fn save_gray16(path: &Path, width: u32, height: u32, px: Vec<u16>) -> Result<(), DumpError> {
+    let buf: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
+    encode_png(path, &buf)
+}
+
 /// 16-bit PNG in millimetres (0 = no measurement), the convention of RGB-D datasets.
 pub fn save_depth_mm16(path: &Path, depth: &DepthImage) -> Result<(), DumpError> {
     let mm: Vec<u16> = depth.pixels().iter().map(|d| depth_to_mm(*d)).collect();

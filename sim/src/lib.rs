@@ -1,7 +1,9 @@
 //! Simulation-backed development environment for vision-only cleaning robots.
 
 pub mod bench;
+pub mod dataset;
 pub mod draw;
+pub mod eval;
 pub mod dump;
 pub mod metrics;
 pub mod oracle;

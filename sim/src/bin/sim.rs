@@ -37,6 +37,43 @@ enum Command {
     Render(RenderArgs),
     /// Benchmarks: rendering, physics, SLIC against scikit-image, the closed loop.
     Bench(BenchArgs),
+    /// Generate a synthetic dataset from a spec (domain-randomised scenes).
+    Dataset(DatasetArgs),
+    /// Score a perception implementation on a dataset split.
+    Eval(EvalArgs),
+}
+
+#[derive(Args, Debug)]
+struct DatasetArgs {
+    /// Dataset spec (e.g. assets/datasets/small.toml).
+    spec: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Complete an interrupted dataset: regenerate only the missing frames.
+    #[arg(long)]
+    resume: bool,
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// Dataset folder (with dataset.json).
+    dataset: PathBuf,
+    /// `oracle`, `learned`, `learned:DIR`, or `perturbed:dx=PIXELS,depth=SCALE`.
+    #[arg(long, default_value = "oracle")]
+    perception: String,
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Evaluate at most this many frames.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Where to write the JSON (default: <dataset>/eval_<split>_<perception>.json).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -280,12 +317,57 @@ fn bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn dataset(args: &DatasetArgs) -> Result<()> {
+    let spec = sim::dataset::DatasetSpec::from_file(&args.spec)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        let _ = ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+    }
+    let progress = !args.quiet && std::io::stderr().is_terminal();
+    let m = sim::dataset::generate(&spec, &args.out, args.resume, progress, &stop)?;
+    println!(
+        "dataset `{}`: {} frames ({:?}) in {:.1} s ({:.1} frames/s) -> {}",
+        m.name,
+        m.frames_written,
+        m.frames_per_split,
+        m.seconds,
+        m.frames_written as f64 / m.seconds.max(1e-9),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn eval(args: &EvalArgs) -> Result<()> {
+    let implementation: sim::eval::Implementation = args.perception.parse().map_err(|e: String| anyhow::anyhow!("--perception {e}"))?;
+    let opts = sim::eval::EvalOptions {
+        dataset: args.dataset.clone(),
+        split: args.split.clone(),
+        implementation,
+        limit: args.limit,
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+    };
+    let report = sim::eval::evaluate(&opts)?;
+    println!("{}", report.tables());
+    let tag: String = args.perception.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
+    let out = args.out.clone().unwrap_or_else(|| args.dataset.join(format!("eval_{}_{tag}.json", args.split)));
+    sim::dump::write_atomic(&out, &serde_json::to_vec_pretty(&report)?)?;
+    println!("written {}", out.display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Some(Command::Render(a)) => render(a).map(|_| 0),
         Some(Command::Run(a)) => run(a),
         Some(Command::Bench(a)) => bench(a).map(|_| 0),
+        Some(Command::Dataset(a)) => dataset(a).map(|_| 0),
+        Some(Command::Eval(a)) => eval(a).map(|_| 0),
         None => run(&cli.run),
     };
     match result {

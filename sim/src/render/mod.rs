@@ -1,7 +1,7 @@
 //! Headless camera rendering through wgpu.
 //!
-//! One render pass per frame writes three targets — shaded colour, exact
-//! linear depth and instance id — which are read back together. The
+//! One render pass per frame writes two targets — shaded colour, and exact
+//! linear depth with the instance id — which are read back together. The
 //! semantic map and the per-instance bounding boxes are derived from the
 //! instance map on the CPU, so all labels agree with each other pixel for
 //! pixel. Works on any adapter wgpu finds: GL through EGL (Mesa llvmpipe on a
@@ -191,11 +191,13 @@ struct Targets {
     width: u32,
     height: u32,
     color: wgpu::Texture,
-    depth_bits: wgpu::Texture,
-    instance: wgpu::Texture,
+    /// Rg32Uint: depth bits and instance id.
+    labels: wgpu::Texture,
     zbuffer: wgpu::Texture,
     readback: wgpu::Buffer,
+    /// Padded bytes per row of the colour plane and of the label plane.
     padded_row: u32,
+    padded_row_labels: u32,
 }
 
 #[repr(C)]
@@ -304,8 +306,7 @@ impl Renderer {
                 compilation_options: Default::default(),
                 targets: &[
                     Some(wgpu::TextureFormat::Rgba8Unorm.into()),
-                    Some(wgpu::TextureFormat::R32Uint.into()),
-                    Some(wgpu::TextureFormat::R32Uint.into()),
+                    Some(wgpu::TextureFormat::Rg32Uint.into()),
                 ],
             }),
             multiview_mask: None,
@@ -428,14 +429,16 @@ impl Renderer {
             })
         };
         let rt = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let padded_row = (width * 4).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let padded_row = (width * 4).div_ceil(align) * align;
+        let padded_row_labels = (width * 8).div_ceil(align) * align;
         let plane = u64::from(padded_row) * u64::from(height);
+        let label_plane = u64::from(padded_row_labels) * u64::from(height);
         self.targets = Some(Targets {
             width,
             height,
             color: tex("color", wgpu::TextureFormat::Rgba8Unorm, rt),
-            depth_bits: tex("linear depth", wgpu::TextureFormat::R32Uint, rt),
-            instance: tex("instance", wgpu::TextureFormat::R32Uint, rt),
+            labels: tex("depth and instance", wgpu::TextureFormat::Rg32Uint, rt),
             zbuffer: tex(
                 "z buffer",
                 wgpu::TextureFormat::Depth32Float,
@@ -443,11 +446,12 @@ impl Renderer {
             ),
             readback: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("readback"),
-                size: 3 * plane,
+                size: plane + label_plane,
                 usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
                 mapped_at_creation: false,
             }),
             padded_row,
+            padded_row_labels,
         });
         Ok(())
     }
@@ -478,8 +482,7 @@ impl Renderer {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         {
             let cv = t.color.create_view(&Default::default());
-            let dv = t.depth_bits.create_view(&Default::default());
-            let iv = t.instance.create_view(&Default::default());
+            let lv = t.labels.create_view(&Default::default());
             let zv = t.zbuffer.create_view(&Default::default());
             fn attach(view: &wgpu::TextureView, clear: wgpu::Color) -> Option<wgpu::RenderPassColorAttachment<'_>> {
                 Some(wgpu::RenderPassColorAttachment {
@@ -492,11 +495,7 @@ impl Renderer {
                     },
                 })
             }
-            let color_attachments = [
-                attach(&cv, wgpu::Color::BLACK),
-                attach(&dv, wgpu::Color::TRANSPARENT),
-                attach(&iv, wgpu::Color::TRANSPARENT),
-            ];
+            let color_attachments = [attach(&cv, wgpu::Color::BLACK), attach(&lv, wgpu::Color::TRANSPARENT)];
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("scene"),
                 color_attachments: &color_attachments,
@@ -538,7 +537,7 @@ impl Renderer {
             }
         }
         let plane = u64::from(t.padded_row) * u64::from(t.height);
-        for (i, tex) in [&t.color, &t.depth_bits, &t.instance].into_iter().enumerate() {
+        for (tex, offset, row) in [(&t.color, 0, t.padded_row), (&t.labels, plane, t.padded_row_labels)] {
             encoder.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
                     texture: tex,
@@ -549,8 +548,8 @@ impl Renderer {
                 wgpu::TexelCopyBufferInfo {
                     buffer: &t.readback,
                     layout: wgpu::TexelCopyBufferLayout {
-                        offset: i as u64 * plane,
-                        bytes_per_row: Some(t.padded_row),
+                        offset,
+                        bytes_per_row: Some(row),
                         rows_per_image: Some(t.height),
                     },
                 },
@@ -584,22 +583,23 @@ impl Renderer {
             out.instance.reset(w, h, 0);
             out.semantic.reset(w, h, 0);
             let plane = plane as usize;
+            let lrow = t.padded_row_labels as usize;
+            let wu = w as usize;
             for y in 0..h as usize {
-                let src = &data[y * row..y * row + 4 * w as usize];
-                let dst = &mut out.rgb.pixels_mut()[y * w as usize..(y + 1) * w as usize];
+                let src = &data[y * row..y * row + 4 * wu];
+                let dst = &mut out.rgb.pixels_mut()[y * wu..(y + 1) * wu];
                 for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
                     *d = [s[0], s[1], s[2]];
                 }
-                let src = &data[plane + y * row..plane + y * row + 4 * w as usize];
-                let dst = &mut out.depth.pixels_mut()[y * w as usize..(y + 1) * w as usize];
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                let src = &data[plane + y * lrow..plane + y * lrow + 8 * wu];
+                let depth = &mut out.depth.pixels_mut()[y * wu..(y + 1) * wu];
+                for (d, s) in depth.iter_mut().zip(src.chunks_exact(8)) {
                     let z = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
                     *d = if z.is_finite() && z > 0.0 { z } else { 0.0 };
                 }
-                let src = &data[2 * plane + y * row..2 * plane + y * row + 4 * w as usize];
-                let dst = &mut out.instance.pixels_mut()[y * w as usize..(y + 1) * w as usize];
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
-                    *d = u32::from_le_bytes([s[0], s[1], s[2], s[3]]);
+                let inst = &mut out.instance.pixels_mut()[y * wu..(y + 1) * wu];
+                for (d, s) in inst.iter_mut().zip(src.chunks_exact(8)) {
+                    *d = u32::from_le_bytes([s[4], s[5], s[6], s[7]]);
                 }
             }
         }
@@ -625,19 +625,27 @@ impl Renderer {
         let sem = out.semantic.pixels_mut();
         for y in 0..h {
             let base = (y * w) as usize;
-            for x in 0..w {
-                let id = ids[base + x as usize] as usize;
-                let class = self.class_table.get(id).copied().unwrap_or(SemanticClass::Void);
-                sem[base + x as usize] = class as u8;
-                if id == 0 || id >= n {
-                    continue;
+            let row = &ids[base..base + w as usize];
+            // Walk runs of equal ids: one table lookup and box update per run.
+            let mut x0 = 0usize;
+            while x0 < row.len() {
+                let id = row[x0];
+                let mut x1 = x0 + 1;
+                while x1 < row.len() && row[x1] == id {
+                    x1 += 1;
                 }
-                let b = &mut self.box_scratch[id];
-                b.0 = b.0.min(x);
-                b.1 = b.1.min(y);
-                b.2 = b.2.max(x);
-                b.3 = b.3.max(y);
-                b.4 += 1;
+                let id = id as usize;
+                let class = self.class_table.get(id).copied().unwrap_or(SemanticClass::Void);
+                sem[base + x0..base + x1].fill(class as u8);
+                if id != 0 && id < n {
+                    let b = &mut self.box_scratch[id];
+                    b.0 = b.0.min(x0 as u32);
+                    b.1 = b.1.min(y);
+                    b.2 = b.2.max(x1 as u32 - 1);
+                    b.3 = b.3.max(y);
+                    b.4 += (x1 - x0) as u32;
+                }
+                x0 = x1;
             }
         }
         out.boxes.clear();

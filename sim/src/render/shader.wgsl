@@ -1,5 +1,5 @@
-// One pass, three targets: shaded colour, exact linear depth (as f32 bits in
-// an R32Uint target, since R32Float is not renderable on GL), instance id.
+// One pass, two targets: shaded colour, and an Rg32Uint holding exact linear
+// depth (as f32 bits, since R32Float is not renderable on GL) and the instance id.
 
 // Lighting is Lambert from the world's point lights and ambient level, baked
 // per vertex at load time (lights and geometry are static) and interpolated.
@@ -45,8 +45,8 @@ struct VsOut {
 
 struct FsOut {
     @location(0) color: vec4<f32>,
-    @location(1) depth: u32,
-    @location(2) instance: u32,
+    // x: depth bits, y: instance id
+    @location(1) labels: vec2<u32>,
 }
 
 @vertex
@@ -221,7 +221,6 @@ fn fs_main(in: VsOut) -> FsOut {
     let encoded = sqrt(clamp(linear, vec3<f32>(0.0), vec3<f32>(1.0)));
     var o: FsOut;
     o.color = vec4<f32>(encoded, 1.0);
-    o.depth = bitcast<u32>(dot(in.world - frame.camera_position.xyz, frame.camera_forward.xyz));
-    o.instance = in.instance;
+    o.labels = vec2<u32>(bitcast<u32>(dot(in.world - frame.camera_position.xyz, frame.camera_forward.xyz)), in.instance);
     return o;
 }
