@@ -10,7 +10,9 @@ use sim::dataset::{DatasetSpec, frame_ids, generate, read_meta};
 use sim::eval::{EvalOptions, Implementation, evaluate};
 
 fn out(name: &str) -> PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-runs").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target/test-runs")
+        .join(name);
     let _ = std::fs::remove_dir_all(&p);
     p
 }
@@ -38,31 +40,53 @@ fn dataset_layout_splits_and_coco_labels() {
         total += ids.len();
         for id in &ids {
             for sub in ["rgb", "prev", "depth", "seg", "instance"] {
-                assert!(sd.join(sub).join(format!("{id}.png")).exists(), "{split}/{sub}/{id}.png");
+                assert!(
+                    sd.join(sub).join(format!("{id}.png")).exists(),
+                    "{split}/{sub}/{id}.png"
+                );
             }
             let meta = read_meta(&sd, id).expect("meta");
             assert_eq!(meta.split, split);
             // No scene in two splits.
             let prev = scene_split.insert(meta.scene, split.to_string());
-            assert!(prev.as_deref().is_none_or(|p| p == split), "scene {} in {prev:?} and {split}", meta.scene);
+            assert!(
+                prev.as_deref().is_none_or(|p| p == split),
+                "scene {} in {prev:?} and {split}",
+                meta.scene
+            );
             assert_eq!(meta.intrinsics.width_px, 160);
         }
         // COCO files: valid JSON, one image per frame, annotations matching the metadata.
-        for (file, key) in [("litter_coco.json", "litter"), ("wall_objects_coco.json", "wall_objects")] {
-            let coco: serde_json::Value = serde_json::from_slice(&std::fs::read(sd.join(file)).expect("coco")).expect("json");
+        for (file, key) in [
+            ("litter_coco.json", "litter"),
+            ("wall_objects_coco.json", "wall_objects"),
+        ] {
+            let coco: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(sd.join(file)).expect("coco")).expect("json");
             assert_eq!(coco["images"].as_array().map(|a| a.len()), Some(ids.len()));
             let expected: usize = ids
                 .iter()
                 .map(|id| {
                     let m = read_meta(&sd, id).expect("meta");
-                    if key == "litter" { m.litter.len() } else { m.wall_objects.len() }
+                    if key == "litter" {
+                        m.litter.len()
+                    } else {
+                        m.wall_objects.len()
+                    }
                 })
                 .sum();
-            assert_eq!(coco["annotations"].as_array().map(|a| a.len()), Some(expected), "{split}/{file}");
+            assert_eq!(
+                coco["annotations"].as_array().map(|a| a.len()),
+                Some(expected),
+                "{split}/{file}"
+            );
             let cats = coco["categories"].as_array().map(|a| a.len());
             assert_eq!(cats, Some(if key == "litter" { 3 } else { 8 }));
         }
-        let lines = std::fs::read_to_string(sd.join("frames.jsonl")).expect("frames.jsonl").lines().count();
+        let lines = std::fs::read_to_string(sd.join("frames.jsonl"))
+            .expect("frames.jsonl")
+            .lines()
+            .count();
         assert_eq!(lines, ids.len());
     }
     assert_eq!(total, 30);
@@ -79,7 +103,8 @@ fn interrupted_dataset_says_so_and_resumes_exactly() {
     // Interrupted before the first frame: the manifest must say incomplete.
     let err = generate(&s, &dir, false, false, &AtomicBool::new(true)).expect_err("interrupted");
     assert!(format!("{err:#}").contains("incomplete"), "{err:#}");
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("dataset.json")).expect("manifest")).expect("json");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("dataset.json")).expect("manifest")).expect("json");
     assert_eq!(m["complete"], false);
     // Eval refuses an incomplete dataset.
     let e = evaluate(&EvalOptions {
@@ -103,8 +128,14 @@ fn interrupted_dataset_says_so_and_resumes_exactly() {
     std::fs::remove_file(sd.join("meta").join(format!("{victim}.json"))).expect("rm");
     std::fs::remove_file(sd.join("rgb").join(format!("{victim}.png"))).expect("rm");
     generate(&s, &dir, true, false, &AtomicBool::new(false)).expect("resumed again");
-    assert_eq!(std::fs::read(sd.join("rgb").join(format!("{victim}.png"))).expect("rgb"), rgb_before);
-    assert_eq!(std::fs::read(sd.join("meta").join(format!("{victim}.json"))).expect("meta"), meta_before);
+    assert_eq!(
+        std::fs::read(sd.join("rgb").join(format!("{victim}.png"))).expect("rgb"),
+        rgb_before
+    );
+    assert_eq!(
+        std::fs::read(sd.join("meta").join(format!("{victim}.json"))).expect("meta"),
+        meta_before
+    );
 }
 
 #[test]
@@ -121,12 +152,23 @@ fn oracle_scores_perfectly_and_perturbed_oracle_as_predicted() {
             progress: false,
         })
         .unwrap_or_else(|e| panic!("{e:#}"));
-        for (name, det) in [("litter", &r.litter_detection), ("wall objects", &r.wall_object_detection)] {
+        for (name, det) in [
+            ("litter", &r.litter_detection),
+            ("wall objects", &r.wall_object_detection),
+        ] {
             if det.classes_with_gt == 0 {
                 continue;
             }
-            for (metric, v) in [("mAP", det.map_voc), ("mAP 07", det.map_voc07), ("COCO AP", det.coco_ap), ("F1", det.mean_f1)] {
-                assert!(v.is_some_and(|v| (v - 1.0).abs() < 1e-9), "{split} {name} {metric}: {v:?}");
+            for (metric, v) in [
+                ("mAP", det.map_voc),
+                ("mAP 07", det.map_voc07),
+                ("COCO AP", det.coco_ap),
+                ("F1", det.mean_f1),
+            ] {
+                assert!(
+                    v.is_some_and(|v| (v - 1.0).abs() < 1e-9),
+                    "{split} {name} {metric}: {v:?}"
+                );
             }
         }
         assert_eq!(r.segmentation.pixel_accuracy, 1.0);
@@ -139,7 +181,10 @@ fn oracle_scores_perfectly_and_perturbed_oracle_as_predicted() {
     let r = evaluate(&EvalOptions {
         dataset: dir.clone(),
         split: "train".into(),
-        implementation: Implementation::Perturbed { dx_px: dx, depth_scale: 1.1 },
+        implementation: Implementation::Perturbed {
+            dx_px: dx,
+            depth_scale: 1.1,
+        },
         limit: None,
         progress: false,
     })
@@ -167,7 +212,16 @@ fn oracle_scores_perfectly_and_perturbed_oracle_as_predicted() {
             continue;
         };
         let share = *hit as f64 / *n as f64;
-        assert!((c.recall.expect("recall") - share).abs() < 1e-9, "{}: recall {:?} vs {share}", c.name, c.recall);
-        assert!((c.precision.expect("precision") - share).abs() < 1e-9, "{}: precision", c.name);
+        assert!(
+            (c.recall.expect("recall") - share).abs() < 1e-9,
+            "{}: recall {:?} vs {share}",
+            c.name,
+            c.recall
+        );
+        assert!(
+            (c.precision.expect("precision") - share).abs() < 1e-9,
+            "{}: precision",
+            c.name
+        );
     }
 }

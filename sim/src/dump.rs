@@ -63,13 +63,15 @@ pub fn save_rgb(path: &Path, img: &RgbImage) -> Result<(), DumpError> {
 
 /// 8-bit single-channel PNG (label maps).
 pub fn save_gray8(path: &Path, width: u32, height: u32, px: Vec<u8>) -> Result<(), DumpError> {
-    let buf: ImageBuffer<Luma<u8>, Vec<u8>> = ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
+    let buf: ImageBuffer<Luma<u8>, Vec<u8>> =
+        ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
     encode_png(path, &buf)
 }
 
 /// 16-bit single-channel PNG (instance maps).
 pub fn save_gray16(path: &Path, width: u32, height: u32, px: Vec<u16>) -> Result<(), DumpError> {
-    let buf: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
+    let buf: ImageBuffer<Luma<u16>, Vec<u16>> =
+        ImageBuffer::from_raw(width, height, px).ok_or_else(|| dump_err(path, "buffer size mismatch"))?;
     encode_png(path, &buf)
 }
 

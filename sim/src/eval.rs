@@ -20,7 +20,9 @@ use serde::Serialize;
 
 use crate::dataset::{self, FrameMeta};
 use crate::metrics::depth::{DepthAccumulator, DepthEvalConfig, DepthReport};
-use crate::metrics::detection::{DetectionEvalConfig, DetectionReport, EvalImage, GroundTruthBox, evaluate_detections, index_detections};
+use crate::metrics::detection::{
+    DetectionEvalConfig, DetectionReport, EvalImage, GroundTruthBox, evaluate_detections, index_detections,
+};
 use crate::metrics::direction::{DirectionAgreement, DirectionAgreementAccumulator};
 use crate::metrics::segmentation::ConfusionMatrix;
 use crate::oracle::{GroundTruth, OracleDepth, OracleLitter, OracleSegmenter, OracleWallObjects, SharedTruth};
@@ -51,7 +53,9 @@ impl std::str::FromStr for Implementation {
             });
         }
         if let Some(dir) = s.strip_prefix("learned:") {
-            return Ok(Implementation::Learned { models: PathBuf::from(dir) });
+            return Ok(Implementation::Learned {
+                models: PathBuf::from(dir),
+            });
         }
         if let Some(rest) = s.strip_prefix("perturbed:") {
             let mut dx = 0.0;
@@ -63,9 +67,14 @@ impl std::str::FromStr for Implementation {
                     _ => return Err(format!("`{part}`: expected dx=PIXELS or depth=SCALE")),
                 }
             }
-            return Ok(Implementation::Perturbed { dx_px: dx, depth_scale: k });
+            return Ok(Implementation::Perturbed {
+                dx_px: dx,
+                depth_scale: k,
+            });
         }
-        Err(format!("`{s}`: expected `oracle`, `learned`, `learned:DIR` or `perturbed:dx=N,depth=K`"))
+        Err(format!(
+            "`{s}`: expected `oracle`, `learned`, `learned:DIR` or `perturbed:dx=N,depth=K`"
+        ))
     }
 }
 
@@ -110,7 +119,13 @@ pub struct EvalReport {
 }
 
 /// Ground truth of one stored frame, in the form the oracles read.
-fn truth_of(meta: &FrameMeta, rgb: &navigator::RgbImage, depth: &DepthImage, seg: &Image<u8>, instance: &Image<u32>) -> RenderedFrame {
+fn truth_of(
+    meta: &FrameMeta,
+    rgb: &navigator::RgbImage,
+    depth: &DepthImage,
+    seg: &Image<u8>,
+    instance: &Image<u32>,
+) -> RenderedFrame {
     let boxes = meta
         .litter
         .iter()
@@ -171,7 +186,11 @@ impl<D: WallObjectDetector> WallObjectDetector for Shifted<D> {
     fn name(&self) -> &str {
         "perturbed"
     }
-    fn detect(&mut self, frame: &Frame, seg: Option<&SegMask>) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
+    fn detect(
+        &mut self,
+        frame: &Frame,
+        seg: Option<&SegMask>,
+    ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
         Ok(shift(self.inner.detect(frame, seg)?, self.dx_px))
     }
 }
@@ -193,7 +212,12 @@ impl<D: DepthEstimator> DepthEstimator for Scaled<D> {
     fn name(&self) -> &str {
         "perturbed"
     }
-    fn estimate(&mut self, frame: &Frame, previous: Option<&Frame>, out: &mut DepthImage) -> Result<(), PerceptionError> {
+    fn estimate(
+        &mut self,
+        frame: &Frame,
+        previous: Option<&Frame>,
+        out: &mut DepthImage,
+    ) -> Result<(), PerceptionError> {
         self.inner.estimate(frame, previous, out)?;
         for d in out.pixels_mut() {
             *d *= self.k;
@@ -240,39 +264,70 @@ fn modules(imp: &Implementation, truth: &SharedTruth) -> Result<Modules> {
         Implementation::Perturbed { dx_px, depth_scale } => {
             let (l, w, s, d) = oracle_modules(truth);
             Modules {
-                litter: Box::new(Shifted { inner: l, dx_px: *dx_px }),
-                wall_objects: Box::new(Shifted { inner: w, dx_px: *dx_px }),
+                litter: Box::new(Shifted {
+                    inner: l,
+                    dx_px: *dx_px,
+                }),
+                wall_objects: Box::new(Shifted {
+                    inner: w,
+                    dx_px: *dx_px,
+                }),
                 segmenter: Box::new(s),
-                depth: Box::new(Scaled { inner: d, k: *depth_scale }),
+                depth: Box::new(Scaled {
+                    inner: d,
+                    k: *depth_scale,
+                }),
             }
         }
-        Implementation::Learned { models } => bail!("learned perception from {} is not available in this build", models.display()),
+        Implementation::Learned { models } => bail!(
+            "learned perception from {} is not available in this build",
+            models.display()
+        ),
     })
 }
 
-fn load_frame(split_dir: &Path, id: &str) -> Result<(navigator::RgbImage, navigator::RgbImage, DepthImage, Image<u8>, Image<u32>)> {
+fn load_frame(split_dir: &Path, id: &str) -> Result<StoredFrame> {
     use crate::dump;
     let p = |sub: &str| split_dir.join(sub).join(format!("{id}.png"));
     let rgb = dump::load_rgb(&p("rgb"))?;
     let prev = dump::load_rgb(&p("prev"))?;
     let depth = dump::load_depth_mm16(&p("depth"))?;
-    let seg_img = image::open(p("seg")).with_context(|| format!("reading {}", p("seg").display()))?.into_luma8();
+    let seg_img = image::open(p("seg"))
+        .with_context(|| format!("reading {}", p("seg").display()))?
+        .into_luma8();
     let (w, h) = seg_img.dimensions();
     let seg = Image::from_vec(w, h, seg_img.into_raw())?;
-    let inst_img = image::open(p("instance")).with_context(|| format!("reading {}", p("instance").display()))?.into_luma16();
+    let inst_img = image::open(p("instance"))
+        .with_context(|| format!("reading {}", p("instance").display()))?
+        .into_luma16();
     let (w, h) = inst_img.dimensions();
     let instance = Image::from_vec(w, h, inst_img.into_raw().into_iter().map(u32::from).collect())?;
     Ok((rgb, prev, depth, seg, instance))
 }
 
+/// RGB, previous RGB, depth, wall/floor/other labels and instance ids of a stored frame.
+type StoredFrame = (
+    navigator::RgbImage,
+    navigator::RgbImage,
+    DepthImage,
+    Image<u8>,
+    Image<u32>,
+);
+
 /// Scores `opts.implementation` on a dataset split.
 pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     let manifest: dataset::Manifest = serde_json::from_slice(
-        &std::fs::read(opts.dataset.join("dataset.json")).with_context(|| format!("{} is not a dataset (no dataset.json)", opts.dataset.display()))?,
+        &std::fs::read(opts.dataset.join("dataset.json"))
+            .with_context(|| format!("{} is not a dataset (no dataset.json)", opts.dataset.display()))?,
     )
     .with_context(|| format!("parsing {}", opts.dataset.join("dataset.json").display()))?;
     if !manifest.complete {
-        bail!("{} is incomplete ({} of {} frames); finish it with `sim dataset --resume`", opts.dataset.display(), manifest.frames_written, manifest.frames_total);
+        bail!(
+            "{} is incomplete ({} of {} frames); finish it with `sim dataset --resume`",
+            opts.dataset.display(),
+            manifest.frames_written,
+            manifest.frames_total
+        );
     }
     let split_dir = opts.dataset.join(&opts.split);
     let mut ids = dataset::frame_ids(&split_dir)?;
@@ -357,7 +412,11 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
             detections: index_detections(&dw, WallObjectClass::index),
         });
         // Segmentation.
-        let pred_u8 = Image::from_vec(seg_pred.width(), seg_pred.height(), seg_pred.pixels().iter().map(|c| *c as u8).collect())?;
+        let pred_u8 = Image::from_vec(
+            seg_pred.width(),
+            seg_pred.height(),
+            seg_pred.pixels().iter().map(|c| *c as u8).collect(),
+        )?;
         confusion.add_images(&seg, &pred_u8)?;
         // Depth.
         m.depth.estimate(&frame, Some(&prev), &mut depth_pred)?;
@@ -408,23 +467,44 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
 }
 
 fn pct(v: Option<f64>) -> String {
-    v.map(|x| format!("{:6.2}", 100.0 * x)).unwrap_or_else(|| "     -".into())
+    v.map(|x| format!("{:6.2}", 100.0 * x))
+        .unwrap_or_else(|| "     -".into())
 }
 
 impl EvalReport {
     /// Tables in the papers' shapes.
     pub fn tables(&self) -> String {
-        let mut s = format!("{} frames of `{}` ({} split), implementation {}\n\n", self.frames, self.dataset, self.split, self.implementation);
+        let mut s = format!(
+            "{} frames of `{}` ({} split), implementation {}\n\n",
+            self.frames, self.dataset, self.split, self.implementation
+        );
         let l = &self.litter_detection;
         s += "Litter detection (cf. sweeping paper, Table 4: mAP %)\n  class      AP@0.5  AP@0.5(07)  COCO AP   GT\n";
         for c in &l.classes {
-            s += &format!("  {:<9} {}   {}    {}  {:>5}\n", c.name, pct(c.ap_voc), pct(c.ap_voc07), pct(c.coco_ap), c.gt_count);
+            s += &format!(
+                "  {:<9} {}   {}    {}  {:>5}\n",
+                c.name,
+                pct(c.ap_voc),
+                pct(c.ap_voc07),
+                pct(c.coco_ap),
+                c.gt_count
+            );
         }
-        s += &format!("  mAP       {}   {}    {}\n\n", pct(l.map_voc), pct(l.map_voc07), pct(l.coco_ap));
+        s += &format!(
+            "  mAP       {}   {}    {}\n\n",
+            pct(l.map_voc),
+            pct(l.map_voc07),
+            pct(l.coco_ap)
+        );
         let d = &self.depth.pixel_weighted;
         s += "Depth estimation (cf. sweeping paper, Table 6)\n  d<1.25  d<1.25^2  d<1.25^3    RMS     Rel   log10\n";
         match d {
-            Some(d) => s += &format!("  {:.3}    {:.3}     {:.3}    {:.3}   {:.3}   {:.3}\n\n", d.d1, d.d2, d.d3, d.rms_m, d.abs_rel, d.log10),
+            Some(d) => {
+                s += &format!(
+                    "  {:.3}    {:.3}     {:.3}    {:.3}   {:.3}   {:.3}\n\n",
+                    d.d1, d.d2, d.d3, d.rms_m, d.abs_rel, d.log10
+                )
+            }
             None => s += "  (no valid pixels)\n\n",
         }
         let g = &self.segmentation;
@@ -439,9 +519,23 @@ impl EvalReport {
         let w = &self.wall_object_detection;
         s += "Wall-object detection (cf. wall-following paper, Tables 2 and 4, %, score >= 0.5, IoU 0.5)\n  class               precision  recall      F1   AP@0.5   GT\n";
         for c in &w.classes {
-            s += &format!("  {:<19} {}   {}  {}   {}  {:>4}\n", c.name, pct(c.precision), pct(c.recall), pct(c.f1), pct(c.ap_voc), c.gt_count);
+            s += &format!(
+                "  {:<19} {}   {}  {}   {}  {:>4}\n",
+                c.name,
+                pct(c.precision),
+                pct(c.recall),
+                pct(c.f1),
+                pct(c.ap_voc),
+                c.gt_count
+            );
         }
-        s += &format!("  mean                {}   {}  {}   {}\n\n", pct(w.mean_precision), pct(w.mean_recall), pct(w.mean_f1), pct(w.map_voc));
+        s += &format!(
+            "  mean                {}   {}  {}   {}\n\n",
+            pct(w.mean_precision),
+            pct(w.mean_recall),
+            pct(w.mean_f1),
+            pct(w.map_voc)
+        );
         s += &format!(
             "Superpixels on the estimated depth: boundary recall {:.3}, undersegmentation error {:.3}\n",
             self.superpixels.boundary_recall, self.superpixels.undersegmentation_error
@@ -453,7 +547,9 @@ impl EvalReport {
             pct(f.within_5_deg),
             pct(f.within_10_deg),
             pct(f.within_20_deg),
-            f.mean_abs_error_deg.map(|e| format!("{e:.1}")).unwrap_or_else(|| "-".into())
+            f.mean_abs_error_deg
+                .map(|e| format!("{e:.1}"))
+                .unwrap_or_else(|| "-".into())
         );
         s
     }

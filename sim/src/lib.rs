@@ -3,8 +3,8 @@
 pub mod bench;
 pub mod dataset;
 pub mod draw;
-pub mod eval;
 pub mod dump;
+pub mod eval;
 pub mod metrics;
 pub mod oracle;
 pub mod overlay;

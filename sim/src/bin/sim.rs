@@ -343,7 +343,10 @@ fn dataset(args: &DatasetArgs) -> Result<()> {
 }
 
 fn eval(args: &EvalArgs) -> Result<()> {
-    let implementation: sim::eval::Implementation = args.perception.parse().map_err(|e: String| anyhow::anyhow!("--perception {e}"))?;
+    let implementation: sim::eval::Implementation = args
+        .perception
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("--perception {e}"))?;
     let opts = sim::eval::EvalOptions {
         dataset: args.dataset.clone(),
         split: args.split.clone(),
@@ -353,8 +356,15 @@ fn eval(args: &EvalArgs) -> Result<()> {
     };
     let report = sim::eval::evaluate(&opts)?;
     println!("{}", report.tables());
-    let tag: String = args.perception.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
-    let out = args.out.clone().unwrap_or_else(|| args.dataset.join(format!("eval_{}_{tag}.json", args.split)));
+    let tag: String = args
+        .perception
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.dataset.join(format!("eval_{}_{tag}.json", args.split)));
     sim::dump::write_atomic(&out, &serde_json::to_vec_pretty(&report)?)?;
     println!("written {}", out.display());
     Ok(())

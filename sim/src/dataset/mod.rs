@@ -121,7 +121,10 @@ impl DatasetSpec {
             return Err(err("width_px", "resolution must lie in 8..=2048".into()));
         }
         if spec.robots.is_empty() || spec.robots.iter().any(|(_, w)| !(w.is_finite() && *w >= 0.0)) {
-            return Err(err("robots", "give at least one [name, weight] with a non-negative weight".into()));
+            return Err(err(
+                "robots",
+                "give at least one [name, weight] with a non-negative weight".into(),
+            ));
         }
         for (i, (name, _)) in spec.robots.iter().enumerate() {
             if RobotSpec::builtin(name).is_none() {
@@ -130,7 +133,13 @@ impl DatasetSpec {
         }
         let s: f64 = spec.split.iter().sum();
         if spec.split.iter().any(|x| *x < 0.0) || (s - 1.0).abs() > 1e-6 {
-            return Err(err("split", format!("train/val/test shares must be non-negative and sum to 1, got {:?}", spec.split)));
+            return Err(err(
+                "split",
+                format!(
+                    "train/val/test shares must be non-negative and sum to 1, got {:?}",
+                    spec.split
+                ),
+            ));
         }
         if !(0.0..=1.0).contains(&spec.noise_share) {
             return Err(err("noise_share", "must lie in 0..=1".into()));
@@ -247,11 +256,26 @@ fn write_frame(f: FrameFiles) -> Result<()> {
         .semantic
         .pixels()
         .iter()
-        .map(|c| crate::world::SemanticClass::from_u8(*c).map(|c| c.seg_class() as u8).unwrap_or(0))
+        .map(|c| {
+            crate::world::SemanticClass::from_u8(*c)
+                .map(|c| c.seg_class() as u8)
+                .unwrap_or(0)
+        })
         .collect();
     dump::save_gray8(&p("seg"), f.frame.semantic.width(), f.frame.semantic.height(), seg)?;
-    let inst: Vec<u16> = f.frame.instance.pixels().iter().map(|i| (*i).min(65535) as u16).collect();
-    dump::save_gray16(&p("instance"), f.frame.instance.width(), f.frame.instance.height(), inst)?;
+    let inst: Vec<u16> = f
+        .frame
+        .instance
+        .pixels()
+        .iter()
+        .map(|i| (*i).min(65535) as u16)
+        .collect();
+    dump::save_gray16(
+        &p("instance"),
+        f.frame.instance.width(),
+        f.frame.instance.height(),
+        inst,
+    )?;
     let meta = serde_json::to_vec(&f.meta)?;
     dump::write_atomic(&f.dir.join("meta").join(format!("{}.json", f.id)), &meta)?;
     Ok(())
@@ -271,7 +295,11 @@ fn free_spot(world: &World, rng: &mut ChaCha8Rng, clearance_m: f32) -> Option<Ve
 }
 
 fn pose_ok(world: &World, p: Vec2, clearance_m: f32) -> bool {
-    world.on_floor(p) && world.blocking_footprints().iter().all(|b| b.signed_distance(p) >= clearance_m)
+    world.on_floor(p)
+        && world
+            .blocking_footprints()
+            .iter()
+            .all(|b| b.signed_distance(p) >= clearance_m)
 }
 
 /// Samples a camera pose: free-roaming, looking at litter, or following a wall.
@@ -284,10 +312,14 @@ fn sample_pose(world: &World, robot: &RobotSpec, rng: &mut ChaCha8Rng) -> Option
             // Looking at a litter item from 0.5..3 m.
             let l = &world.litter[rng.random_range(0..world.litter.len())];
             let d = rng.random_range(0.5..3.0f32);
-            let a = rng.random_range(-3.14..3.14f32);
+            let a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
             let c = l.position + Vec2::from_angle(a) * d;
             let yaw = (l.position - c).to_angle() + rng.random_range(-0.35..0.35);
-            let tilt = if hsr { rng.random_range(-0.8..-0.3) } else { robot.camera.tilt_rad + rng.random_range(-0.12..0.12) };
+            let tilt = if hsr {
+                rng.random_range(-0.8..-0.3)
+            } else {
+                robot.camera.tilt_rad + rng.random_range(-0.12..0.12)
+            };
             (Pose2::new(f64::from(c.x), f64::from(c.y), f64::from(yaw)), 0.0, tilt)
         } else if mode < 0.75 && !world.walls.is_empty() {
             // Following a wall: beside it, heading along it, the head turned towards it.
@@ -301,14 +333,34 @@ fn sample_pose(world: &World, robot: &RobotSpec, rng: &mut ChaCha8Rng) -> Option
             let yaw = forward.to_angle() + rng.random_range(-0.25..0.25);
             // Which side of the robot the wall is on decides the pan direction.
             let wall_left = forward.perp().dot(-dir.perp() * side) > 0.0;
-            let pan = if hsr { (if wall_left { 1.0 } else { -1.0 }) * rng.random_range(0.2..0.7) } else { 0.0 };
-            let tilt = if hsr { rng.random_range(-0.65..-0.3) } else { robot.camera.tilt_rad + rng.random_range(-0.12..0.12) };
+            let pan = if hsr {
+                (if wall_left { 1.0 } else { -1.0 }) * rng.random_range(0.2..0.7)
+            } else {
+                0.0
+            };
+            let tilt = if hsr {
+                rng.random_range(-0.65..-0.3)
+            } else {
+                robot.camera.tilt_rad + rng.random_range(-0.12..0.12)
+            };
             (Pose2::new(f64::from(c.x), f64::from(c.y), f64::from(yaw)), pan, tilt)
         } else {
             let c = free_spot(world, rng, r)?;
             let pan = if hsr { rng.random_range(-0.8..0.8) } else { 0.0 };
-            let tilt = if hsr { rng.random_range(-0.7..-0.15) } else { robot.camera.tilt_rad + rng.random_range(-0.15..0.15) };
-            (Pose2::new(f64::from(c.x), f64::from(c.y), rng.random_range(-3.14..3.14)), pan, tilt)
+            let tilt = if hsr {
+                rng.random_range(-0.7..-0.15)
+            } else {
+                robot.camera.tilt_rad + rng.random_range(-0.15..0.15)
+            };
+            (
+                Pose2::new(
+                    f64::from(c.x),
+                    f64::from(c.y),
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                ),
+                pan,
+                tilt,
+            )
         };
         if pose_ok(world, Vec2::new(pose.x_m as f32, pose.y_m as f32), r) {
             return Some((pose, pan, tilt));
@@ -321,7 +373,10 @@ fn sample_pose(world: &World, robot: &RobotSpec, rng: &mut ChaCha8Rng) -> Option
 pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, stop: &AtomicBool) -> Result<Manifest> {
     let t0 = Instant::now();
     if out.join("dataset.json").exists() && !resume {
-        bail!("{} already holds a dataset; pass --resume to complete it or choose another --out", out.display());
+        bail!(
+            "{} already holds a dataset; pass --resume to complete it or choose another --out",
+            out.display()
+        );
     }
     let splits = spec.split_of_scenes();
     for s in ["train", "val", "test"] {
@@ -362,9 +417,11 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
     let pb = progress.then(|| {
         let pb = indicatif::ProgressBar::new(total);
         pb.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} frames ({per_sec}) {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} frames ({per_sec}) {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         pb
     });
@@ -374,8 +431,14 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
     'scenes: for scene in 0..spec.scenes {
         let split = splits[scene as usize];
         let dir = out.join(split);
-        let ids: Vec<String> = (0..spec.frames_per_scene).map(|k| format!("s{scene:05}_f{k:03}")).collect();
-        if resume && ids.iter().all(|id| dir.join("meta").join(format!("{id}.json")).exists()) {
+        let ids: Vec<String> = (0..spec.frames_per_scene)
+            .map(|k| format!("s{scene:05}_f{k:03}"))
+            .collect();
+        if resume
+            && ids
+                .iter()
+                .all(|id| dir.join("meta").join(format!("{id}.json")).exists())
+        {
             written += ids.len() as u64;
             if let Some(pb) = &pb {
                 pb.set_position(written);
@@ -385,9 +448,18 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
         // The scene: retried with a sub-seed until it validates (rare).
         let mut world = None;
         for attempt in 0..20u64 {
-            let mut rng = ChaCha8Rng::seed_from_u64(spec.seed.wrapping_mul(1_000_003).wrapping_add(u64::from(scene)).wrapping_add(attempt << 40));
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                spec.seed
+                    .wrapping_mul(1_000_003)
+                    .wrapping_add(u64::from(scene))
+                    .wrapping_add(attempt << 40),
+            );
             let text = scenegen::random_world_text(&mut rng, &format!("scene{scene}"), &spec.scenes_params);
-            if let Ok(w) = World::from_str(&text, Path::new(&format!("scene{scene}.toml")), spec.seed ^ u64::from(scene)) {
+            if let Ok(w) = World::from_str(
+                &text,
+                Path::new(&format!("scene{scene}.toml")),
+                spec.seed ^ u64::from(scene),
+            ) {
                 world = Some(w);
                 break;
             }
@@ -451,7 +523,12 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
                 let label = BoxLabel {
                     instance: b.instance,
                     semantic: b.class.name().into(),
-                    bbox: [b.x_min as f32, b.y_min as f32, (b.x_max - b.x_min + 1) as f32, (b.y_max - b.y_min + 1) as f32],
+                    bbox: [
+                        b.x_min as f32,
+                        b.y_min as f32,
+                        (b.x_max - b.x_min + 1) as f32,
+                        (b.y_max - b.y_min + 1) as f32,
+                    ],
                     pixels: b.pixel_count,
                     truncated: b.truncated,
                 };
@@ -465,8 +542,9 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
                 intrinsics,
                 robot_from_camera: rfc,
             };
-            let free_direction = crate::metrics::direction::most_open_bearing(&world, pose, &camera, robot.body_radius_m, 5.0)
-                .map(|(bearing_rad, free_m)| FreeDirectionLabel { bearing_rad, free_m });
+            let free_direction =
+                crate::metrics::direction::most_open_bearing(&world, pose, &camera, robot.body_radius_m, 5.0)
+                    .map(|(bearing_rad, free_m)| FreeDirectionLabel { bearing_rad, free_m });
             let meta = FrameMeta {
                 id: id.clone(),
                 scene,
@@ -503,7 +581,9 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
         }
     }
     drop(tx);
-    let writer_result = writer.join().map_err(|_| anyhow::anyhow!("the PNG writer thread panicked"))?;
+    let writer_result = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the PNG writer thread panicked"))?;
     writer_result?;
     if let Some(e) = send_error {
         bail!("{e}");
@@ -532,7 +612,12 @@ pub fn frame_ids(split_dir: &Path) -> Result<Vec<String>> {
     let mut ids: Vec<String> = std::fs::read_dir(split_dir.join("meta"))
         .with_context(|| format!("reading {}", split_dir.join("meta").display()))?
         .filter_map(|e| e.ok())
-        .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_suffix(".json")).map(str::to_string))
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(|n| n.strip_suffix(".json"))
+                .map(str::to_string)
+        })
         .collect();
     ids.sort();
     Ok(ids)
@@ -581,18 +666,30 @@ fn assemble_split(dir: &Path) -> Result<u64> {
             if nl > 1 {
                 litter.write_all(b",")?;
             }
-            serde_json::to_writer(&mut litter, &serde_json::json!({"id": nl, "image_id": i + 1, "category_id": c.index() + 1, "bbox": b.bbox, "area": b.pixels, "iscrowd": 0, "truncated": b.truncated}))?;
+            serde_json::to_writer(
+                &mut litter,
+                &serde_json::json!({"id": nl, "image_id": i + 1, "category_id": c.index() + 1, "bbox": b.bbox, "area": b.pixels, "iscrowd": 0, "truncated": b.truncated}),
+            )?;
         }
         for (c, b) in &m.wall_objects {
             nw += 1;
             if nw > 1 {
                 walls.write_all(b",")?;
             }
-            serde_json::to_writer(&mut walls, &serde_json::json!({"id": nw, "image_id": i + 1, "category_id": c.index() + 1, "bbox": b.bbox, "area": b.pixels, "iscrowd": 0, "truncated": b.truncated, "semantic": b.semantic}))?;
+            serde_json::to_writer(
+                &mut walls,
+                &serde_json::json!({"id": nw, "image_id": i + 1, "category_id": c.index() + 1, "bbox": b.bbox, "area": b.pixels, "iscrowd": 0, "truncated": b.truncated, "semantic": b.semantic}),
+            )?;
         }
     }
-    let cats_l: Vec<_> = LitterClass::ALL.iter().map(|c| serde_json::json!({"id": c.index() + 1, "name": c.name()})).collect();
-    let cats_w: Vec<_> = WallObjectClass::ALL.iter().map(|c| serde_json::json!({"id": c.index() + 1, "name": c.name()})).collect();
+    let cats_l: Vec<_> = LitterClass::ALL
+        .iter()
+        .map(|c| serde_json::json!({"id": c.index() + 1, "name": c.name()}))
+        .collect();
+    let cats_w: Vec<_> = WallObjectClass::ALL
+        .iter()
+        .map(|c| serde_json::json!({"id": c.index() + 1, "name": c.name()}))
+        .collect();
     write!(litter, "],\"categories\":{}}}", serde_json::to_string(&cats_l)?)?;
     write!(walls, "],\"categories\":{}}}", serde_json::to_string(&cats_w)?)?;
     litter.flush()?;

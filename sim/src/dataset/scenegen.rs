@@ -52,7 +52,14 @@ impl Default for SceneParams {
     }
 }
 
-const WALL_MATERIALS: [&str; 6] = ["paint_white", "paint_beige", "paint_blue", "paint_green", "paint_grey", "concrete"];
+const WALL_MATERIALS: [&str; 6] = [
+    "paint_white",
+    "paint_beige",
+    "paint_blue",
+    "paint_green",
+    "paint_grey",
+    "concrete",
+];
 const FLOOR_MATERIALS: [&str; 9] = [
     "tiles_grey",
     "tiles_cream",
@@ -78,15 +85,27 @@ const FIXTURES: [&str; 9] = [
 const OBSTACLES: [&str; 6] = ["chair", "rack", "shoe_rack", "dustbin", "plant_pot", "box"];
 
 fn range(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
-    if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] }
+    if r[1] > r[0] {
+        rng.random_range(r[0]..r[1])
+    } else {
+        r[0]
+    }
 }
 
 fn range_u(rng: &mut ChaCha8Rng, r: [u32; 2]) -> u32 {
-    if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] }
+    if r[1] > r[0] {
+        rng.random_range(r[0]..=r[1])
+    } else {
+        r[0]
+    }
 }
 
 fn colour(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> [f64; 3] {
-    [rng.random_range(lo..hi), rng.random_range(lo..hi), rng.random_range(lo..hi)]
+    [
+        rng.random_range(lo..hi),
+        rng.random_range(lo..hi),
+        rng.random_range(lo..hi),
+    ]
 }
 
 /// The outline polygon of a scene (counter-clockwise) and its bounding box.
@@ -103,7 +122,14 @@ fn outline(rng: &mut ChaCha8Rng, p: &SceneParams, corridor: bool, l_shape: bool)
         // An L: a corridor along x, then turning up along y at its end.
         let arm = range(rng, p.corridor_length_m) * 0.6;
         let cw = d;
-        vec![[0.0, 0.0], [w, 0.0], [w, cw + arm], [w - cw, cw + arm], [w - cw, cw], [0.0, cw]]
+        vec![
+            [0.0, 0.0],
+            [w, 0.0],
+            [w, cw + arm],
+            [w - cw, cw + arm],
+            [w - cw, cw],
+            [0.0, cw],
+        ]
     } else {
         // A room with one corner cut out.
         let cx = w * rng.random_range(0.35..0.65);
@@ -151,7 +177,11 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
     let mut materials = String::new();
     let wall_mat = if rng.random_bool(p.random_colour_share) {
         let c = colour(rng, 0.3, 0.95);
-        let _ = writeln!(materials, "[[materials]]\nname = \"wall_rand\"\ncolor = [{:.3}, {:.3}, {:.3}]\ntexture = \"paint\"\nscale_m = 0.8", c[0], c[1], c[2]);
+        let _ = writeln!(
+            materials,
+            "[[materials]]\nname = \"wall_rand\"\ncolor = [{:.3}, {:.3}, {:.3}]\ntexture = \"paint\"\nscale_m = 0.8",
+            c[0], c[1], c[2]
+        );
         "wall_rand".to_string()
     } else {
         WALL_MATERIALS[rng.random_range(0..WALL_MATERIALS.len())].to_string()
@@ -201,7 +231,10 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
             edge += 1;
         }
         let (width, tall) = match class {
-            "door" => (rng.random_range(0.8..1.0), rng.random_range(1.95..2.15_f64.min(height - 0.05))),
+            "door" => (
+                rng.random_range(0.8..1.0),
+                rng.random_range(1.95..2.15_f64.min(height - 0.05)),
+            ),
             "window" => (rng.random_range(0.8..1.8), rng.random_range(0.8..1.3)),
             "fire_extinguisher" => (rng.random_range(0.14..0.22), rng.random_range(0.4..0.65)),
             "sign_board" => (rng.random_range(0.3..0.9), rng.random_range(0.2..0.45)),
@@ -232,12 +265,19 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
             _ => rng.random_range(0.8..(height - tall - 0.05).max(0.81)),
         };
         let tall = tall.min(height - mount - 0.01);
-        let _ = write!(t, "[[fixtures]]\nclass = \"{class}\"\nwall = \"s.{edge}\"\nalong_m = {along:.3}\nwidth_m = {width:.3}\nheight_m = {tall:.3}\nmount_height_m = {mount:.3}\n");
+        let _ = write!(
+            t,
+            "[[fixtures]]\nclass = \"{class}\"\nwall = \"s.{edge}\"\nalong_m = {along:.3}\nwidth_m = {width:.3}\nheight_m = {tall:.3}\nmount_height_m = {mount:.3}\n"
+        );
         if class == "pipe" {
             let _ = writeln!(t, "protrusion_m = {:.3}", width.max(0.05));
         }
         if class == "wall_ornament" {
-            let _ = writeln!(t, "variant = \"{}\"", if rng.random_bool(0.5) { "clock" } else { "light" });
+            let _ = writeln!(
+                t,
+                "variant = \"{}\"",
+                if rng.random_bool(0.5) { "clock" } else { "light" }
+            );
         }
     }
     // Obstacles: half against a wall (what wall following meets), half free-standing.
@@ -246,8 +286,16 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
         let class = OBSTACLES[rng.random_range(0..OBSTACLES.len())];
         let size: [f64; 3] = match class {
             "chair" => [0.45, 0.45, 0.85],
-            "rack" => [rng.random_range(0.5..1.0), rng.random_range(0.25..0.4), rng.random_range(1.0..1.8)],
-            "shoe_rack" => [rng.random_range(0.5..1.0), rng.random_range(0.25..0.35), rng.random_range(0.35..0.6)],
+            "rack" => [
+                rng.random_range(0.5..1.0),
+                rng.random_range(0.25..0.4),
+                rng.random_range(1.0..1.8),
+            ],
+            "shoe_rack" => [
+                rng.random_range(0.5..1.0),
+                rng.random_range(0.25..0.35),
+                rng.random_range(0.35..0.6),
+            ],
             "dustbin" => {
                 let s = rng.random_range(0.22..0.4);
                 [s, s, rng.random_range(0.3..0.6)]
@@ -256,7 +304,11 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
                 let s = rng.random_range(0.25..0.45);
                 [s, s, rng.random_range(0.5..1.1)]
             }
-            _ => [rng.random_range(0.25..0.6), rng.random_range(0.2..0.5), rng.random_range(0.2..0.5)],
+            _ => [
+                rng.random_range(0.25..0.6),
+                rng.random_range(0.2..0.5),
+                rng.random_range(0.2..0.5),
+            ],
         };
         let radius = 0.5 * (size[0] * size[0] + size[1] * size[1]).sqrt();
         for _attempt in 0..30 {
@@ -272,17 +324,30 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
                 let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
                 let normal = [-dir[1], dir[0]];
                 let off = 0.5 * size[1] + 0.02;
-                let q = [a[0] + dir[0] * s * len + normal[0] * off, a[1] + dir[1] * s * len + normal[1] * off];
+                let q = [
+                    a[0] + dir[0] * s * len + normal[0] * off,
+                    a[1] + dir[1] * s * len + normal[1] * off,
+                ];
                 (q, dir[1].atan2(dir[0]))
             } else {
-                let lo = poly.iter().fold([f64::INFINITY; 2], |m, q| [m[0].min(q[0]), m[1].min(q[1])]);
-                let hi = poly.iter().fold([f64::NEG_INFINITY; 2], |m, q| [m[0].max(q[0]), m[1].max(q[1])]);
-                ([rng.random_range(lo[0]..hi[0]), rng.random_range(lo[1]..hi[1])], rng.random_range(-3.14..3.14))
+                let lo = poly
+                    .iter()
+                    .fold([f64::INFINITY; 2], |m, q| [m[0].min(q[0]), m[1].min(q[1])]);
+                let hi = poly
+                    .iter()
+                    .fold([f64::NEG_INFINITY; 2], |m, q| [m[0].max(q[0]), m[1].max(q[1])]);
+                (
+                    [rng.random_range(lo[0]..hi[0]), rng.random_range(lo[1]..hi[1])],
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                )
             };
             if !point_in(&poly, pos) || dist_to_outline(&poly, pos) < 0.5 * size[1].min(size[0]) {
                 continue;
             }
-            if placed.iter().any(|(q, r)| ((q[0] - pos[0]).powi(2) + (q[1] - pos[1]).powi(2)).sqrt() < r + radius + 0.3) {
+            if placed
+                .iter()
+                .any(|(q, r)| ((q[0] - pos[0]).powi(2) + (q[1] - pos[1]).powi(2)).sqrt() < r + radius + 0.3)
+            {
                 continue;
             }
             placed.push((pos, radius));
@@ -294,9 +359,17 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
             break;
         }
     }
-    let lo = poly.iter().fold([f64::INFINITY; 2], |m, q| [m[0].min(q[0]), m[1].min(q[1])]);
-    let hi = poly.iter().fold([f64::NEG_INFINITY; 2], |m, q| [m[0].max(q[0]), m[1].max(q[1])]);
-    let mix = [rng.random_range(0.5..2.0), rng.random_range(0.5..2.0), rng.random_range(0.5..2.0)];
+    let lo = poly
+        .iter()
+        .fold([f64::INFINITY; 2], |m, q| [m[0].min(q[0]), m[1].min(q[1])]);
+    let hi = poly
+        .iter()
+        .fold([f64::NEG_INFINITY; 2], |m, q| [m[0].max(q[0]), m[1].max(q[1])]);
+    let mix = [
+        rng.random_range(0.5..2.0),
+        rng.random_range(0.5..2.0),
+        rng.random_range(0.5..2.0),
+    ];
     let _ = writeln!(
         t,
         "[[litter_scatter]]\nmin = [{:.3}, {:.3}]\nmax = [{:.3}, {:.3}]\ncount = {}\nseed = {}\nmin_spacing_m = 0.2\nmix = {{ paper = {:.2}, peel = {:.2}, rubbish = {:.2} }}",
