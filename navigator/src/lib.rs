@@ -11,6 +11,7 @@ pub mod frame;
 pub mod freespace;
 pub mod geometry;
 pub mod image;
+pub mod learned;
 #[allow(clippy::module_inception)]
 pub mod navigator;
 pub mod perception;

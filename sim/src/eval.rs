@@ -37,8 +37,13 @@ pub enum Implementation {
     /// Ground truth with every box shifted right by `dx` pixels and depth
     /// scaled by `depth_scale`: a perturbed oracle whose scores are known.
     Perturbed { dx_px: f32, depth_scale: f32 },
-    /// The shipped networks (or another model folder).
-    Learned { models: PathBuf },
+    /// Networks from a model folder; `depth` and `segmenter` name the
+    /// variants to score (e.g. `depth_rgb` against `depth_rgbd`).
+    Learned {
+        models: PathBuf,
+        depth: String,
+        segmenter: String,
+    },
 }
 
 impl std::str::FromStr for Implementation {
@@ -47,14 +52,27 @@ impl std::str::FromStr for Implementation {
         if s == "oracle" {
             return Ok(Implementation::Oracle);
         }
-        if s == "learned" {
+        if s == "learned" || s.starts_with("learned:") {
+            let mut models = crate::learned::default_models_dir();
+            let mut depth = crate::learned::DEPTH_RGB_DELTA.to_string();
+            let mut segmenter = crate::learned::SEGMENTER.to_string();
+            for part in s
+                .strip_prefix("learned:")
+                .unwrap_or_default()
+                .split(',')
+                .filter(|p| !p.is_empty())
+            {
+                match part.split_once('=') {
+                    Some(("models", v)) => models = PathBuf::from(v),
+                    Some(("depth", v)) => depth = v.to_string(),
+                    Some(("seg", v)) => segmenter = v.to_string(),
+                    _ => return Err(format!("`{part}`: expected models=DIR, depth=MODEL or seg=MODEL")),
+                }
+            }
             return Ok(Implementation::Learned {
-                models: crate::bench::repo_root().join("assets/models"),
-            });
-        }
-        if let Some(dir) = s.strip_prefix("learned:") {
-            return Ok(Implementation::Learned {
-                models: PathBuf::from(dir),
+                models,
+                depth,
+                segmenter,
             });
         }
         if let Some(rest) = s.strip_prefix("perturbed:") {
@@ -73,7 +91,7 @@ impl std::str::FromStr for Implementation {
             });
         }
         Err(format!(
-            "`{s}`: expected `oracle`, `learned`, `learned:DIR` or `perturbed:dx=N,depth=K`"
+            "`{s}`: expected `oracle`, `learned[:models=DIR,depth=MODEL,seg=MODEL]` or `perturbed:dx=N,depth=K`"
         ))
     }
 }
@@ -279,10 +297,19 @@ fn modules(imp: &Implementation, truth: &SharedTruth) -> Result<Modules> {
                 }),
             }
         }
-        Implementation::Learned { models } => bail!(
-            "learned perception from {} is not available in this build",
-            models.display()
-        ),
+        Implementation::Learned {
+            models,
+            depth,
+            segmenter,
+        } => {
+            let set = crate::learned::ModelSet::open(models, 1)?;
+            Modules {
+                litter: Box::new(set.litter()?),
+                wall_objects: Box::new(set.wall_objects()?),
+                segmenter: Box::new(set.segmenter(segmenter)?),
+                depth: Box::new(set.depth(depth)?),
+            }
+        }
     })
 }
 

@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod draw;
 pub mod dump;
 pub mod eval;
+pub mod learned;
 pub mod metrics;
 pub mod oracle;
 pub mod overlay;

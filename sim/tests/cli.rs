@@ -172,3 +172,74 @@ fn render_command_writes_every_output() {
         .expect("runs");
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// The ONNX Runtime library to test with: `CLEANBOT_TEST_ONNXRUNTIME`, else
+/// the one inside a pip-installed `onnxruntime` (CI installs it).
+fn onnxruntime_library() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("CLEANBOT_TEST_ONNXRUNTIME")
+        && !p.is_empty()
+    {
+        return Some(PathBuf::from(p));
+    }
+    let out = Command::new("python3")
+        .args(["-c", "import onnxruntime, os, glob; print(glob.glob(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi', 'libonnxruntime.so*'))[0])"])
+        .output()
+        .ok()?;
+    let p = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    (out.status.success() && !p.is_empty()).then(|| PathBuf::from(p))
+}
+
+#[test]
+fn tract_and_onnx_runtime_agree_in_the_same_binary() {
+    let Some(lib) = onnxruntime_library() else {
+        eprintln!(
+            "skipped: no ONNX Runtime library (pip install onnxruntime==1.31.1, or set CLEANBOT_TEST_ONNXRUNTIME)"
+        );
+        return;
+    };
+    let models = repo().join("tests/data/models");
+    let run = |extra: &[&str], tag: &str| -> Vec<serde_json::Value> {
+        let o = out(tag);
+        let mut cmd = sim();
+        cmd.args(["bench", "models", "--quick", "--models"])
+            .arg(&models)
+            .arg("--out")
+            .arg(&o)
+            .args(extra);
+        let res = cmd.output().expect("runs");
+        assert_eq!(res.status.code(), Some(0), "{}", String::from_utf8_lossy(&res.stderr));
+        let file = std::fs::read_dir(&o)
+            .expect("out")
+            .filter_map(|e| e.ok())
+            .find(|e| e.file_name().to_string_lossy().starts_with("models_bench"))
+            .expect("bench json");
+        serde_json::from_slice::<Vec<serde_json::Value>>(&std::fs::read(file.path()).expect("json")).expect("rows")
+    };
+    let tract = run(&[], "bench_tract");
+    let lib_s = lib.to_string_lossy().into_owned();
+    let ort = run(&["--onnxruntime", &lib_s, "--threads", "2"], "bench_ort");
+    assert_eq!(tract.len(), ort.len());
+    let mut compared = 0;
+    for (t, o) in tract.iter().zip(&ort) {
+        assert_eq!(t["model"], o["model"]);
+        assert!(
+            o["backend"].as_str().is_some_and(|b| b.starts_with("onnxruntime")),
+            "{o}"
+        );
+        assert_eq!(
+            t["error"].is_null(),
+            o["error"].is_null(),
+            "{}: one backend failed: {t} / {o}",
+            t["model"]
+        );
+        if let (Some(a), Some(b)) = (t["output_checksum"].as_f64(), o["output_checksum"].as_f64()) {
+            assert!(
+                (a - b).abs() <= 1e-3 * (1.0 + a.abs()),
+                "{}: tract {a} vs onnxruntime {b}",
+                t["model"]
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 3);
+}

@@ -420,3 +420,83 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
     write_json(out_dir, "navigator_bench.json", &b)?;
     Ok(b)
 }
+
+#[derive(Debug, Serialize)]
+pub struct ModelRow {
+    pub model: String,
+    pub backend: String,
+    pub threads: usize,
+    pub median_ms: f64,
+    /// Sum of every output on the fixed input (to compare backends).
+    pub output_checksum: f64,
+    pub error: Option<String>,
+}
+
+/// Inference time per frame of every network in a model folder, on the
+/// process's backend, with a fixed input (`x[i] = ((37 i) mod 101) / 100`).
+pub fn models(out_dir: &Path, dir: &Path, threads: usize, quick: bool) -> Result<Vec<ModelRow>> {
+    let set = crate::learned::ModelSet::open(dir, threads)?;
+    let mut rows = Vec::new();
+    for spec in &set.manifest.models {
+        let mut row = ModelRow {
+            model: spec.name.clone(),
+            backend: crate::learned::backend().to_string(),
+            threads,
+            median_ms: f64::NAN,
+            output_checksum: f64::NAN,
+            error: None,
+        };
+        let loaded = set
+            .bytes(&spec.name)
+            .map_err(anyhow::Error::from)
+            .and_then(|(spec, bytes, _)| {
+                navigator::learned::OnnxModel::load(&spec, &bytes, threads).map_err(anyhow::Error::from)
+            });
+        match loaded {
+            Err(e) => row.error = Some(format!("{e:#}")),
+            Ok(mut m) => {
+                let (c, h, w) = m.input_chw();
+                let input: Vec<f32> = (0..c * h * w).map(|i| ((i * 37) % 101) as f32 / 100.0).collect();
+                let out = m.run(&input)?;
+                row.output_checksum = out.tensors.iter().flat_map(|t| t.2.iter()).map(|v| f64::from(*v)).sum();
+                let mut times = Vec::new();
+                for _ in 0..if quick { 10 } else { 60 } {
+                    let t = Instant::now();
+                    m.run(&input)?;
+                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+                row.median_ms = median(&mut times);
+            }
+        }
+        rows.push(row);
+    }
+    write_json(
+        out_dir,
+        &format!(
+            "models_bench_{}_{threads}t.json",
+            if crate::learned::backend() == "tract" {
+                "tract"
+            } else {
+                "ort"
+            }
+        ),
+        &rows,
+    )?;
+    Ok(rows)
+}
+
+pub fn models_table(rows: &[ModelRow]) -> String {
+    let mut s = String::from("network inference per frame (fixed 160x120 input)\n");
+    for r in rows {
+        match &r.error {
+            Some(e) => s += &format!("  {:<20} error: {e}\n", r.model),
+            None => {
+                s += &format!(
+                    "  {:<20} {:>7.3} ms  checksum {:>14.4}  [{} , {} thread(s)]\n",
+                    r.model, r.median_ms, r.output_checksum, r.backend, r.threads
+                )
+            }
+        }
+    }
+    s
+}

@@ -29,6 +29,16 @@ struct Cli {
     run: RunArgs,
 }
 
+/// Inference backend choice shared by the commands that run networks.
+#[derive(Args, Debug, Clone, Default)]
+struct BackendArgs {
+    /// Run networks on ONNX Runtime from this shared library (e.g. the PyPI
+    /// wheel's onnxruntime/capi/libonnxruntime.so.1.31.1) instead of tract.
+    /// Also `CLEANBOT_ONNXRUNTIME`.
+    #[arg(long)]
+    onnxruntime: Option<PathBuf>,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run a scenario (the same as giving the scenario file directly).
@@ -59,6 +69,8 @@ struct DatasetArgs {
 
 #[derive(Args, Debug)]
 struct EvalArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
     /// Dataset folder (with dataset.json).
     dataset: PathBuf,
     /// `oracle`, `learned`, `learned:DIR`, or `perturbed:dx=PIXELS,depth=SCALE`.
@@ -78,6 +90,8 @@ struct EvalArgs {
 
 #[derive(Args, Debug)]
 struct RunArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
     /// Scenario file (default: the shipped default scenario).
     scenario: Option<PathBuf>,
     /// Output folder (default: runs/<scenario name>).
@@ -99,6 +113,8 @@ struct RunArgs {
 
 #[derive(Args, Debug)]
 struct BenchArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
     /// What to measure.
     #[arg(value_enum)]
     what: BenchWhat,
@@ -108,6 +124,12 @@ struct BenchArgs {
     /// Fewer repetitions (for a quick look).
     #[arg(long)]
     quick: bool,
+    /// Model folder for `bench models` (default: assets/models).
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// Intra-op threads for `bench models` (ONNX Runtime; tract runs on one).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -117,6 +139,7 @@ enum BenchWhat {
     Slic,
     Navigator,
     Closed,
+    Models,
 }
 
 #[derive(Args, Debug)]
@@ -309,6 +332,11 @@ fn bench(args: &BenchArgs) -> Result<()> {
             println!("{}", sim::bench::slic::run(&opts)?.table());
         }
         BenchWhat::Navigator => println!("{}", sim::bench::navigator(&args.out, args.quick)?.table()),
+        BenchWhat::Models => {
+            let dir = args.models.clone().unwrap_or_else(sim::learned::default_models_dir);
+            let rows = sim::bench::models(&args.out, &dir, args.threads, args.quick)?;
+            println!("{}", sim::bench::models_table(&rows));
+        }
         BenchWhat::Closed => {
             let rows = sim::bench::closed(&args.out, args.quick, &["office_sweep", "wall_door_right"])?;
             println!("{}", sim::bench::closed_table(&rows));
@@ -372,6 +400,21 @@ fn eval(args: &EvalArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let lib = match &cli.command {
+        Some(Command::Run(a)) => a.backend.onnxruntime.clone(),
+        Some(Command::Eval(a)) => a.backend.onnxruntime.clone(),
+        Some(Command::Bench(a)) => a.backend.onnxruntime.clone(),
+        None => cli.run.backend.onnxruntime.clone(),
+        _ => None,
+    };
+    let backend = match &lib {
+        Some(p) => sim::learned::use_onnxruntime(p),
+        None => sim::learned::backend_from_env(),
+    };
+    if let Err(e) = backend {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     let result = match &cli.command {
         Some(Command::Render(a)) => render(a).map(|_| 0),
         Some(Command::Run(a)) => run(a),

@@ -79,6 +79,11 @@ pub struct DatasetSpec {
     pub min_box_pixels: u32,
     #[serde(default)]
     pub scenes_params: SceneParams,
+    /// Use these world files (relative to the spec) instead of random scenes:
+    /// scene `i` is world `i mod n`, its litter scattered with its own seed.
+    /// For evaluating on worlds the networks never saw.
+    #[serde(default)]
+    pub worlds: Vec<PathBuf>,
 }
 
 fn default_w() -> u32 {
@@ -112,7 +117,14 @@ impl DatasetSpec {
             file: path.to_path_buf(),
             source,
         })?;
-        let spec: DatasetSpec = crate::world::parse_toml(path, &text)?;
+        let mut spec: DatasetSpec = crate::world::parse_toml(path, &text)?;
+        let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        for (i, w) in spec.worlds.iter_mut().enumerate() {
+            let resolved = base.join(&*w);
+            World::from_file(&resolved, 0)
+                .map_err(|e| LoadError::invalid(path, format!("worlds[{i}]"), e.to_string()))?;
+            *w = resolved;
+        }
         let err = |f: &str, r: String| LoadError::invalid(path, f, r);
         if spec.scenes == 0 || spec.frames_per_scene == 0 {
             return Err(err("scenes", "scenes and frames_per_scene must be positive".into()));
@@ -302,13 +314,29 @@ fn pose_ok(world: &World, p: Vec2, clearance_m: f32) -> bool {
             .all(|b| b.signed_distance(p) >= clearance_m)
 }
 
-/// Samples a camera pose: free-roaming, looking at litter, or following a wall.
+/// Samples a camera pose: free-roaming, looking at litter, looking at a wall
+/// fixture, or following a wall.
 fn sample_pose(world: &World, robot: &RobotSpec, rng: &mut ChaCha8Rng) -> Option<(Pose2, f32, f32)> {
     let r = robot.body_radius_m + 0.03;
     let hsr = robot.camera.has_depth;
     let mode = rng.random_range(0.0..1.0);
     for _ in 0..60 {
-        let (pose, pan, tilt) = if mode < 0.4 && !world.litter.is_empty() {
+        let (pose, pan, tilt) = if (0.35..0.55).contains(&mode) && !world.fixtures.is_empty() {
+            // Looking at a wall fixture from 0.8..3 m, the camera aimed near its height.
+            let f = &world.fixtures[rng.random_range(0..world.fixtures.len())];
+            let d = rng.random_range(0.8..3.0f32);
+            let a = rng.random_range(-1.0..1.0f32);
+            let c = f.face_center + (f.normal * a.cos() + f.along_dir * a.sin()) * d;
+            let yaw = (f.face_center - c).to_angle() + rng.random_range(-0.3..0.3);
+            let mid = f.mount_height_m + 0.5 * f.height_m;
+            let aim = ((mid - robot.camera.position_m.z) / d).atan();
+            let tilt = if hsr {
+                (aim + rng.random_range(-0.2..0.2)).clamp(-1.2, 0.4)
+            } else {
+                robot.camera.tilt_rad + rng.random_range(-0.12..0.2)
+            };
+            (Pose2::new(f64::from(c.x), f64::from(c.y), f64::from(yaw)), 0.0, tilt)
+        } else if mode < 0.35 && !world.litter.is_empty() {
             // Looking at a litter item from 0.5..3 m.
             let l = &world.litter[rng.random_range(0..world.litter.len())];
             let d = rng.random_range(0.5..3.0f32);
@@ -445,9 +473,13 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
             }
             continue;
         }
-        // The scene: retried with a sub-seed until it validates (rare).
+        // The scene: a given world, or a random one retried with a sub-seed until it validates (rare).
         let mut world = None;
-        for attempt in 0..20u64 {
+        if !spec.worlds.is_empty() {
+            let path = &spec.worlds[scene as usize % spec.worlds.len()];
+            world = Some(World::from_file(path, spec.seed ^ (u64::from(scene) << 8))?);
+        }
+        for attempt in 0..if world.is_some() { 0 } else { 20u64 } {
             let mut rng = ChaCha8Rng::seed_from_u64(
                 spec.seed
                     .wrapping_mul(1_000_003)

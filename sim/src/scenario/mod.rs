@@ -181,13 +181,20 @@ pub enum DepthChoice {
     LearnedRgbDelta,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PerceptionConfig {
     pub litter: ModuleChoice,
     pub wall_objects: ModuleChoice,
     pub segmenter: ModuleChoice,
     pub depth: DepthChoice,
+    /// Folder of the networks for `learned` modules (relative to the
+    /// scenario file); default `assets/models` or `CLEANBOT_MODELS`.
+    pub models: Option<PathBuf>,
+    /// Which segmenter network (`wall_floor_fcn` or `wall_floor_noskip`).
+    pub segmenter_model: String,
+    /// Intra-op threads per network.
+    pub threads: usize,
 }
 
 impl Default for PerceptionConfig {
@@ -197,6 +204,9 @@ impl Default for PerceptionConfig {
             wall_objects: ModuleChoice::Oracle,
             segmenter: ModuleChoice::Oracle,
             depth: DepthChoice::Oracle,
+            models: None,
+            segmenter_model: crate::learned::SEGMENTER.into(),
+            threads: 1,
         }
     }
 }
@@ -427,7 +437,22 @@ impl Scenario {
                 "dropout_prob must lie in 0..1 and the noise terms be non-negative".into(),
             ));
         }
-        let p = raw.perception;
+        let mut p = raw.perception;
+        if let Some(m) = &p.models {
+            p.models = Some(base.join(m));
+        }
+        if !(1..=16).contains(&p.threads) {
+            return Err(err(
+                "perception.threads",
+                format!("must lie in 1..=16, got {}", p.threads),
+            ));
+        }
+        let uses_learned = [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+            || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
+        if uses_learned {
+            let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
+            crate::learned::ModelSet::open(&dir, p.threads).map_err(|e| err("perception.models", e.to_string()))?;
+        }
         let task = match raw.task {
             RawTask::Sweep(s) => {
                 if !matches!(robot.tool, CleaningTool::Intake { .. }) {

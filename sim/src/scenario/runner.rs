@@ -80,23 +80,32 @@ pub enum RunError {
     Navigator(#[from] navigator::NavError),
     #[error(transparent)]
     Output(#[from] DumpError),
-    #[error("perception `{module}`: {reason}")]
-    Perception { module: String, reason: String },
+    #[error(transparent)]
+    Models(#[from] crate::learned::ModelError),
 }
 
 /// Builds the perception modules a scenario asks for.
 pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception, RunError> {
-    let learned = |module: &str| RunError::Perception {
-        module: module.into(),
-        reason: "learned perception is not available in this build; use `oracle`".into(),
+    let p = &sc.perception;
+    let learned_needed = [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+        || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
+    let models = if learned_needed {
+        let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
+        Some(crate::learned::ModelSet::open(&dir, p.threads)?)
+    } else {
+        None
     };
-    let p = sc.perception;
+    let set = || {
+        models.as_ref().ok_or(crate::learned::ModelError::NoManifest {
+            path: PathBuf::from("manifest.json"),
+        })
+    };
     let litter: Option<Box<dyn navigator::perception::LitterDetector>> = match p.litter {
         ModuleChoice::Oracle => Some(Box::new(oracle::OracleLitter {
             truth: truth.clone(),
             min_pixels: oracle::MIN_BOX_PIXELS,
         })),
-        ModuleChoice::Learned => return Err(learned("litter")),
+        ModuleChoice::Learned => Some(Box::new(set()?.litter()?)),
         ModuleChoice::None => None,
     };
     let wall_objects: Option<Box<dyn navigator::perception::WallObjectDetector>> = match p.wall_objects {
@@ -104,12 +113,12 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
             truth: truth.clone(),
             min_pixels: 20,
         })),
-        ModuleChoice::Learned => return Err(learned("wall_objects")),
+        ModuleChoice::Learned => Some(Box::new(set()?.wall_objects()?)),
         ModuleChoice::None => None,
     };
     let segmenter: Option<Box<dyn navigator::perception::WallFloorSegmenter>> = match p.segmenter {
         ModuleChoice::Oracle => Some(Box::new(oracle::OracleSegmenter { truth: truth.clone() })),
-        ModuleChoice::Learned => return Err(learned("segmenter")),
+        ModuleChoice::Learned => Some(Box::new(set()?.segmenter(&p.segmenter_model)?)),
         ModuleChoice::None => None,
     };
     let depth: Box<dyn navigator::perception::DepthEstimator> = match p.depth {
@@ -117,7 +126,8 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
         DepthChoice::Sensor => Box::new(SensorDepth {
             repair: sc.navigator.depth_repair,
         }),
-        DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta => return Err(learned("depth")),
+        DepthChoice::LearnedRgb => Box::new(set()?.depth(crate::learned::DEPTH_RGB)?),
+        DepthChoice::LearnedRgbDelta => Box::new(set()?.depth(crate::learned::DEPTH_RGB_DELTA)?),
     };
     Ok(Perception {
         litter,

@@ -1,0 +1,180 @@
+//! Image preparation for the networks and mapping their outputs back.
+
+use crate::image::{DepthImage, Image, RgbImage, luminance};
+
+/// Area-averaging resample of a single-channel plane (`src` is `sw x sh`)
+/// to `dw x dh`. Exact for integer factors; fractional coverage otherwise.
+pub fn resample_area(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.resize(dw * dh, 0.0);
+    if sw == dw && sh == dh {
+        out.copy_from_slice(src);
+        return;
+    }
+    let fx = sw as f32 / dw as f32;
+    let fy = sh as f32 / dh as f32;
+    // Horizontal pass into a temporary `dw x sh` plane.
+    let mut tmp = vec![0.0f32; dw * sh];
+    for y in 0..sh {
+        let row = &src[y * sw..(y + 1) * sw];
+        for x in 0..dw {
+            let (a, b) = (x as f32 * fx, (x + 1) as f32 * fx);
+            let (mut acc, mut wsum) = (0.0, 0.0);
+            let mut i = a.floor() as usize;
+            while (i as f32) < b && i < sw {
+                let w = (b.min(i as f32 + 1.0) - a.max(i as f32)).max(0.0);
+                acc += w * row[i];
+                wsum += w;
+                i += 1;
+            }
+            tmp[y * dw + x] = if wsum > 0.0 { acc / wsum } else { 0.0 };
+        }
+    }
+    for x in 0..dw {
+        for y in 0..dh {
+            let (a, b) = (y as f32 * fy, (y + 1) as f32 * fy);
+            let (mut acc, mut wsum) = (0.0, 0.0);
+            let mut i = a.floor() as usize;
+            while (i as f32) < b && i < sh {
+                let w = (b.min(i as f32 + 1.0) - a.max(i as f32)).max(0.0);
+                acc += w * tmp[i * dw + x];
+                wsum += w;
+                i += 1;
+            }
+            out[y * dw + x] = if wsum > 0.0 { acc / wsum } else { 0.0 };
+        }
+    }
+}
+
+/// The network input: the frame resized to `w x h`, planar RGB in 0..1
+/// (NCHW with N = 1), plus the RGB-Delta channel when `previous` is given:
+/// `|Y(previous) - Y(frame)| / 255` on the resized images.
+pub fn image_tensor(rgb: &RgbImage, previous: Option<&RgbImage>, w: usize, h: usize, out: &mut Vec<f32>) {
+    let (sw, sh) = (rgb.width() as usize, rgb.height() as usize);
+    let mut plane = Vec::with_capacity(sw * sh);
+    let mut resized = Vec::with_capacity(w * h);
+    out.clear();
+    let mut planes: [Vec<f32>; 3] = Default::default();
+    for (c, p) in planes.iter_mut().enumerate() {
+        plane.clear();
+        plane.extend(rgb.pixels().iter().map(|px| f32::from(px[c])));
+        resample_area(&plane, sw, sh, w, h, &mut resized);
+        p.extend_from_slice(&resized);
+        out.extend(resized.iter().map(|v| v / 255.0));
+    }
+    if let Some(prev) = previous {
+        let mut prev_planes: [Vec<f32>; 3] = Default::default();
+        for (c, p) in prev_planes.iter_mut().enumerate() {
+            plane.clear();
+            plane.extend(prev.pixels().iter().map(|px| f32::from(px[c])));
+            resample_area(
+                &plane,
+                prev.width() as usize,
+                prev.height() as usize,
+                w,
+                h,
+                &mut resized,
+            );
+            p.extend_from_slice(&resized);
+        }
+        for i in 0..w * h {
+            let y_cur = 0.299 * planes[0][i] + 0.587 * planes[1][i] + 0.114 * planes[2][i];
+            let y_prev = 0.299 * prev_planes[0][i] + 0.587 * prev_planes[1][i] + 0.114 * prev_planes[2][i];
+            out.push((y_prev - y_cur).abs() / 255.0);
+        }
+    }
+}
+
+/// Luminance difference of two same-size frames (for overlays and tests).
+pub fn delta(prev: &RgbImage, cur: &RgbImage) -> Image<f32> {
+    let px = prev
+        .pixels()
+        .iter()
+        .zip(cur.pixels())
+        .map(|(a, b)| (luminance(*a) - luminance(*b)).abs() / 255.0)
+        .collect();
+    Image::from_vec(cur.width(), cur.height(), px).unwrap_or_default()
+}
+
+/// Nearest-neighbour upsampling of a label plane to the frame size.
+pub fn upsample_labels<T: Copy + Default>(src: &[T], sw: usize, sh: usize, dw: u32, dh: u32, out: &mut Image<T>) {
+    out.reset(dw, dh, T::default());
+    let (dw, dh) = (dw as usize, dh as usize);
+    let dst = out.pixels_mut();
+    for y in 0..dh {
+        let sy = (y * sh / dh).min(sh - 1);
+        for x in 0..dw {
+            let sx = (x * sw / dw).min(sw - 1);
+            dst[y * dw + x] = src[sy * sw + sx];
+        }
+    }
+}
+
+/// Bilinear upsampling of a depth plane (pixel centres aligned) to the frame size.
+pub fn upsample_depth(src: &[f32], sw: usize, sh: usize, dw: u32, dh: u32, out: &mut DepthImage) {
+    out.reset(dw, dh, 0.0);
+    let (dwu, dhu) = (dw as usize, dh as usize);
+    if sw == dwu && sh == dhu {
+        out.pixels_mut().copy_from_slice(src);
+        return;
+    }
+    let sx = sw as f32 / dwu as f32;
+    let sy = sh as f32 / dhu as f32;
+    let dst = out.pixels_mut();
+    for y in 0..dhu {
+        let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
+        let (y0, ty) = (fy.floor() as usize, fy.fract());
+        let y1 = (y0 + 1).min(sh - 1);
+        for x in 0..dwu {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
+            let (x0, tx) = (fx.floor() as usize, fx.fract());
+            let x1 = (x0 + 1).min(sw - 1);
+            let a = src[y0 * sw + x0] * (1.0 - tx) + src[y0 * sw + x1] * tx;
+            let b = src[y1 * sw + x0] * (1.0 - tx) + src[y1 * sw + x1] * tx;
+            dst[y * dwu + x] = a * (1.0 - ty) + b * ty;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn area_resample_averages_blocks_and_keeps_identity() {
+        let src: Vec<f32> = (0..16).map(|i| i as f32).collect();
+        let mut out = Vec::new();
+        resample_area(&src, 4, 4, 2, 2, &mut out);
+        assert_eq!(out, vec![2.5, 4.5, 10.5, 12.5]);
+        resample_area(&src, 4, 4, 4, 4, &mut out);
+        assert_eq!(out, src);
+        // Non-integer factor keeps the mean of a constant.
+        let c = vec![3.0f32; 7 * 5];
+        resample_area(&c, 7, 5, 3, 2, &mut out);
+        assert!(out.iter().all(|v| (v - 3.0).abs() < 1e-5));
+    }
+
+    #[test]
+    fn image_tensor_layout_and_delta_channel() {
+        let cur = RgbImage::filled(4, 2, [255, 0, 0]);
+        let prev = RgbImage::filled(4, 2, [0, 0, 0]);
+        let mut t = Vec::new();
+        image_tensor(&cur, Some(&prev), 2, 1, &mut t);
+        assert_eq!(t.len(), 4 * 2);
+        assert_eq!(&t[0..2], &[1.0, 1.0]); // R plane
+        assert_eq!(&t[2..6], &[0.0; 4]); // G, B planes
+        assert!((t[6] - 0.299).abs() < 1e-6, "delta = |Y(prev) - Y(cur)| / 255");
+    }
+
+    #[test]
+    fn upsampling_maps_back_to_the_frame() {
+        let mut labels = Image::default();
+        upsample_labels(&[1u8, 2, 3, 4], 2, 2, 4, 4, &mut labels);
+        assert_eq!(labels.get(0, 0), Some(&1));
+        assert_eq!(labels.get(3, 0), Some(&2));
+        assert_eq!(labels.get(0, 3), Some(&3));
+        let mut d = DepthImage::default();
+        upsample_depth(&[1.0, 3.0], 2, 1, 4, 1, &mut d);
+        assert_eq!(d.pixels(), &[1.0, 1.5, 2.5, 3.0]);
+    }
+}

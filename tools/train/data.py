@@ -1,0 +1,106 @@
+"""Dataset loading (the `sim dataset` layout, see CONTRACT.md) into cached uint8/uint16 arrays.
+
+The first use of a split decodes its PNGs once and writes
+`/work/data/ckpt/cache/<dataset>_<split>.npz`; later runs memory-load that.
+"""
+import json
+import os
+import hashlib
+
+import numpy as np
+from PIL import Image
+
+LITTER_CLASSES = ["paper", "peel", "rubbish"]
+WALL_CLASSES = ["fire_extinguisher", "sign_board", "photo_frame", "wall_ornament",
+                "switch_safety_box", "furniture", "window_door", "dustbin_plant_pot"]
+SEG_CLASSES = ["other", "wall", "floor"]
+H, W = 120, 160
+
+CACHE_DIR = os.environ.get("TRAIN_CACHE_DIR", "/work/data/ckpt/cache")
+
+
+def _read_coco(path):
+    with open(path) as f:
+        d = json.load(f)
+    by_file = {}
+    id_to_file = {}
+    for im in d["images"]:
+        fid = os.path.splitext(os.path.basename(im["file_name"]))[0]
+        id_to_file[im["id"]] = fid
+        by_file[fid] = []
+    for a in d["annotations"]:
+        x, y, w, h = a["bbox"]
+        by_file[id_to_file[a["image_id"]]].append((x, y, x + w, y + h, a["category_id"] - 1))
+    return by_file
+
+
+class Split:
+    """All frames of one split in memory.
+
+    rgb, prev: uint8 [N,H,W,3]; depth: uint16 [N,H,W] (mm, 0 = none);
+    seg: uint8 [N,H,W]; litter / wall: list (per frame) of float32 [k,5] arrays
+    (x0, y0, x1, y1, class index) in pixels, continuous coordinates.
+    """
+
+    def __init__(self, root, split):
+        self.root = root
+        self.split = split
+        rgb_dir = os.path.join(root, split, "rgb")
+        self.ids = sorted(os.path.splitext(f)[0] for f in os.listdir(rgb_dir) if f.endswith(".png"))
+        name = os.path.basename(os.path.normpath(root))
+        key = hashlib.sha1((os.path.abspath(root) + "|" + split + "|" + str(len(self.ids))).encode()).hexdigest()[:8]
+        cache = os.path.join(CACHE_DIR, f"{name}_{split}_{key}.npz")
+        if os.path.exists(cache):
+            z = np.load(cache)
+            self.rgb, self.prev, self.depth, self.seg = z["rgb"], z["prev"], z["depth"], z["seg"]
+        else:
+            n = len(self.ids)
+            self.rgb = np.zeros((n, H, W, 3), np.uint8)
+            self.prev = np.zeros((n, H, W, 3), np.uint8)
+            self.depth = np.zeros((n, H, W), np.uint16)
+            self.seg = np.zeros((n, H, W), np.uint8)
+            for i, fid in enumerate(self.ids):
+                p = lambda sub: os.path.join(root, split, sub, fid + ".png")
+                self.rgb[i] = np.asarray(Image.open(p("rgb")).convert("RGB"))
+                self.prev[i] = np.asarray(Image.open(p("prev")).convert("RGB"))
+                self.depth[i] = np.asarray(Image.open(p("depth")), dtype=np.uint16)
+                self.seg[i] = np.asarray(Image.open(p("seg")))
+            os.makedirs(CACHE_DIR, exist_ok=True)
+            tmp = cache + ".tmp.npz"
+            np.savez(tmp, rgb=self.rgb, prev=self.prev, depth=self.depth, seg=self.seg)
+            os.replace(tmp, cache)
+        lit = _read_coco(os.path.join(root, split, "litter_coco.json"))
+        wal = _read_coco(os.path.join(root, split, "wall_objects_coco.json"))
+        self.litter = [np.array(lit.get(f, []), np.float32).reshape(-1, 5) for f in self.ids]
+        self.wall = [np.array(wal.get(f, []), np.float32).reshape(-1, 5) for f in self.ids]
+
+    def __len__(self):
+        return len(self.ids)
+
+
+def delta_channel(rgb, prev):
+    """Delta = |Y(prev) - Y(cur)| / 255 with Y = 0.299 R + 0.587 G + 0.114 B on 0..255 values.
+
+    rgb, prev: uint8 [..., H, W, 3] -> float32 [..., H, W] in 0..1.
+    """
+    wts = np.array([0.299, 0.587, 0.114], np.float32)
+    y0 = rgb.astype(np.float32) @ wts
+    y1 = prev.astype(np.float32) @ wts
+    return np.abs(y1 - y0) / 255.0
+
+
+def dataset_spec(root):
+    with open(os.path.join(root, "dataset.json")) as f:
+        return json.load(f)
+
+
+def subset(split, n):
+    """First n frames of a split (for quick debugging runs)."""
+    if n is None or n >= len(split):
+        return split
+    for k in ("rgb", "prev", "depth", "seg"):
+        setattr(split, k, getattr(split, k)[:n])
+    split.ids = split.ids[:n]
+    split.litter = split.litter[:n]
+    split.wall = split.wall[:n]
+    return split
