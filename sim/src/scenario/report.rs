@@ -141,6 +141,8 @@ pub struct Timing {
     pub output_ms: f64,
     pub adapter: String,
     pub peak_rss_mb: Option<f64>,
+    /// `(simulated seconds, resident MB)` every simulated minute.
+    pub rss_mb_over_time: Vec<(f64, f64)>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

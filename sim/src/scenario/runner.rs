@@ -333,11 +333,16 @@ pub fn wall_gap(
     (Some(gap), straight)
 }
 
-fn peak_rss_mb() -> Option<f64> {
+/// A memory figure of this process from `/proc/self/status` (Linux), in MB.
+fn status_mb(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
+}
+
+fn peak_rss_mb() -> Option<f64> {
+    status_mb("VmHWM:")
 }
 
 /// Runs a scenario to the end (or until `stop` is set) and writes its outputs.
@@ -459,6 +464,8 @@ fn run_loop(
     let mut last_cmd = WheelCommand::STOP;
     let mut interrupted = false;
     let mut since_turn_m = f64::INFINITY;
+    let mut rss_over_time = Vec::new();
+    let mut next_rss_t = 0.0;
     let mut last_pose = sc.start;
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
@@ -587,6 +594,12 @@ fn run_loop(
                 sim.set_command(c);
                 last_cmd = c;
             }
+        }
+        if t >= next_rss_t {
+            if let Some(mb) = status_mb("VmRSS:") {
+                rss_over_time.push((t, mb));
+            }
+            next_rss_t += 60.0;
         }
         let p0 = Instant::now();
         sim.step();
@@ -799,6 +812,7 @@ fn run_loop(
         output_ms: out0.elapsed().as_secs_f64() * 1e3,
         adapter: report.timing.adapter.clone(),
         peak_rss_mb: peak_rss_mb(),
+        rss_mb_over_time: rss_over_time,
     };
     write_report(opts, report)?;
     Ok(())
