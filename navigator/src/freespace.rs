@@ -37,7 +37,8 @@ pub struct FreeSpaceConfig {
     pub floor_tolerance_m: f32,
     /// Points higher than this are above the robot and ignored.
     pub obstacle_max_height_m: f32,
-    /// Pixel stride when back-projecting depth.
+    /// Smallest pixel stride when back-projecting depth (the stride also
+    /// grows with the image so that about 80 columns are sampled).
     pub sample_step_px: u32,
     /// Depth beyond this is not used for obstacles.
     pub max_range_m: f32,
@@ -122,6 +123,8 @@ pub struct FreeSpacePlanner {
     /// Obstacle points of this frame and memory, in the robot frame.
     points: Vec<Vec2>,
     profile: CorridorProfile,
+    /// Per-frame obstacle points: (cell, squared range, odometry position).
+    scratch: Vec<((i32, i32), f32, [f64; 2])>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
 }
@@ -134,6 +137,7 @@ impl FreeSpacePlanner {
             memory: ObstacleMemory::default(),
             points: Vec::new(),
             profile: CorridorProfile::default(),
+            scratch: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
         }
@@ -161,7 +165,8 @@ impl FreeSpacePlanner {
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
         let cfg = self.cfg;
         let (w, h) = depth.dimensions();
-        let step = cfg.sample_step_px.max(1);
+        // About 80 samples across the image whatever its resolution, at most every `sample_step_px`.
+        let step = cfg.sample_step_px.max(w / 80).max(1);
         let cell = cfg.cell_m;
         let robot_from_odom = odom_from_robot.inverse();
         let key = |p: [f64; 2]| {
@@ -170,6 +175,9 @@ impl FreeSpacePlanner {
                 (p[1] / f64::from(cell)).floor() as i32,
             )
         };
+        // This frame's obstacle points, the nearest one per cell, gathered in a
+        // flat buffer (sorted by cell) before touching the memory map once per cell.
+        self.scratch.clear();
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
             for u in (0..w).step_by(step as usize) {
@@ -180,15 +188,15 @@ impl FreeSpacePlanner {
                 let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
-                    // Keep the point nearest to the robot within a cell: it bounds the free space.
-                    let e = self.memory.cells.entry(key(q)).or_insert((q, stamp_secs));
-                    let near_new = f64::from(p.x * p.x + p.y * p.y);
-                    let r_old = robot_from_odom.transform_point(e.0);
-                    if e.1 != stamp_secs || near_new < r_old[0] * r_old[0] + r_old[1] * r_old[1] {
-                        *e = (q, stamp_secs);
-                    }
+                    self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
                 }
             }
+        }
+        self.scratch.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        self.scratch.dedup_by_key(|e| e.0);
+        for &(k, _, q) in &self.scratch {
+            // Keep the point nearest to the robot within a cell: it bounds the free space.
+            self.memory.cells.insert(k, (q, stamp_secs));
         }
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;

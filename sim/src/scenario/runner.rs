@@ -464,6 +464,7 @@ fn run_loop(
     let mut last_cmd = WheelCommand::STOP;
     let mut interrupted = false;
     let mut since_turn_m = f64::INFINITY;
+    let mut spare_rgb = navigator::RgbImage::default();
     let mut rss_over_time = Vec::new();
     let mut next_rss_t = 0.0;
     let mut last_pose = sc.start;
@@ -489,8 +490,11 @@ fn run_loop(
             }
             render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
             let (rgb, depth) = {
-                let gt = truth.borrow();
-                let mut rgb = gt.frame.rgb.clone();
+                let mut gt = truth.borrow_mut();
+                // The camera image moves into the frame (the oracles read only labels and
+                // depth); the frame's old buffer goes back to be rendered into next time.
+                let mut rgb = std::mem::take(&mut spare_rgb);
+                std::mem::swap(&mut rgb, &mut gt.frame.rgb);
                 sensor.apply_rgb(&mut rgb);
                 let depth = spec.camera.has_depth.then(|| {
                     let mut d = gt.frame.depth.clone();
@@ -584,6 +588,7 @@ fn run_loop(
             }
             last_state = out.state.clone();
             last_collisions = sim.collisions().len();
+            spare_rgb = frame.rgb;
             seq += 1;
             if out.done {
                 finished = true;
