@@ -39,9 +39,10 @@
 //!    an infinite spatial term and can never be claimed.
 //! 4. **Update.** Centres move to the mean position and mean feature of their
 //!    pixels; a centre that lost all its pixels stays where it was.
-//! 5. Steps 3-4 repeat `iterations` times. The loop stops early only at an
-//!    exact fixed point: when an update leaves every centre bit-for-bit where
-//!    it was, further iterations cannot change anything.
+//! 5. Steps 3-4 repeat `iterations` times. The loop stops early at an exact
+//!    fixed point, or — with `convergence > 0` — once the residual error of
+//!    the original SLIC paper (here: the mean L1 shift of the centres)
+//!    falls below `convergence` grid steps `S`.
 //! 6. **Connectivity.** The label map is cut into maximal 4-connected
 //!    regions (union-find over horizontal runs). A region smaller than
 //!    `min_size_factor * N / (number of seeds)` pixels is merged into the
@@ -87,8 +88,11 @@ pub struct SlicParams {
     /// weighs a feature step of 0.1 (0.5 m of depth at the default scale) as
     /// much as one grid step `S`.
     pub compactness: f32,
-    /// Number of assignment/update iterations.
+    /// Largest number of assignment/update iterations.
     pub iterations: u32,
+    /// Stop when the centres moved less than this many grid steps `S` on
+    /// average (L1); `0` iterates to `iterations` (or an exact fixed point).
+    pub convergence: f32,
     /// Regions smaller than `min_size_factor * N / K'` pixels (`K'` the number
     /// of seeds actually placed) are merged into a neighbour, as with
     /// scikit-image's `min_size_factor` (whose default is 0.5).
@@ -106,6 +110,7 @@ impl Default for SlicParams {
             num_superpixels: 100,
             compactness: 0.1,
             iterations: 10,
+            convergence: 0.035,
             min_size_factor: 0.25,
             color_weight: 0.0,
             depth_scale_m: 5.0,
@@ -361,7 +366,8 @@ impl Slic {
             if it + 1 == iterations {
                 break;
             }
-            if !self.update(w, h, num_planes, low, far) {
+            let shift = self.update(w, h, num_planes, low, far);
+            if shift == 0.0 || shift < f64::from(self.params.convergence * step_px) {
                 break;
             }
         }
@@ -632,12 +638,13 @@ impl Slic {
         }
     }
 
-    /// Moves the centres to the means of their pixels; false if none moved.
+    /// Moves the centres to the means of their pixels; returns the mean L1
+    /// shift of the centres in pixels (`0.0` exactly when none moved).
     ///
     /// Also resets the packed distances for the next assignment (keeping the
     /// labels), row by row while the row is in cache.
     #[inline(never)]
-    fn update(&mut self, w: usize, h: usize, num_planes: usize, low: u32, far: u32) -> bool {
+    fn update(&mut self, w: usize, h: usize, num_planes: usize, low: u32, far: u32) -> f64 {
         self.sums.clear();
         self.sums.resize(self.centres.len(), CentreSums::default());
         for y in 0..h {
@@ -665,6 +672,7 @@ impl Slic {
             }
         }
         let mut moved = false;
+        let mut shift = 0.0f64;
         for (c, s) in self.centres.iter_mut().zip(&self.sums) {
             if s.count == 0 {
                 continue;
@@ -679,9 +687,13 @@ impl Slic {
                 next.f[p] = (s.sum_f[p] * inv) as f32;
             }
             moved |= next != *c;
+            shift += f64::from((next.x - c.x).abs() + (next.y - c.y).abs());
             *c = next;
         }
-        moved
+        if !moved {
+            return 0.0;
+        }
+        (shift / self.centres.len().max(1) as f64).max(f64::MIN_POSITIVE)
     }
 
     /// Connectivity enforcement: rewrites `out.labels` with dense labels of
