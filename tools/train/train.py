@@ -44,10 +44,10 @@ WALL_ANCHORS = [
 CONFIGS = {
     "segmenter": dict(file="wall_floor_fcn.onnx", name="wall_floor_fcn", task="segmenter", epochs=25, batch=16, lr=3e-3),
     "segmenter_noskip": dict(file="wall_floor_noskip.onnx", name="wall_floor_noskip", task="segmenter", epochs=25, batch=16, lr=3e-3),
-    "litter": dict(file="litter_ssd.onnx", name="litter_ssd", task="litter_detector", epochs=40, batch=32, lr=3e-3),
-    "wall_objects": dict(file="wall_objects_ssd.onnx", name="wall_objects_ssd", task="wall_object_detector", epochs=40, batch=32, lr=3e-3),
-    "depth_rgb": dict(file="depth_rgb.onnx", name="depth_rgb", task="depth", epochs=30, batch=16, lr=3e-3),
-    "depth_rgbd": dict(file="depth_rgbd.onnx", name="depth_rgbd", task="depth", epochs=30, batch=16, lr=3e-3),
+    "litter": dict(file="litter_ssd.onnx", name="litter_ssd", task="litter_detector", epochs=30, batch=32, lr=3e-3),
+    "wall_objects": dict(file="wall_objects_ssd.onnx", name="wall_objects_ssd", task="wall_object_detector", epochs=30, batch=32, lr=3e-3),
+    "depth_rgb": dict(file="depth_rgb.onnx", name="depth_rgb", task="depth", epochs=22, batch=16, lr=3e-3),
+    "depth_rgbd": dict(file="depth_rgbd.onnx", name="depth_rgbd", task="depth", epochs=22, batch=16, lr=3e-3),
 }
 
 
