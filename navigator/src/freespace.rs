@@ -125,6 +125,8 @@ pub struct FreeSpacePlanner {
     profile: CorridorProfile,
     /// Per-frame obstacle points: (cell, squared range, odometry position).
     scratch: Vec<((i32, i32), f32, [f64; 2])>,
+    /// Floor seen in this frame within 4 m, odometry frame.
+    floor: Vec<[f64; 2]>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
 }
@@ -138,6 +140,7 @@ impl FreeSpacePlanner {
             points: Vec::new(),
             profile: CorridorProfile::default(),
             scratch: Vec::new(),
+            floor: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
         }
@@ -160,6 +163,16 @@ impl FreeSpacePlanner {
         &self.profile
     }
 
+    /// Floor points seen in the last frame (within 4 m), in the odometry frame.
+    pub fn floor_points(&self) -> &[[f64; 2]] {
+        &self.floor
+    }
+
+    /// Half the camera's horizontal field of view.
+    pub fn fov_half_rad(&self) -> f32 {
+        self.fov_half_rad
+    }
+
     /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
@@ -178,6 +191,7 @@ impl FreeSpacePlanner {
         // This frame's obstacle points, the nearest one per cell, gathered in a
         // flat buffer (sorted by cell) before touching the memory map once per cell.
         self.scratch.clear();
+        self.floor.clear();
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
             for u in (0..w).step_by(step as usize) {
@@ -189,6 +203,8 @@ impl FreeSpacePlanner {
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
+                } else if p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
+                    self.floor.push(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
                 }
             }
         }

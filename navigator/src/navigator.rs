@@ -337,6 +337,7 @@ impl Navigator {
                     odom_from_robot: pose,
                     camera,
                     detections: &litter,
+                    depth: Some(&self.debug.depth),
                     superpixels: sp,
                     free: &self.free,
                     intake_min: imin,

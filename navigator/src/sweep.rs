@@ -37,6 +37,8 @@ pub struct SweepConfig {
     pub creep_margin_m: f64,
     /// Cell size of the coverage memory used by exploration.
     pub coverage_cell_m: f64,
+    /// Give up on a frontier cell after heading for it this long.
+    pub frontier_timeout_secs: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -58,8 +60,9 @@ impl Default for SweepConfig {
             heading_gain: 1.8,
             inspect_every_m: 2.5,
             stop_margin_m: 0.08,
-            creep_margin_m: 0.015,
-            coverage_cell_m: 0.4,
+            creep_margin_m: 0.03,
+            coverage_cell_m: 0.5,
+            frontier_timeout_secs: 20.0,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -72,8 +75,8 @@ impl Default for SweepConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(tag = "state", rename_all = "snake_case")]
 pub enum SweepState {
-    /// Rotating in place, sampling frames for litter.
-    Inspection { turned_rad: f64, direction: f64 },
+    /// Rotating in place, sampling frames for litter, up to `limit_rad`.
+    Inspection { turned_rad: f64, direction: f64, limit_rad: f64 },
     /// Turning until the target litter is centred.
     Targeting { track: u32, since_secs: f64 },
     /// Driving to the target, direction re-planned every frame.
@@ -87,6 +90,8 @@ pub enum SweepState {
     },
     /// Following free directions towards unswept floor.
     Exploration { heading_odom_rad: f64, travelled_m: f64 },
+    /// Turning in place to face the frontier (seen but unvisited floor).
+    Reorient { target_yaw_rad: f64, turned_rad: f64 },
     /// Nothing is free ahead: turn in place until something is.
     Escape { direction: f64, turned_rad: f64 },
 }
@@ -99,6 +104,7 @@ impl SweepState {
             SweepState::Approach { .. } => "approach",
             SweepState::Detour { .. } => "detour",
             SweepState::Exploration { .. } => "exploration",
+            SweepState::Reorient { .. } => "reorient",
             SweepState::Escape { .. } => "escape",
         }
     }
@@ -123,6 +129,8 @@ pub struct SweepInput<'a> {
     pub odom_from_robot: Pose2,
     pub camera: CameraModel,
     pub detections: &'a [Detection<LitterClass>],
+    /// This frame's depth (for occlusion checks).
+    pub depth: Option<&'a crate::image::DepthImage>,
     pub superpixels: &'a Superpixels,
     pub free: &'a FreeSpacePlanner,
     /// Intake rectangle in the robot frame.
@@ -140,6 +148,8 @@ pub struct SweepDecision {
     pub free_direction: Option<FreeDirection>,
     pub target: Option<u32>,
     pub distance_to_target_m: Option<f64>,
+    /// The frontier exploration heads for (odometry frame).
+    pub frontier: Option<[f64; 2]>,
 }
 
 #[derive(Clone, Debug)]
@@ -148,6 +158,9 @@ pub struct SweepBehavior {
     state: SweepState,
     tracker: LitterTracker,
     coverage: std::collections::BTreeMap<(i32, i32), u32>,
+    seen_floor: std::collections::BTreeSet<(i32, i32)>,
+    /// The frontier cell being headed for, and since when.
+    frontier: Option<((i32, i32), f64)>,
     rng: u64,
     last_pose: Option<Pose2>,
     events: Vec<SweepEvent>,
@@ -174,8 +187,11 @@ impl SweepBehavior {
             state: SweepState::Inspection {
                 turned_rad: 0.0,
                 direction,
+                limit_rad: std::f64::consts::TAU,
             },
             coverage: Default::default(),
+            seen_floor: Default::default(),
+            frontier: None,
             rng,
             last_pose: None,
             events: Vec::new(),
@@ -219,6 +235,49 @@ impl SweepBehavior {
         (0.2 + 0.8 * acc / 4.0) as f32
     }
 
+    fn cell_centre(&self, c: (i32, i32)) -> [f64; 2] {
+        [(f64::from(c.0) + 0.5) * self.cfg.coverage_cell_m, (f64::from(c.1) + 0.5) * self.cfg.coverage_cell_m]
+    }
+
+    /// The nearest cell whose floor was seen but which the robot has not
+    /// visited, at least 1 m away; the current one is kept until reached or
+    /// timed out (then it counts as visited).
+    fn update_frontier(&mut self, pose: &Pose2, now_secs: f64, obstacles: &[Vec2]) -> Option<[f64; 2]> {
+        if let Some((c, since)) = self.frontier {
+            let p = self.cell_centre(c);
+            let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
+            let visited = self.coverage.contains_key(&c);
+            if visited || d < 0.5 || now_secs - since > self.cfg.frontier_timeout_secs {
+                self.coverage.entry(c).or_insert(1);
+                self.frontier = None;
+            } else {
+                return Some(p);
+            }
+        }
+        // Cells where the robot could not stand (an obstacle within 0.3 m of
+        // the centre, as far as the obstacle memory knows) are not frontiers.
+        let inv = pose.inverse();
+        let blocked = |p: [f64; 2]| {
+            let r = inv.transform_point(p);
+            let r = Vec2::new(r[0] as f32, r[1] as f32);
+            obstacles.iter().any(|o| o.distance_squared(r) < 0.09)
+        };
+        let best = self
+            .seen_floor
+            .iter()
+            .filter(|c| !self.coverage.contains_key(c))
+            .map(|c| {
+                let p = self.cell_centre(*c);
+                (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
+            })
+            .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|(c, _, d)| (c, d));
+        let (c, _) = best?;
+        self.frontier = Some((c, now_secs));
+        Some(self.cell_centre(c))
+    }
+
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
         let inv = pose.inverse();
         self.tracker
@@ -257,11 +316,15 @@ impl SweepBehavior {
         self.last_pose = Some(pose);
         let key = self.coverage_key([pose.x_m, pose.y_m]);
         *self.coverage.entry(key).or_insert(0) += 1;
+        for p in input.free.floor_points() {
+            let k = self.coverage_key(*p);
+            self.seen_floor.insert(k);
+        }
 
         // Environment perception: litter tracks and what the robot drove over.
         let upd = self
             .tracker
-            .update(input.detections, &input.camera, &pose, input.stamp_secs);
+            .update(input.detections, &input.camera, input.depth, &pose, input.stamp_secs);
         for id in &upd.created {
             if let Some(t) = self.tracker.get(*id) {
                 self.events.push(SweepEvent::LitterSeen {
@@ -286,9 +349,11 @@ impl SweepBehavior {
             if upd.dropped.contains(&t) {
                 self.events.push(SweepEvent::TargetLost { track: t });
             }
+            // A short look around: the litter was collected or is hidden nearby.
             self.state = SweepState::Inspection {
                 turned_rad: 0.0,
                 direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
+                limit_rad: std::f64::consts::FRAC_PI_2,
             };
         }
         let mut decision = SweepDecision {
@@ -300,7 +365,10 @@ impl SweepBehavior {
         // Targets interrupt inspection, exploration and escape.
         if matches!(
             self.state,
-            SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. }
+            SweepState::Inspection { .. }
+                | SweepState::Exploration { .. }
+                | SweepState::Escape { .. }
+                | SweepState::Reorient { .. }
         ) && let Some(t) = self.pick_target(&pose, input.stamp_secs)
         {
             self.events.push(SweepEvent::TargetChosen { track: t });
@@ -322,14 +390,31 @@ impl SweepBehavior {
             self.state = SweepState::Inspection {
                 turned_rad: 0.0,
                 direction: 1.0,
+                limit_rad: std::f64::consts::FRAC_PI_2,
             };
         }
 
-        let novelty = |b: f32| self.novelty(&pose, b);
+        let frontier = self.update_frontier(&pose, input.stamp_secs, input.free.obstacle_points());
+        let frontier_bearing = frontier.map(|p| {
+            let r = inv.transform_point(p);
+            r[1].atan2(r[0]) as f32
+        });
+        decision.frontier = frontier;
+        let novelty = |b: f32| {
+            let n = self.novelty(&pose, b);
+            match frontier_bearing {
+                Some(fb) => n * (1.0 + 1.5 * (b - fb).cos().max(0.0)),
+                None => n,
+            }
+        };
         match self.state {
-            SweepState::Inspection { turned_rad, direction } => {
+            SweepState::Inspection {
+                turned_rad,
+                direction,
+                limit_rad,
+            } => {
                 let turned_rad = turned_rad + turned.abs();
-                if turned_rad >= std::f64::consts::TAU {
+                if turned_rad >= limit_rad {
                     let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
                     decision.free_direction = fd;
                     let heading = pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0);
@@ -338,7 +423,11 @@ impl SweepBehavior {
                         travelled_m: 0.0,
                     };
                 } else {
-                    self.state = SweepState::Inspection { turned_rad, direction };
+                    self.state = SweepState::Inspection {
+                        turned_rad,
+                        direction,
+                        limit_rad,
+                    };
                     decision.w_radps = direction * self.cfg.inspect_turn_rate_radps;
                 }
             }
@@ -398,9 +487,13 @@ impl SweepBehavior {
                         } else {
                             self.cfg.approach_speed_mps
                         };
-                        if reach < 0.5 {
+                        let speed = if reach < 0.5 {
+                            // Creeping: a smaller clearance, at a speed the robot can stop from within it.
                             decision.stop_margin_m = self.cfg.creep_margin_m;
-                        }
+                            speed.min(0.08)
+                        } else {
+                            speed
+                        };
                         let (v, w) = self.steer(bearing, speed);
                         decision.v_mps = v;
                         decision.w_radps = w;
@@ -445,6 +538,16 @@ impl SweepBehavior {
                         self.state = SweepState::Inspection {
                             turned_rad: 0.0,
                             direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
+                            limit_rad: std::f64::consts::TAU,
+                        };
+                    }
+                    _ if frontier_bearing.is_some_and(|fb| fb.abs() > input.free.fov_half_rad() + 0.15)
+                        && travelled_m > 0.3 =>
+                    {
+                        let fb = f64::from(frontier_bearing.unwrap_or(0.0));
+                        self.state = SweepState::Reorient {
+                            target_yaw_rad: pose.yaw_rad + fb,
+                            turned_rad: 0.0,
                         };
                     }
                     Some(f) if f.free_distance_m > 0.35 => {
@@ -474,6 +577,25 @@ impl SweepBehavior {
                             turned_rad: 0.0,
                         };
                     }
+                }
+            }
+            SweepState::Reorient {
+                target_yaw_rad,
+                turned_rad,
+            } => {
+                let turned_rad = turned_rad + turned.abs();
+                let err = wrap_angle(target_yaw_rad - pose.yaw_rad);
+                if err.abs() < 0.2 || turned_rad > std::f64::consts::TAU {
+                    self.state = SweepState::Exploration {
+                        heading_odom_rad: target_yaw_rad,
+                        travelled_m: 0.0,
+                    };
+                } else {
+                    self.state = SweepState::Reorient {
+                        target_yaw_rad,
+                        turned_rad,
+                    };
+                    decision.w_radps = err.signum() * self.cfg.turn_rate_radps * 0.8;
                 }
             }
             SweepState::Escape { direction, turned_rad } => {

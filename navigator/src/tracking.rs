@@ -97,11 +97,14 @@ impl LitterTracker {
         }
     }
 
-    /// Folds in one frame's detections.
+    /// Folds in one frame's detections. `depth` (when given) tells whether
+    /// a track's spot is occluded: a track only misses when its floor spot is
+    /// actually in view.
     pub fn update(
         &mut self,
         detections: &[Detection<LitterClass>],
         camera: &CameraModel,
+        depth: Option<&crate::image::DepthImage>,
         odom_from_robot: &Pose2,
         stamp_secs: f64,
     ) -> TrackUpdate {
@@ -170,7 +173,16 @@ impl LitterTracker {
                         && p.y > margin_v
                         && p.y < k.height_px as f32 - margin_v
                 });
-                if in_view && range < cfg.visible_range_m {
+                // Occluded (something nearer than the litter's spot in front of it): not a miss.
+                let occluded = match (px, depth) {
+                    (Some(p), Some(d)) => {
+                        let spot = camera.robot_from_camera.inverse().transform_point3(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
+                        let measured = d.get(p.x as u32, p.y as u32).copied().unwrap_or(0.0);
+                        measured > 0.0 && measured < spot.z - 0.15
+                    }
+                    _ => false,
+                };
+                if in_view && !occluded && range < cfg.visible_range_m {
                     t.misses += 1;
                 }
             }

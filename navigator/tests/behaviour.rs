@@ -330,6 +330,7 @@ fn sweep_state_machine_follows_scripted_detections() {
             odom_from_robot: pose,
             camera: cam,
             detections: &dets,
+            depth: None,
             superpixels: &sp,
             free: &free,
             intake_min: Vec2::new(-0.1, -0.13),
