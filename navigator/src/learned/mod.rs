@@ -154,7 +154,11 @@ impl OnnxModel {
                 format!("batch must be 1, manifest says {:?}", spec.input.shape),
             ));
         }
+        // The optimisation level must be set explicitly: tract (through
+        // ort-tract) otherwise runs the unoptimised graph, 10-20x slower.
         let session = Session::builder(env)
+            .map_err(|e| LearnedError::Backend(e.to_string()))?
+            .with_optimization_level(ort::session::builder::GraphOptimizationLevel::All)
             .map_err(|e| LearnedError::Backend(e.to_string()))?
             .with_intra_threads(intra_threads.max(1))
             .map_err(|e| LearnedError::Backend(e.to_string()))?
@@ -448,7 +452,6 @@ impl WallObjectDetector for LearnedWallObjectDetector {
 pub struct LearnedSegmenter {
     model: OnnxModel,
     input: Vec<f32>,
-    labels: Vec<SegClass>,
 }
 
 impl LearnedSegmenter {
@@ -465,7 +468,6 @@ impl LearnedSegmenter {
         let mut s = Self {
             model,
             input: Vec::new(),
-            labels: Vec::new(),
         };
         let probe = s.model.run(&vec![0.0; 3 * h * w])?;
         expect_shape(&s.model, &probe, "logits", &[1, 3, h, w])?;
@@ -490,19 +492,12 @@ impl WallFloorSegmenter for LearnedSegmenter {
             module: module.into(),
             reason: "missing `logits`".into(),
         })?;
-        let plane = w * h;
-        self.labels.clear();
-        for i in 0..plane {
-            let (a, b, c) = (logits[i], logits[plane + i], logits[2 * plane + i]);
-            self.labels.push(if a >= b && a >= c {
-                SegClass::Other
-            } else if b >= c {
-                SegClass::Wall
-            } else {
-                SegClass::Floor
-            });
-        }
-        preprocess::upsample_labels(&self.labels, w, h, frame.rgb.width(), frame.rgb.height(), out);
+        let label = |c: usize| match c {
+            0 => SegClass::Other,
+            1 => SegClass::Wall,
+            _ => SegClass::Floor,
+        };
+        preprocess::upsample_logits_argmax(logits, 3, w, h, frame.rgb.width(), frame.rgb.height(), label, out);
         Ok(())
     }
 }

@@ -110,6 +110,57 @@ pub fn upsample_labels<T: Copy + Default>(src: &[T], sw: usize, sh: usize, dw: u
     }
 }
 
+/// Per-pixel argmax of `k` class planes (`logits`, CHW, `sw x sh`) after
+/// bilinear upsampling of the logits to `dw x dh` (pixel centres aligned), as
+/// FCNs upsample their scores: class boundaries land between the network's
+/// pixels instead of on its grid. `label(c)` maps a class index to a label.
+pub fn upsample_logits_argmax<T: Copy + Default>(
+    logits: &[f32],
+    k: usize,
+    sw: usize,
+    sh: usize,
+    dw: u32,
+    dh: u32,
+    label: impl Fn(usize) -> T,
+    out: &mut Image<T>,
+) {
+    out.reset(dw, dh, T::default());
+    let plane = sw * sh;
+    if k == 0 || plane == 0 || logits.len() < k * plane {
+        return;
+    }
+    let (dwu, dhu) = (dw as usize, dh as usize);
+    let sx = sw as f32 / dwu as f32;
+    let sy = sh as f32 / dhu as f32;
+    // Horizontal taps per output column, computed once.
+    let cols: Vec<(usize, usize, f32)> = (0..dwu)
+        .map(|x| {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
+            let x0 = fx.floor() as usize;
+            (x0, (x0 + 1).min(sw - 1), fx - x0 as f32)
+        })
+        .collect();
+    let dst = out.pixels_mut();
+    for y in 0..dhu {
+        let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
+        let y0 = fy.floor() as usize;
+        let (y1, ty) = ((y0 + 1).min(sh - 1), fy - y0 as f32);
+        for (x, &(x0, x1, tx)) in cols.iter().enumerate() {
+            let (mut best, mut best_v) = (0, f32::NEG_INFINITY);
+            for c in 0..k {
+                let p = &logits[c * plane..(c + 1) * plane];
+                let top = p[y0 * sw + x0] * (1.0 - tx) + p[y0 * sw + x1] * tx;
+                let bottom = p[y1 * sw + x0] * (1.0 - tx) + p[y1 * sw + x1] * tx;
+                let v = top * (1.0 - ty) + bottom * ty;
+                if v > best_v {
+                    (best, best_v) = (c, v);
+                }
+            }
+            dst[y * dwu + x] = label(best);
+        }
+    }
+}
+
 /// Bilinear upsampling of a depth plane (pixel centres aligned) to the frame size.
 pub fn upsample_depth(src: &[f32], sw: usize, sh: usize, dw: u32, dh: u32, out: &mut DepthImage) {
     out.reset(dw, dh, 0.0);
@@ -139,6 +190,26 @@ pub fn upsample_depth(src: &[f32], sw: usize, sh: usize, dw: u32, dh: u32, out: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn logit_upsampling_puts_boundaries_between_network_pixels() {
+        // 4x1 logits, class 1 wins from the third pixel on; the crossing of
+        // the two scores lies half-way between pixel centres 1 and 2.
+        let (sw, sh) = (4usize, 1usize);
+        let c0 = [1.0, 1.0, -1.0, -1.0];
+        let c1 = [-1.0, -1.0, 1.0, 1.0];
+        let logits: Vec<f32> = c0.iter().chain(c1.iter()).copied().collect();
+        let mut out = Image::<u8>::default();
+        upsample_logits_argmax(&logits, 2, sw, sh, 16, 2, |c| c as u8, &mut out);
+        let row = out.row(0).to_vec();
+        // Source coordinate of output pixel x: (x + 0.5) / 4 - 0.5; the
+        // scores cross at 1.5, i.e. between output pixels 7 and 8.
+        assert_eq!(row, [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1]);
+        assert_eq!(out.get(3, 1), Some(&0));
+        // Same size: a plain argmax.
+        upsample_logits_argmax(&logits, 2, sw, sh, 4, 1, |c| c as u8, &mut out);
+        assert_eq!(out.row(0), [0, 0, 1, 1]);
+    }
 
     #[test]
     fn area_resample_averages_blocks_and_keeps_identity() {

@@ -237,19 +237,26 @@ pub struct ClosedRow {
 
 /// Closed-loop real-time factor of shipped scenarios at several camera
 /// resolutions and rates (oracle perception unless the scenario says otherwise).
-pub fn closed(out_dir: &Path, quick: bool, scenarios: &[&str]) -> Result<Vec<ClosedRow>> {
+pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) -> Result<Vec<ClosedRow>> {
     let mut rows = Vec::new();
     let sim_secs: f64 = if quick { 20.0 } else { 60.0 };
-    let configs: Vec<(u32, u32, f64)> = vec![
-        (160, 120, 10.0),
-        (320, 240, 10.0),
-        (640, 480, 10.0),
-        (320, 240, 5.0),
-        (320, 240, 20.0),
-    ];
+    let configs: Vec<(u32, u32, f64)> = if learned {
+        vec![(160, 120, 10.0), (320, 240, 10.0)]
+    } else {
+        vec![
+            (160, 120, 10.0),
+            (320, 240, 10.0),
+            (640, 480, 10.0),
+            (320, 240, 5.0),
+            (320, 240, 20.0),
+        ]
+    };
     for name in scenarios {
         let path = repo_root().join("scenarios").join(format!("{name}.toml"));
-        let base = Scenario::from_file(&path)?;
+        let mut base = Scenario::from_file(&path)?;
+        if learned {
+            base = base.with_learned_perception()?;
+        }
         for (w, h, hz) in &configs {
             let mut sc = base.clone();
             sc.camera.width_px = *w;
@@ -257,7 +264,10 @@ pub fn closed(out_dir: &Path, quick: bool, scenarios: &[&str]) -> Result<Vec<Clo
             sc.camera.rate_hz = *hz;
             sc.time_limit_secs = sim_secs.min(base.time_limit_secs);
             let opts = RunOptions {
-                out_dir: out_dir.join(format!("closed_{name}_{w}x{h}_{hz}hz")),
+                out_dir: out_dir.join(format!(
+                    "closed_{name}_{w}x{h}_{hz}hz{}",
+                    if learned { "_learned" } else { "" }
+                )),
                 frames: FramePolicy::None,
                 progress: false,
             };
@@ -284,7 +294,12 @@ pub fn closed(out_dir: &Path, quick: bool, scenarios: &[&str]) -> Result<Vec<Clo
             });
         }
     }
-    write_json(out_dir, "closed_bench.json", &rows)?;
+    let file = if learned {
+        "closed_bench_learned.json"
+    } else {
+        "closed_bench.json"
+    };
+    write_json(out_dir, file, &rows)?;
     Ok(rows)
 }
 

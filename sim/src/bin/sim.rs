@@ -109,6 +109,11 @@ struct RunArgs {
     /// Override the scenario's time limit (seconds).
     #[arg(long)]
     time_limit: Option<f64>,
+    /// Replace every oracle perception module by the shipped networks (oracle
+    /// depth becomes the depth sensor or the RGB-Delta network), judged by
+    /// the scenario's `[learned_criteria]` when it has them.
+    #[arg(long)]
+    learned: bool,
 }
 
 #[derive(Args, Debug)]
@@ -130,6 +135,10 @@ struct BenchArgs {
     /// Intra-op threads for `bench models` (ONNX Runtime; tract runs on one).
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// `bench closed` on the shipped networks (as `sim run --learned`), at
+    /// 160x120 and 320x240, 10 Hz.
+    #[arg(long)]
+    learned: bool,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -255,6 +264,9 @@ fn run(args: &RunArgs) -> Result<u8> {
         }
         scenario.time_limit_secs = t;
     }
+    if args.learned {
+        scenario = scenario.with_learned_perception()?;
+    }
     let frames: FramePolicy = args
         .frames
         .parse()
@@ -338,7 +350,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
             println!("{}", sim::bench::models_table(&rows));
         }
         BenchWhat::Closed => {
-            let rows = sim::bench::closed(&args.out, args.quick, &["office_sweep", "wall_door_right"])?;
+            let rows = sim::bench::closed(&args.out, args.quick, args.learned, &["office_sweep", "wall_door_right"])?;
             println!("{}", sim::bench::closed_table(&rows));
         }
     }

@@ -102,6 +102,9 @@ struct RawScenario {
     navigator: NavigatorConfig,
     #[serde(default)]
     criteria: Criteria,
+    /// Criteria for runs switched to learned perception (`--learned`);
+    /// `[criteria]` when absent.
+    learned_criteria: Option<Criteria>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -282,6 +285,8 @@ pub struct Scenario {
     pub physics: PhysicsConfig,
     pub navigator: NavigatorConfig,
     pub criteria: Criteria,
+    /// Replaces `criteria` in [`Scenario::with_learned_perception`].
+    pub learned_criteria: Option<Criteria>,
 }
 
 impl Scenario {
@@ -520,18 +525,24 @@ impl Scenario {
                 format!("`{}` has no depth sensor to add noise to", robot.name),
             ));
         }
-        let cr = &raw.criteria;
-        if let Some(s) = cr.min_litter_share
-            && !(0.0..=1.0).contains(&s)
+        for (table, cr) in std::iter::once(("criteria", &raw.criteria))
+            .chain(raw.learned_criteria.as_ref().map(|c| ("learned_criteria", c)))
         {
-            return Err(err("criteria.min_litter_share", format!("must lie in 0..=1, got {s}")));
-        }
-        for (i, a) in cr.required_alerts.iter().enumerate() {
-            if !matches!(a.kind.as_str(), "obstacle_near_wall" | "object_on_wall") {
+            if let Some(s) = cr.min_litter_share
+                && !(0.0..=1.0).contains(&s)
+            {
                 return Err(err(
-                    &format!("criteria.required_alerts[{i}].kind"),
-                    format!("must be `obstacle_near_wall` or `object_on_wall`, got `{}`", a.kind),
+                    &format!("{table}.min_litter_share"),
+                    format!("must lie in 0..=1, got {s}"),
                 ));
+            }
+            for (i, a) in cr.required_alerts.iter().enumerate() {
+                if !matches!(a.kind.as_str(), "obstacle_near_wall" | "object_on_wall") {
+                    return Err(err(
+                        &format!("{table}.required_alerts[{i}].kind"),
+                        format!("must be `obstacle_near_wall` or `object_on_wall`, got `{}`", a.kind),
+                    ));
+                }
             }
         }
         let name = raw.name.unwrap_or_else(|| {
@@ -558,6 +569,7 @@ impl Scenario {
             perception: p,
             sensor: raw.sensor,
             latency: raw.latency,
+            learned_criteria: raw.learned_criteria,
             physics,
             navigator: raw.navigator,
             criteria: raw.criteria,
@@ -571,6 +583,42 @@ impl Scenario {
         value.insert("seed".into(), toml::Value::Integer(seed as i64));
         let text = toml::to_string(&value).map_err(|e| LoadError::invalid(&self.source, "seed", e.to_string()))?;
         Scenario::from_str(&text, &self.source)
+    }
+
+    /// The scenario with every ground-truth perception module replaced by
+    /// the shipped networks: litter, wall objects and segmentation become
+    /// `learned`; oracle depth becomes the robot's depth sensor where it has
+    /// one and the RGB-Delta network where it has a plain camera (a real
+    /// sensor stays). Judged by `[learned_criteria]` when the file has them.
+    pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
+        let mut sc = self.clone();
+        let p = &mut sc.perception;
+        for m in [&mut p.litter, &mut p.wall_objects, &mut p.segmenter] {
+            if *m == ModuleChoice::Oracle {
+                *m = ModuleChoice::Learned;
+            }
+        }
+        if p.depth == DepthChoice::Oracle {
+            p.depth = if sc.robot.camera.has_depth {
+                DepthChoice::Sensor
+            } else {
+                DepthChoice::LearnedRgbDelta
+            };
+        }
+        let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
+        crate::learned::ModelSet::open(&dir, p.threads)
+            .map_err(|e| LoadError::invalid(&self.source, "perception.models", e.to_string()))?;
+        if let Some(c) = &sc.learned_criteria {
+            sc.criteria = c.clone();
+        }
+        Ok(sc)
+    }
+
+    /// Whether any perception module runs a network.
+    pub fn uses_learned(&self) -> bool {
+        let p = &self.perception;
+        [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+            || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta)
     }
 
     pub fn task_kind(&self) -> &'static str {

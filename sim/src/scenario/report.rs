@@ -155,6 +155,10 @@ pub struct Report {
     pub task: String,
     pub seed: u64,
     pub version: String,
+    /// Which implementation answered each perception module.
+    pub perception: super::PerceptionConfig,
+    /// `tract` or `onnxruntime (LIB)` when a module is learned.
+    pub inference_backend: Option<String>,
     /// `running`, `passed`, `failed`, `interrupted` or `error`.
     pub status: String,
     pub passed: bool,
@@ -191,6 +195,8 @@ impl Report {
             task: scenario.task_kind().into(),
             seed: scenario.seed,
             version: env!("CARGO_PKG_VERSION").into(),
+            perception: scenario.perception.clone(),
+            inference_backend: scenario.uses_learned().then(|| crate::learned::backend().to_string()),
             status: "running".into(),
             passed: false,
             error: None,
