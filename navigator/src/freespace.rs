@@ -204,7 +204,8 @@ impl FreeSpacePlanner {
                     let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
                 } else if p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
-                    self.floor.push(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
+                    self.floor
+                        .push(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
                 }
             }
         }

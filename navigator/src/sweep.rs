@@ -76,7 +76,11 @@ impl Default for SweepConfig {
 #[serde(tag = "state", rename_all = "snake_case")]
 pub enum SweepState {
     /// Rotating in place, sampling frames for litter, up to `limit_rad`.
-    Inspection { turned_rad: f64, direction: f64, limit_rad: f64 },
+    Inspection {
+        turned_rad: f64,
+        direction: f64,
+        limit_rad: f64,
+    },
     /// Turning until the target litter is centred.
     Targeting { track: u32, since_secs: f64 },
     /// Driving to the target, direction re-planned every frame.
@@ -236,7 +240,10 @@ impl SweepBehavior {
     }
 
     fn cell_centre(&self, c: (i32, i32)) -> [f64; 2] {
-        [(f64::from(c.0) + 0.5) * self.cfg.coverage_cell_m, (f64::from(c.1) + 0.5) * self.cfg.coverage_cell_m]
+        [
+            (f64::from(c.0) + 0.5) * self.cfg.coverage_cell_m,
+            (f64::from(c.1) + 0.5) * self.cfg.coverage_cell_m,
+        ]
     }
 
     /// The nearest cell whose floor was seen but which the robot has not

@@ -176,7 +176,11 @@ impl LitterTracker {
                 // Occluded (something nearer than the litter's spot in front of it): not a miss.
                 let occluded = match (px, depth) {
                     (Some(p), Some(d)) => {
-                        let spot = camera.robot_from_camera.inverse().transform_point3(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
+                        let spot = camera.robot_from_camera.inverse().transform_point3(glam::Vec3::new(
+                            r[0] as f32,
+                            r[1] as f32,
+                            0.0,
+                        ));
                         let measured = d.get(p.x as u32, p.y as u32).copied().unwrap_or(0.0);
                         measured > 0.0 && measured < spot.z - 0.15
                     }

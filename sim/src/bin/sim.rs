@@ -350,7 +350,12 @@ fn bench(args: &BenchArgs) -> Result<()> {
             println!("{}", sim::bench::models_table(&rows));
         }
         BenchWhat::Closed => {
-            let rows = sim::bench::closed(&args.out, args.quick, args.learned, &["office_sweep", "wall_door_right"])?;
+            let rows = sim::bench::closed(
+                &args.out,
+                args.quick,
+                args.learned,
+                &["office_sweep", "wall_door_right"],
+            )?;
             println!("{}", sim::bench::closed_table(&rows));
         }
     }

@@ -585,15 +585,22 @@ impl Scenario {
         Scenario::from_str(&text, &self.source)
     }
 
-    /// The scenario with every ground-truth perception module replaced by
-    /// the shipped networks: litter, wall objects and segmentation become
-    /// `learned`; oracle depth becomes the robot's depth sensor where it has
+    /// The scenario with every ground-truth perception module its task uses
+    /// replaced by the shipped networks: litter (sweeping), wall objects and
+    /// segmentation (wall following) become `learned`; oracle depth becomes the robot's depth sensor where it has
     /// one and the RGB-Delta network where it has a plain camera (a real
     /// sensor stays). Judged by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
         let mut sc = self.clone();
+        let sweep = matches!(sc.task, Task::Sweep(_));
         let p = &mut sc.perception;
-        for m in [&mut p.litter, &mut p.wall_objects, &mut p.segmenter] {
+        // Only the modules the task uses (a sweep reads no wall objects).
+        let modules = if sweep {
+            vec![&mut p.litter]
+        } else {
+            vec![&mut p.wall_objects, &mut p.segmenter]
+        };
+        for m in modules {
             if *m == ModuleChoice::Oracle {
                 *m = ModuleChoice::Learned;
             }
