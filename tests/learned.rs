@@ -27,6 +27,26 @@ fn reference() -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(fixtures().join("reference_outputs.json")).expect("reference")).expect("json")
 }
 
+/// The output `out_name`, checked to have the reference's shape.
+fn output_with_shape<'a>(
+    out: &'a navigator::learned::Outputs,
+    file: &str,
+    out_name: &str,
+    reference: &serde_json::Value,
+) -> &'a [f32] {
+    let (shape, data) = out
+        .get(out_name)
+        .unwrap_or_else(|| panic!("{file}: no output {out_name}"));
+    let want: Vec<usize> = reference["shape"]
+        .as_array()
+        .expect("shape")
+        .iter()
+        .map(|v| v.as_u64().unwrap_or(0) as usize)
+        .collect();
+    assert_eq!(shape, want.as_slice(), "{file}/{out_name} shape");
+    data
+}
+
 fn check_against_reference(file: &str, name: &str, channels: usize) {
     let s = set();
     let (spec, bytes, _) = s.bytes(name).expect("model");
@@ -34,16 +54,7 @@ fn check_against_reference(file: &str, name: &str, channels: usize) {
     let out = model.run(&fixed_input(channels * 120 * 160)).expect("run");
     let r = reference();
     for (out_name, expected) in r[file].as_object().expect("outputs") {
-        let (shape, data) = out
-            .get(out_name)
-            .unwrap_or_else(|| panic!("{file}: no output {out_name}"));
-        let want: Vec<usize> = expected["shape"]
-            .as_array()
-            .expect("shape")
-            .iter()
-            .map(|v| v.as_u64().unwrap_or(0) as usize)
-            .collect();
-        assert_eq!(shape, want.as_slice(), "{file}/{out_name} shape");
+        let data = output_with_shape(&out, file, out_name, expected);
         let sum: f64 = data.iter().map(|v| f64::from(*v)).sum();
         let ref_sum = expected["sum"].as_f64().expect("sum");
         assert!(
@@ -138,4 +149,176 @@ fn bad_models_fail_with_clear_errors() {
         missing.to_string().contains("/nonexistent/models/manifest.json"),
         "{missing}"
     );
+}
+
+// ------------------------------------------------------------ shipped models
+
+fn shipped_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models")
+}
+
+/// Every network in `assets/models` loads (checksum, shapes, classes) and,
+/// through tract, reproduces the outputs ONNX Runtime gave on a fixed input
+/// (`tools/train/record_reference.py`).
+#[test]
+fn shipped_models_load_and_match_recorded_outputs() {
+    let set = ModelSet::open(&shipped_dir(), 1).unwrap_or_else(|e| panic!("{e}"));
+    let names: Vec<&str> = set.manifest.models.iter().map(|m| m.name.as_str()).collect();
+    for required in [
+        sim::learned::LITTER,
+        sim::learned::WALL_OBJECTS,
+        sim::learned::SEGMENTER,
+        sim::learned::DEPTH_RGB,
+        sim::learned::DEPTH_RGB_DELTA,
+    ] {
+        assert!(names.contains(&required), "assets/models lacks {required}: {names:?}");
+    }
+    // The perception wrappers accept them (class counts, channels).
+    set.litter().unwrap_or_else(|e| panic!("{e}"));
+    set.wall_objects().unwrap_or_else(|e| panic!("{e}"));
+    set.segmenter(sim::learned::SEGMENTER).unwrap_or_else(|e| panic!("{e}"));
+    set.depth(sim::learned::DEPTH_RGB).unwrap_or_else(|e| panic!("{e}"));
+    set.depth(sim::learned::DEPTH_RGB_DELTA)
+        .unwrap_or_else(|e| panic!("{e}"));
+
+    let reference: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(shipped_dir().join("reference_outputs.json")).expect("assets/models/reference_outputs.json"),
+    )
+    .expect("reference json");
+    for name in &names {
+        let (spec, bytes, path) = set.bytes(name).unwrap_or_else(|e| panic!("{e}"));
+        let mut model = OnnxModel::load(&spec, &bytes, 1).unwrap_or_else(|e| panic!("{e}"));
+        let n: usize = spec.input.shape.iter().product();
+        let out = model.run(&fixed_input(n)).unwrap_or_else(|e| panic!("{e}"));
+        let file = path
+            .file_name()
+            .and_then(|f| f.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let expected = reference[&file]
+            .as_object()
+            .unwrap_or_else(|| panic!("no reference outputs for {file}: rerun tools/train/record_reference.py"));
+        for (out_name, want) in expected {
+            let data = output_with_shape(&out, &file, out_name, want);
+            let abs_sum: f64 = data.iter().map(|v| f64::from(v.abs())).sum();
+            let want_abs = want["abs_sum"].as_f64().expect("abs_sum");
+            assert!(
+                (abs_sum - want_abs).abs() <= 1e-4 * want_abs.max(1.0),
+                "{file}/{out_name}: sum |x| {abs_sum} vs {want_abs}"
+            );
+            let idx = want["index"].as_array().expect("index");
+            let vals = want["values"].as_array().expect("values");
+            for (i, v) in idx.iter().zip(vals) {
+                let (i, v) = (i.as_u64().unwrap_or(0) as usize, v.as_f64().unwrap_or(f64::NAN));
+                let got = f64::from(data[i]);
+                assert!(
+                    (got - v).abs() <= 1e-3 * (1.0 + v.abs()),
+                    "{file}/{out_name}[{i}]: tract {got} vs ONNX Runtime {v}"
+                );
+            }
+        }
+    }
+}
+
+/// The shipped networks, scored by the metrics library on a split generated
+/// afresh (`assets/datasets/check.toml`: random scenes from a seed the
+/// training never used), stay above floors. The floors sit below the figures
+/// recorded in the manifest (measured on 2000-frame test splits) by the
+/// spread a 96-frame split shows; see assets/models/README.md.
+#[test]
+fn shipped_models_score_above_floors_on_a_fresh_split() {
+    use std::sync::atomic::AtomicBool;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let spec = sim::dataset::DatasetSpec::from_file(&root.join("assets/datasets/check.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let dir = root.join("target/test-runs/shipped_models_check");
+    let _ = std::fs::remove_dir_all(&dir);
+    sim::dataset::generate(&spec, &dir, false, false, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e:#}"));
+    let score = |depth: &str| {
+        sim::eval::evaluate(&sim::eval::EvalOptions {
+            dataset: dir.clone(),
+            split: "test".into(),
+            implementation: sim::eval::Implementation::Learned {
+                models: shipped_dir(),
+                depth: depth.into(),
+                segmenter: sim::learned::SEGMENTER.into(),
+            },
+            limit: None,
+            progress: false,
+        })
+        .unwrap_or_else(|e| panic!("{e:#}"))
+    };
+    let r = score(sim::learned::DEPTH_RGB_DELTA);
+    eprintln!("{}", r.tables());
+    let floors = Floors::shipped();
+    let litter_map = r.litter_detection.map_voc.unwrap_or(0.0);
+    let wall_f1 = r.wall_object_detection.mean_f1.unwrap_or(0.0);
+    let depth_rel = r
+        .depth
+        .pixel_weighted
+        .as_ref()
+        .map(|m| m.abs_rel)
+        .unwrap_or(f64::INFINITY);
+    assert!(
+        litter_map >= floors.litter_map,
+        "litter mAP@0.5 {litter_map:.3} < {}",
+        floors.litter_map
+    );
+    assert!(
+        wall_f1 >= floors.wall_f1,
+        "wall-object mean F1 {wall_f1:.3} < {}",
+        floors.wall_f1
+    );
+    assert!(
+        r.segmentation.pixel_accuracy >= floors.seg_pixel_acc,
+        "segmentation pixel accuracy {:.3} < {}",
+        r.segmentation.pixel_accuracy,
+        floors.seg_pixel_acc
+    );
+    assert!(
+        r.segmentation.wall_iou >= floors.seg_wall_iou,
+        "wall IoU {:.3} < {}",
+        r.segmentation.wall_iou,
+        floors.seg_wall_iou
+    );
+    assert!(
+        depth_rel <= floors.depth_abs_rel,
+        "RGB-Delta depth AbsRel {depth_rel:.3} > {}",
+        floors.depth_abs_rel
+    );
+    let rgb = score(sim::learned::DEPTH_RGB);
+    let rgb_rel = rgb
+        .depth
+        .pixel_weighted
+        .as_ref()
+        .map(|m| m.abs_rel)
+        .unwrap_or(f64::INFINITY);
+    assert!(
+        rgb_rel <= floors.depth_abs_rel,
+        "RGB depth AbsRel {rgb_rel:.3} > {}",
+        floors.depth_abs_rel
+    );
+}
+
+struct Floors {
+    litter_map: f64,
+    wall_f1: f64,
+    seg_pixel_acc: f64,
+    seg_wall_iou: f64,
+    depth_abs_rel: f64,
+}
+
+impl Floors {
+    /// Set about 0.05-0.1 below what the shipped models score on the check
+    /// split (see assets/models/README.md), so a retrained or broken model,
+    /// or a pre/post-processing regression, fails while split noise does not.
+    fn shipped() -> Floors {
+        Floors {
+            litter_map: 0.60,
+            wall_f1: 0.50,
+            seg_pixel_acc: 0.93,
+            seg_wall_iou: 0.90,
+            depth_abs_rel: 0.45,
+        }
+    }
 }

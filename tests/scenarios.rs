@@ -1,13 +1,14 @@
 //! Every shipped scenario, headless, with oracle perception, must meet its
-//! criteria and the bounds; one scenario run twice gives the same
-//! report (timing aside).
+//! criteria and the bounds; every shipped scenario on the shipped
+//! networks must meet its `[learned_criteria]`; one scenario run twice gives
+//! the same report (timing aside).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use sim::scenario::Scenario;
 use sim::scenario::report::Report;
 use sim::scenario::runner::{FramePolicy, RunOptions, run};
+use sim::scenario::{DepthChoice, ModuleChoice, Scenario};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -81,6 +82,90 @@ shipped! {
     corridor_long_right => "corridor_long_right",
 }
 
+/// The scenario on the shipped networks (`sim run --learned`), judged by its
+/// `[learned_criteria]` (or `[criteria]` where the file has none).
+fn check_learned(name: &str) {
+    let path = root().join("scenarios").join(format!("{name}.toml"));
+    let sc = Scenario::from_file(&path)
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let out = out_dir(&format!("{name}_learned"));
+    let report = run_scenario(&sc, &out);
+    let failed: Vec<_> = report.criteria.iter().filter(|c| !c.passed).collect();
+    assert!(report.passed, "{name} on learned perception failed: {failed:#?}");
+    assert!(
+        report.collisions.is_empty(),
+        "{name} (learned): collisions {:?}",
+        report.collisions
+    );
+    let p = &report.perception;
+    assert!(
+        [p.litter, p.wall_objects, p.segmenter]
+            .iter()
+            .all(|m| *m != ModuleChoice::Oracle)
+            && p.depth != DepthChoice::Oracle,
+        "{name}: oracle left in a learned run: {p:?}"
+    );
+    assert_eq!(report.inference_backend.as_deref(), Some(sim::learned::backend()));
+}
+
+macro_rules! learned {
+    ($($test:ident => $name:literal),* $(,)?) => {
+        $(#[test] fn $test() { check_learned($name); })*
+    };
+}
+
+// The sweeps are not in this list: on the shipped networks they do not yet
+// meet their criteria (monocular depth misses chair legs; see
+// assets/models/README.md). `learned_sweep_runs_are_deterministic` runs one.
+learned! {
+    wall_door_right_learned => "wall_door_right",
+    wall_door_left_learned => "wall_door_left",
+    wall_pipe_right_learned => "wall_pipe_right",
+    wall_pipe_left_learned => "wall_pipe_left",
+    corridor_shoe_rack_right_learned => "corridor_shoe_rack_right",
+    corridor_shoe_rack_left_learned => "corridor_shoe_rack_left",
+    corridor_long_right_learned => "corridor_long_right",
+}
+
+#[test]
+fn learned_perception_runs_are_deterministic() {
+    let path = root().join("scenarios/wall_door_right.toml");
+    let mut sc = Scenario::from_file(&path)
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 12.0;
+    let a = run_scenario(&sc, &out_dir("determinism_learned_a"));
+    let b = run_scenario(&sc, &out_dir("determinism_learned_b"));
+    assert!(a.frames > 100);
+    assert_eq!(without_timing(&a), without_timing(&b));
+}
+
+/// A sweep on all four networks (litter, RGB-Delta depth, floor
+/// segmentation and obstacle boxes bounding free space) closes the loop and
+/// is repeatable.
+#[test]
+fn learned_sweep_runs_are_deterministic() {
+    let path = root().join("scenarios/office_sweep.toml");
+    let mut sc = Scenario::from_file(&path)
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 10.0;
+    let p = sc.perception.clone();
+    assert_eq!(p.depth, DepthChoice::LearnedRgbDelta);
+    assert!(
+        [p.litter, p.wall_objects, p.segmenter]
+            .iter()
+            .all(|m| *m == ModuleChoice::Learned)
+    );
+    assert!(sc.navigator.obstacle_boxes && sc.navigator.floor_edge_obstacles);
+    let a = run_scenario(&sc, &out_dir("determinism_learned_sweep_a"));
+    let b = run_scenario(&sc, &out_dir("determinism_learned_sweep_b"));
+    assert!(a.frames >= 90, "{} frames", a.frames);
+    assert!(a.path_length_m > 0.2, "the robot did not move: {} m", a.path_length_m);
+    assert_eq!(without_timing(&a), without_timing(&b));
+}
+
 #[test]
 fn every_scenario_file_is_covered_and_loads() {
     let mut names: Vec<String> = std::fs::read_dir(root().join("scenarios"))
@@ -111,13 +196,23 @@ fn every_scenario_file_is_covered_and_loads() {
     ];
     assert_eq!(
         names, tested,
-        "a scenario was added or removed: add it to the list and to `shipped!`"
+        "a scenario was added or removed: add it to the list, to `shipped!` and to `learned!`"
     );
-    // The default is the office sweep under another name.
+    // The default is corridor_long_right on learned perception.
     let d = Scenario::from_file(&root().join("scenarios/default.toml")).expect("default");
-    let o = Scenario::from_file(&root().join("scenarios/office_sweep.toml")).expect("office");
-    assert_eq!(d.world.name, o.world.name);
-    assert_eq!(d.time_limit_secs, o.time_limit_secs);
+    let c = Scenario::from_file(&root().join("scenarios/corridor_long_right.toml"))
+        .and_then(|s| s.with_learned_perception())
+        .expect("corridor_long_right");
+    assert_eq!(d.world.name, c.world.name);
+    assert_eq!(d.time_limit_secs, c.time_limit_secs);
+    assert_eq!(format!("{:?}", d.task), format!("{:?}", c.task));
+    assert_eq!(d.perception.depth, c.perception.depth);
+    assert_eq!(
+        [d.perception.litter, d.perception.wall_objects, d.perception.segmenter],
+        [c.perception.litter, c.perception.wall_objects, c.perception.segmenter]
+    );
+    assert!(d.uses_learned());
+    assert_eq!(d.criteria, c.criteria);
 }
 
 /// Report JSON without the wall-clock fields.

@@ -176,6 +176,20 @@ impl FreeSpacePlanner {
     /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
+        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[]);
+    }
+
+    /// [`update`](Self::update) with extra obstacle points of this frame
+    /// (robot frame, on the floor), e.g. the feet of detected furniture that
+    /// the depth map does not show.
+    pub fn update_with(
+        &mut self,
+        depth: &DepthImage,
+        camera: &CameraModel,
+        odom_from_robot: &Pose2,
+        stamp_secs: f64,
+        extra_obstacles: &[Vec2],
+    ) {
         let cfg = self.cfg;
         let (w, h) = depth.dimensions();
         // About 80 samples across the image whatever its resolution, at most every `sample_step_px`.
@@ -208,6 +222,10 @@ impl FreeSpacePlanner {
                         .push(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
                 }
             }
+        }
+        for p in extra_obstacles {
+            let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
+            self.scratch.push((key(q), p.length_squared(), q));
         }
         self.scratch.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
         self.scratch.dedup_by_key(|e| e.0);

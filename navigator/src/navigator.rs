@@ -10,7 +10,7 @@ use crate::frame::{Frame, SensorInput};
 use crate::freespace::{FreeDirection, FreeSpaceConfig, FreeSpacePlanner};
 use crate::image::DepthImage;
 use crate::perception::{
-    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegMask, WallFloorSegmenter,
+    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask, WallFloorSegmenter,
     WallObjectClass, WallObjectDetector,
 };
 use crate::slic::{Slic, SlicParams, Superpixels};
@@ -48,6 +48,16 @@ pub struct NavigatorConfig {
     pub depth_repair: Option<DiffusionParams>,
     /// Deceleration the safety filter assumes, as a share of the drive's limit.
     pub braking_share: f64,
+    /// Sweeping: floor obstacles found by the wall-object/obstacle detector
+    /// (furniture, dustbins, plant pots) also enter the free-space map, along
+    /// their boxes' bottom edges on the floor — for depth that misses thin
+    /// chair legs (the monocular networks). Off by default.
+    pub obstacle_boxes: bool,
+    /// Sweeping: where the segmented floor ends below something standing on
+    /// it (not litter), that foot point enters the free-space map — the
+    /// floor mask bounds free space even where monocular depth is wrong.
+    /// Needs a segmenter. Off by default.
+    pub floor_edge_obstacles: bool,
 }
 
 impl Default for NavigatorConfig {
@@ -58,6 +68,8 @@ impl Default for NavigatorConfig {
             free_space: FreeSpaceConfig::default(),
             depth_repair: Some(DiffusionParams::default()),
             braking_share: 0.5,
+            obstacle_boxes: false,
+            floor_edge_obstacles: false,
         }
     }
 }
@@ -147,6 +159,8 @@ pub struct Navigator {
     previous: Option<Frame>,
     small_depth: DepthImage,
     small_rgb: crate::image::RgbImage,
+    /// This frame's floor-obstacle feet from detector boxes (robot frame).
+    box_obstacles: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
     frame_period_secs: f64,
@@ -202,6 +216,7 @@ impl Navigator {
             previous: None,
             small_depth: DepthImage::default(),
             small_rgb: Default::default(),
+            box_obstacles: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
             frame_period_secs: 0.1,
@@ -292,17 +307,37 @@ impl Navigator {
         if let Some(p) = &self.cfg.depth_repair {
             depth_repair::fill_holes(&mut self.debug.depth, p);
         }
-        self.free.update(&self.debug.depth, &camera, &pose, frame.stamp_secs);
+        let sweeping = matches!(self.behavior, Behavior::Sweep(_));
+        let mut litter = match self.perception.litter.as_mut() {
+            Some(d) if sweeping => d.detect(frame)?,
+            _ => Vec::new(),
+        };
+        self.box_obstacles.clear();
+        if self.cfg.obstacle_boxes
+            && sweeping
+            && let Some(d) = self.perception.wall_objects.as_mut()
+        {
+            let objects = d.detect(frame, None)?;
+            obstacle_feet(&objects, &camera, w, &mut self.box_obstacles);
+            self.debug.wall_objects = objects;
+        }
+        if self.cfg.floor_edge_obstacles
+            && sweeping
+            && let Some(s) = self.perception.segmenter.as_mut()
+        {
+            let seg = self.debug.segmentation.get_or_insert_with(SegMask::default);
+            s.segment(frame, seg)?;
+            floor_edge_points(seg, &litter, &camera, &mut self.box_obstacles);
+        }
+        self.free
+            .update_with(&self.debug.depth, &camera, &pose, frame.stamp_secs, &self.box_obstacles);
         let front = self.free.corridor_free_distance(0.0);
 
         let mut alerts = Vec::new();
         let mut done = false;
         let (v, w, stop_margin) = match &mut self.behavior {
             Behavior::Sweep(sweep) => {
-                let litter = match self.perception.litter.as_mut() {
-                    Some(d) => d.detect(frame)?,
-                    None => Vec::new(),
-                };
+                let litter = std::mem::take(&mut litter);
                 let sp = self.debug.superpixels.get_or_insert_with(Superpixels::default);
                 let scale = w.div_ceil(self.cfg.slic_max_width_px.max(8)).max(1);
                 self.debug.superpixel_scale = scale;
@@ -463,5 +498,81 @@ fn downsample_rgb(src: &crate::image::RgbImage, f: u32, out: &mut crate::image::
     for (o, a) in out.pixels_mut().iter_mut().zip(acc) {
         let n = a[3].max(1);
         *o = [(a[0] / n) as u8, (a[1] / n) as u8, (a[2] / n) as u8];
+    }
+}
+
+/// Floor points along the bottom edges of detected floor obstacles (robot
+/// frame), about one per 2 % of the image width, within 4 m.
+fn obstacle_feet(
+    objects: &[Detection<WallObjectClass>],
+    camera: &crate::geometry::CameraModel,
+    width_px: u32,
+    out: &mut Vec<Vec2>,
+) {
+    let step = (width_px / 50).max(1);
+    for o in objects {
+        if !matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot) {
+            continue;
+        }
+        let b = o.bbox;
+        let v = b.y_max.min(camera.intrinsics.height_px as f32 - 0.5);
+        let mut u = b.x_min.max(0.0);
+        while u <= b.x_max {
+            if let Some(p) = camera.floor_point(u, v)
+                && p.length_squared() < 16.0
+            {
+                out.push(p);
+            }
+            u += step as f32;
+        }
+    }
+}
+
+/// For each sampled column, the first pixel above the floor region seen
+/// from the bottom of the image, when what stands there rises (little floor
+/// in the rows above it) and is not inside a litter box: its floor point, in
+/// the robot frame, within 4 m. A column whose bottom pixel is not floor
+/// gives the image's nearest floor point (the obstacle is at least that near).
+fn floor_edge_points(
+    seg: &SegMask,
+    litter: &[Detection<LitterClass>],
+    camera: &crate::geometry::CameraModel,
+    out: &mut Vec<Vec2>,
+) {
+    let (w, h) = seg.dimensions();
+    if w == 0 || h < 8 {
+        return;
+    }
+    let step = (w / 80).max(1);
+    let rise = (h / 12).max(3) as i64;
+    let px = seg.pixels();
+    let floor = |u: u32, v: i64| px[v as usize * w as usize + u as usize] == SegClass::Floor;
+    for u in (0..w).step_by(step as usize) {
+        let mut v = h as i64 - 1;
+        while v >= 0 && floor(u, v) {
+            v -= 1;
+        }
+        if v < 0 {
+            continue;
+        }
+        // Something that rises: at most a third of the next rows up are floor.
+        let above = (v - rise + 1).max(0);
+        let floor_above = (above..=v).filter(|&y| floor(u, y)).count() as i64;
+        if floor_above * 3 > v - above + 1 {
+            continue;
+        }
+        let (uf, vf) = (u as f32 + 0.5, v as f32 + 1.0);
+        let in_litter = litter
+            .iter()
+            .any(|d| uf >= d.bbox.x_min && uf <= d.bbox.x_max && vf >= d.bbox.y_min - 2.0 && vf <= d.bbox.y_max + 2.0);
+        if in_litter {
+            continue;
+        }
+        let vf = vf.min(h as f32 - 0.5);
+        if let Some(p) = camera.floor_point(uf, vf)
+            && p.length_squared() < 16.0
+        {
+            out.push(p);
+        }
     }
 }

@@ -587,9 +587,12 @@ impl Scenario {
 
     /// The scenario with every ground-truth perception module its task uses
     /// replaced by the shipped networks: litter (sweeping), wall objects and
-    /// segmentation (wall following) become `learned`; oracle depth becomes the robot's depth sensor where it has
-    /// one and the RGB-Delta network where it has a plain camera (a real
-    /// sensor stays). Judged by `[learned_criteria]` when the file has them.
+    /// segmentation (wall following) become `learned`; oracle depth becomes
+    /// the robot's depth sensor where it has one and the RGB-Delta network
+    /// where it has a plain camera (a real sensor stays). A sweep on a depth
+    /// network also bounds free space by the learned floor segmentation and
+    /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
+    /// `navigator.obstacle_boxes`). Judged by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
         let mut sc = self.clone();
         let sweep = matches!(sc.task, Task::Sweep(_));
@@ -605,12 +608,29 @@ impl Scenario {
                 *m = ModuleChoice::Learned;
             }
         }
+        // Wall following reads no litter detector: none runs, so no ground
+        // truth is left anywhere in the loop.
+        if !sweep {
+            p.litter = ModuleChoice::None;
+        }
         if p.depth == DepthChoice::Oracle {
             p.depth = if sc.robot.camera.has_depth {
                 DepthChoice::Sensor
             } else {
                 DepthChoice::LearnedRgbDelta
             };
+        }
+        // Monocular depth misses thin chair legs and misjudges walls seen
+        // close up: a sweep on it also bounds free space by the segmented
+        // floor and takes floor obstacles from the obstacle detector.
+        if sweep && matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta) {
+            for m in [&mut p.wall_objects, &mut p.segmenter] {
+                if *m != ModuleChoice::None {
+                    *m = ModuleChoice::Learned;
+                }
+            }
+            sc.navigator.obstacle_boxes = p.wall_objects == ModuleChoice::Learned;
+            sc.navigator.floor_edge_obstacles = p.segmenter == ModuleChoice::Learned;
         }
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
         crate::learned::ModelSet::open(&dir, p.threads)
