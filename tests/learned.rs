@@ -310,8 +310,10 @@ struct Floors {
 
 impl Floors {
     /// Set about 0.05-0.1 below what the shipped models score on the check
-    /// split (see assets/models/README.md), so a retrained or broken model,
-    /// or a pre/post-processing regression, fails while split noise does not.
+    /// split (measured: litter mAP 0.665, wall-object mean F1 0.554, pixel
+    /// accuracy 0.954, wall IoU 0.934, RGB-Delta AbsRel 0.342; see
+    /// assets/models/README.md), so a retrained or broken model, or a
+    /// pre/post-processing regression, fails while split noise does not.
     fn shipped() -> Floors {
         Floors {
             litter_map: 0.60,

@@ -576,3 +576,111 @@ fn floor_edge_points(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{CameraIntrinsics, CameraModel, robot_from_camera_pan_tilt};
+    use crate::perception::BoundingBox;
+    use glam::Vec3;
+
+    fn camera() -> CameraModel {
+        CameraModel {
+            intrinsics: CameraIntrinsics::from_hfov(160, 120, 60f32.to_radians()),
+            robot_from_camera: robot_from_camera_pan_tilt(Vec3::new(0.1, 0.0, 0.3), 0.0, -0.3),
+        }
+    }
+
+    /// Floor below row `floor_from`, wall above it.
+    fn wall_at_row(floor_from: u32) -> SegMask {
+        let mut m = SegMask::filled(160, 120, SegClass::Wall);
+        for (i, p) in m.pixels_mut().iter_mut().enumerate() {
+            if i as u32 / 160 >= floor_from {
+                *p = SegClass::Floor;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn floor_edge_points_lie_on_the_wall_base() {
+        let cam = camera();
+        let mut out = Vec::new();
+        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out);
+        assert_eq!(out.len(), 80, "one point per sampled column");
+        let expect = cam.floor_point(80.5, 70.0).expect("floor");
+        for p in &out {
+            assert!((p.x - expect.x).abs() < 1e-3, "{p:?} vs {expect:?}");
+        }
+        // A litter box over the edge hides those columns.
+        let litter = [Detection {
+            bbox: BoundingBox {
+                x_min: 40.0,
+                y_min: 60.0,
+                x_max: 80.0,
+                y_max: 75.0,
+            },
+            class: LitterClass::Paper,
+            score: 0.9,
+        }];
+        out.clear();
+        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out);
+        assert_eq!(out.len(), 60);
+    }
+
+    #[test]
+    fn flat_blobs_on_the_floor_and_floor_to_the_horizon_give_no_points() {
+        let cam = camera();
+        let mut out = Vec::new();
+        // All floor: nothing stands anywhere.
+        floor_edge_points(&SegMask::filled(160, 120, SegClass::Floor), &[], &cam, &mut out);
+        assert!(out.is_empty());
+        // A two-row stripe of "other" inside the floor (a rug edge, a stain)
+        // does not rise: floor continues right above it.
+        let mut m = wall_at_row(20);
+        for (i, p) in m.pixels_mut().iter_mut().enumerate() {
+            if (90..92).contains(&(i as u32 / 160)) {
+                *p = SegClass::Other;
+            }
+        }
+        floor_edge_points(&m, &[], &cam, &mut out);
+        let near = cam.floor_point(80.5, 92.0).expect("floor");
+        assert!(
+            out.iter().all(|p| p.x > near.x + 0.2),
+            "stripe taken for an obstacle: {out:?}"
+        );
+    }
+
+    #[test]
+    fn obstacle_feet_follow_the_bottom_edge_of_floor_obstacles_only() {
+        let cam = camera();
+        let bbox = BoundingBox {
+            x_min: 50.0,
+            y_min: 40.0,
+            x_max: 110.0,
+            y_max: 90.0,
+        };
+        let objects = [
+            Detection {
+                bbox,
+                class: WallObjectClass::Furniture,
+                score: 0.8,
+            },
+            Detection {
+                bbox,
+                class: WallObjectClass::FireExtinguisher,
+                score: 0.8,
+            },
+        ];
+        let mut out = Vec::new();
+        obstacle_feet(&objects, &cam, 160, &mut out);
+        assert!(!out.is_empty());
+        let foot = cam.floor_point(80.0, 90.0).expect("floor");
+        for p in &out {
+            assert!((p.x - foot.x).abs() < 1e-3);
+            assert!(p.y.abs() <= cam.floor_point(50.0, 90.0).expect("floor").y.abs() + 1e-3);
+        }
+        // Only the furniture box: 60 px at one point per 3 px.
+        assert_eq!(out.len(), 21);
+    }
+}
