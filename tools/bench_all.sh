@@ -19,8 +19,8 @@ rm -rf "$B"/dataset_320
 /usr/bin/time -v $S dataset assets/datasets/bench_320.toml --out "$B"/dataset_320 > $B/dataset.txt 2>&1
 rm -rf "$B"/dataset_320
 /usr/bin/time -v $S run scenarios/office_sweep.toml --out $B/office_10min > $B/office_10min.txt 2>&1
-sed 's/time_limit_secs = 1200/time_limit_secs = 3600/; s/^name = .*/name = "flat_soak_1h"/' scenarios/flat_sweep.toml > scenarios/.soak.toml
-/usr/bin/time -v $S run scenarios/.soak.toml --out $B/soak_1h > $B/soak_1h.txt 2>&1
-rm -f scenarios/.soak.toml
+# The flat sweep with a one-hour limit, written outside scenarios/ (world path made absolute).
+sed "s/time_limit_secs = 1200/time_limit_secs = 3600/; s/^name = .*/name = \"flat_soak_1h\"/; s|\"\\.\\./worlds/|\"$PWD/worlds/|" scenarios/flat_sweep.toml > $B/soak_1h.toml
+/usr/bin/time -v $S run $B/soak_1h.toml --out $B/soak_1h > $B/soak_1h.txt 2>&1
 /usr/bin/time -v $S run --out $B/default > $B/default.txt 2>&1
 echo done > $B/DONE
