@@ -11,6 +11,15 @@ pub fn resample_area(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, ou
         out.copy_from_slice(src);
         return;
     }
+    if dw > 0 && dh > 0 && sw % dw == 0 && sh % dh == 0 {
+        box_average(src, sw, sh, dw, dh, out);
+    } else {
+        fractional_area(src, sw, sh, dw, dh, out);
+    }
+}
+
+/// The general case of [`resample_area`]: fractional pixel coverage.
+fn fractional_area(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, out: &mut [f32]) {
     let fx = sw as f32 / dw as f32;
     let fy = sh as f32 / dh as f32;
     // Horizontal pass into a temporary `dw x sh` plane.
@@ -42,6 +51,33 @@ pub fn resample_area(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, ou
                 i += 1;
             }
             out[y * dw + x] = if wsum > 0.0 { acc / wsum } else { 0.0 };
+        }
+    }
+}
+
+/// [`resample_area`] for integer factors, row by row: the same sums in the
+/// same order (so bit-identical results), without the fractional weights
+/// and with cache-friendly access.
+fn box_average(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, out: &mut [f32]) {
+    let (kx, ky) = (sw / dw, sh / dh);
+    let mut row_sums = vec![0.0f32; dw];
+    for y in 0..dh {
+        let dst = &mut out[y * dw..(y + 1) * dw];
+        for i in 0..ky {
+            let row = &src[(y * ky + i) * sw..(y * ky + i + 1) * sw];
+            for (r, chunk) in row_sums.iter_mut().zip(row.chunks_exact(kx)) {
+                let mut acc = 0.0f32;
+                for &v in chunk {
+                    acc += v;
+                }
+                *r = acc / kx as f32;
+            }
+            for (d, &r) in dst.iter_mut().zip(&row_sums) {
+                *d += r;
+            }
+        }
+        for d in dst.iter_mut() {
+            *d /= ky as f32;
         }
     }
 }
@@ -190,6 +226,26 @@ pub fn upsample_depth(src: &[f32], sw: usize, sh: usize, dw: u32, dh: u32, out: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn integer_factor_resampling_is_bit_identical_to_the_general_path() {
+        let (sw, sh) = (12, 8);
+        // Deterministic, irregular values.
+        let src: Vec<f32> = (0..sw * sh).map(|i| ((i * 7919) % 255) as f32 * 0.731 + 0.1).collect();
+        for (dw, dh) in [(6, 4), (4, 8), (12, 2), (3, 2), (1, 1)] {
+            let mut fast = vec![0.0; dw * dh];
+            box_average(&src, sw, sh, dw, dh, &mut fast);
+            let mut general = vec![0.0; dw * dh];
+            fractional_area(&src, sw, sh, dw, dh, &mut general);
+            let same = fast.iter().zip(&general).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "{dw}x{dh}: {fast:?} vs {general:?}");
+        }
+        // Non-integer factors take the general path and keep the mean.
+        let mut out = Vec::new();
+        resample_area(&src, sw, sh, 5, 3, &mut out);
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        assert!((mean(&out) - mean(&src)).abs() < 1e-3);
+    }
 
     #[test]
     fn logit_upsampling_puts_boundaries_between_network_pixels() {

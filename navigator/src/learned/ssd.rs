@@ -97,6 +97,14 @@ pub fn postprocess(
     let stride = classes + 1;
     let mut cands = Vec::new();
     let mut row = vec![0.0f32; stride];
+    // A class's softmax score is at most exp(logit - max logit): anchors
+    // where no class comes within ln(threshold) of the maximum (with a
+    // margin for rounding) cannot pass, and skip the exponentials.
+    let min_gap = if score_threshold > 0.0 {
+        score_threshold.ln() - 1e-3
+    } else {
+        f32::NEG_INFINITY
+    };
     for (i, a) in anchors.iter().enumerate() {
         let Some(l) = logits.get(i * stride..(i + 1) * stride) else {
             break;
@@ -104,6 +112,10 @@ pub fn postprocess(
         let Some(d) = deltas.get(i * 4..i * 4 + 4) else {
             break;
         };
+        let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        if !l.iter().skip(1).any(|&v| v - max >= min_gap) {
+            continue;
+        }
         row.copy_from_slice(l);
         softmax(&mut row);
         for (c, &p) in row.iter().enumerate().skip(1) {
@@ -141,6 +153,50 @@ pub fn nms(mut cands: Vec<Candidate>, iou_threshold: f32, max_detections: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn skipping_hopeless_anchors_changes_no_detection() {
+        let classes = 3;
+        let n = 400;
+        let anchors: Vec<Anchor> = (0..n)
+            .map(|i| Anchor {
+                cx: (i % 20) as f32 * 8.0,
+                cy: (i / 20) as f32 * 6.0,
+                w: 16.0,
+                h: 12.0,
+            })
+            .collect();
+        // Irregular logits; some anchors close to the threshold.
+        let logits: Vec<f32> = (0..n * (classes + 1))
+            .map(|i| ((i * 2654435761usize) % 1000) as f32 / 1000.0 * 6.0 - 3.0)
+            .collect();
+        let deltas: Vec<f32> = (0..n * 4).map(|i| ((i * 40503) % 100) as f32 / 500.0 - 0.1).collect();
+        for thr in [0.01f32, 0.3, 0.5, 0.9] {
+            let got = postprocess(&logits, &deltas, &anchors, classes, thr, 0.45, 1000);
+            // Reference: the softmax of every anchor.
+            let mut cands = Vec::new();
+            for (i, a) in anchors.iter().enumerate() {
+                let mut row = logits[i * 4..i * 4 + 4].to_vec();
+                softmax(&mut row);
+                for (c, &p) in row.iter().enumerate().skip(1) {
+                    if p >= thr {
+                        let d = &deltas[i * 4..i * 4 + 4];
+                        cands.push(Candidate {
+                            bbox: decode(a, [d[0], d[1], d[2], d[3]]),
+                            class: c - 1,
+                            score: p,
+                        });
+                    }
+                }
+            }
+            let want = nms(cands, 0.45, 1000);
+            assert!(
+                thr > 0.5 || !want.is_empty(),
+                "threshold {thr}: the fixture gives no detection"
+            );
+            assert_eq!(format!("{got:?}"), format!("{want:?}"), "threshold {thr}");
+        }
+    }
 
     #[test]
     fn anchors_follow_the_contract_order() {
