@@ -11,7 +11,7 @@ pub fn resample_area(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, ou
         out.copy_from_slice(src);
         return;
     }
-    if dw > 0 && dh > 0 && sw % dw == 0 && sh % dh == 0 {
+    if dw > 0 && dh > 0 && sw.is_multiple_of(dw) && sh.is_multiple_of(dh) {
         box_average(src, sw, sh, dw, dh, out);
     } else {
         fractional_area(src, sw, sh, dw, dh, out);
