@@ -143,7 +143,7 @@ fn learned_perception_runs_are_deterministic() {
 
 /// A sweep on all four networks (litter, RGB-Delta depth, floor
 /// segmentation and obstacle boxes bounding free space) closes the loop and
-/// is repeatable.
+/// is repeatable, with the networks on two threads or on one.
 #[test]
 fn learned_sweep_runs_are_deterministic() {
     let path = root().join("scenarios/office_sweep.toml");
@@ -158,8 +158,10 @@ fn learned_sweep_runs_are_deterministic() {
             .iter()
             .all(|m| *m == ModuleChoice::Learned)
     );
-    assert!(sc.navigator.obstacle_boxes && sc.navigator.floor_edge_obstacles);
+    assert!(sc.navigator.obstacle_boxes && sc.navigator.floor_edge_obstacles && sc.navigator.parallel_perception);
     let a = run_scenario(&sc, &out_dir("determinism_learned_sweep_a"));
+    // The second run keeps every network on one thread: the same report.
+    sc.navigator.parallel_perception = false;
     let b = run_scenario(&sc, &out_dir("determinism_learned_sweep_b"));
     assert!(a.frames >= 90, "{} frames", a.frames);
     assert!(a.path_length_m > 0.2, "the robot did not move: {} m", a.path_length_m);

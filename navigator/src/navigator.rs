@@ -58,6 +58,11 @@ pub struct NavigatorConfig {
     /// floor mask bounds free space even where monocular depth is wrong.
     /// Needs a segmenter. Off by default.
     pub floor_edge_obstacles: bool,
+    /// Sweeping: run the depth estimator and the segmenter on a second
+    /// thread while the detectors run on this one (the modules are
+    /// independent, so results are the same). Worth it for networks, not
+    /// for cheap modules. Off by default.
+    pub parallel_perception: bool,
 }
 
 impl Default for NavigatorConfig {
@@ -70,6 +75,7 @@ impl Default for NavigatorConfig {
             braking_share: 0.5,
             obstacle_boxes: false,
             floor_edge_obstacles: false,
+            parallel_perception: false,
         }
     }
 }
@@ -288,13 +294,57 @@ impl Navigator {
         let pose = odom.odom_from_robot;
         let camera = frame.camera();
 
-        // Depth, from the sensor or estimated from the image(s).
-        let prev = if self.perception.depth.uses_previous_frame() {
+        // Depth, from the sensor or estimated from the image(s), and for a
+        // sweep the detections and floor segmentation that bound free space:
+        // independent of each other, so optionally on two threads.
+        let sweeping = matches!(self.behavior, Behavior::Sweep(_));
+        let want_objects = self.cfg.obstacle_boxes && sweeping;
+        let want_seg = self.cfg.floor_edge_obstacles && sweeping;
+        let Perception {
+            litter: litter_detector,
+            wall_objects,
+            segmenter,
+            depth,
+        } = &mut self.perception;
+        let prev = if depth.uses_previous_frame() {
             self.previous.as_ref()
         } else {
             None
         };
-        self.perception.depth.estimate(frame, prev, &mut self.debug.depth)?;
+        let depth_out = &mut self.debug.depth;
+        let seg_out = &mut self.debug.segmentation;
+        let seg_job = segmenter.as_mut().filter(|_| want_seg);
+        let worker = move || -> Result<bool, PerceptionError> {
+            depth.estimate(frame, prev, depth_out)?;
+            if let Some(s) = seg_job {
+                s.segment(frame, seg_out.get_or_insert_with(SegMask::default))?;
+                return Ok(true);
+            }
+            Ok(false)
+        };
+        let mut detectors = || -> Result<_, PerceptionError> {
+            let litter = match litter_detector.as_mut() {
+                Some(d) if sweeping => d.detect(frame)?,
+                _ => Vec::new(),
+            };
+            let objects = match wall_objects.as_mut() {
+                Some(d) if want_objects => Some(d.detect(frame, None)?),
+                _ => None,
+            };
+            Ok((litter, objects))
+        };
+        let (segmented, detected) = if self.cfg.parallel_perception && sweeping {
+            std::thread::scope(|scope| {
+                let handle = scope.spawn(worker);
+                let detected = detectors();
+                let segmented = handle.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                (segmented, detected)
+            })
+        } else {
+            (worker(), detectors())
+        };
+        let segmented = segmented?;
+        let (mut litter, objects) = detected?;
         if !self.debug.depth.same_size(&frame.rgb) {
             return Err(NavError::BadInput {
                 seq: frame.seq,
@@ -307,26 +357,12 @@ impl Navigator {
         if let Some(p) = &self.cfg.depth_repair {
             depth_repair::fill_holes(&mut self.debug.depth, p);
         }
-        let sweeping = matches!(self.behavior, Behavior::Sweep(_));
-        let mut litter = match self.perception.litter.as_mut() {
-            Some(d) if sweeping => d.detect(frame)?,
-            _ => Vec::new(),
-        };
         self.box_obstacles.clear();
-        if self.cfg.obstacle_boxes
-            && sweeping
-            && let Some(d) = self.perception.wall_objects.as_mut()
-        {
-            let objects = d.detect(frame, None)?;
+        if let Some(objects) = objects {
             obstacle_feet(&objects, &camera, w, &mut self.box_obstacles);
             self.debug.wall_objects = objects;
         }
-        if self.cfg.floor_edge_obstacles
-            && sweeping
-            && let Some(s) = self.perception.segmenter.as_mut()
-        {
-            let seg = self.debug.segmentation.get_or_insert_with(SegMask::default);
-            s.segment(frame, seg)?;
+        if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
             floor_edge_points(seg, &litter, &camera, &mut self.box_obstacles);
         }
         self.free

@@ -182,14 +182,14 @@ pub enum PerceptionError {
 }
 
 /// Finds litter on the floor.
-pub trait LitterDetector {
+pub trait LitterDetector: Send {
     /// Implementation name as written in scenario files.
     fn name(&self) -> &str;
     fn detect(&mut self, frame: &Frame) -> Result<Vec<Detection<LitterClass>>, PerceptionError>;
 }
 
 /// Finds objects on the wall and obstacles on the floor (the wall-following paper's 8 classes).
-pub trait WallObjectDetector {
+pub trait WallObjectDetector: Send {
     fn name(&self) -> &str;
     /// `segmentation`, when given, is this frame's wall/floor mask; a detector may
     /// use it to restrict itself to the wall and floor regions, as the paper does.
@@ -201,14 +201,14 @@ pub trait WallObjectDetector {
 }
 
 /// Labels every pixel wall, floor or other.
-pub trait WallFloorSegmenter {
+pub trait WallFloorSegmenter: Send {
     fn name(&self) -> &str;
     /// Writes the mask into `out`, resizing it to the frame.
     fn segment(&mut self, frame: &Frame, out: &mut SegMask) -> Result<(), PerceptionError>;
 }
 
 /// Metric depth for every pixel of the frame.
-pub trait DepthEstimator {
+pub trait DepthEstimator: Send {
     fn name(&self) -> &str;
     /// Whether this estimator uses the previous frame (RGB-Delta input).
     fn uses_previous_frame(&self) -> bool {

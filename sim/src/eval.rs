@@ -3,9 +3,7 @@
 //! library, printing tables shaped like the papers' (sweeping paper Tables 4
 //! and 6, wall-following paper Tables 2-4) and writing them as JSON.
 
-use std::cell::RefCell;
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
 
 use anyhow::{Context, Result, bail};
 use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner};
@@ -364,7 +362,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     if ids.is_empty() {
         bail!("split `{}` of {} has no frames", opts.split, opts.dataset.display());
     }
-    let truth: SharedTruth = Rc::new(RefCell::new(GroundTruth::default()));
+    let truth: SharedTruth = std::sync::Arc::new(std::sync::Mutex::new(GroundTruth::default()));
     let mut m = modules(&opts.implementation, &truth)?;
     let mut litter_images = Vec::with_capacity(ids.len());
     let mut wall_images = Vec::with_capacity(ids.len());
@@ -381,7 +379,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
         let meta = dataset::read_meta(&split_dir, id)?;
         let (rgb, prev_rgb, depth, seg, instance) = load_frame(&split_dir, id)?;
         {
-            let mut t = truth.borrow_mut();
+            let mut t = crate::oracle::lock(&truth);
             t.seq = i as u64;
             t.frame = truth_of(&meta, &rgb, &depth, &seg, &instance);
         }

@@ -3,8 +3,7 @@
 //! developing planning and control apart from learned perception; scenarios
 //! choose it by name (`oracle`).
 
-use std::cell::RefCell;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use navigator::Frame;
 use navigator::image::DepthImage;
@@ -23,7 +22,13 @@ pub struct GroundTruth {
     pub frame: RenderedFrame,
 }
 
-pub type SharedTruth = Rc<RefCell<GroundTruth>>;
+pub type SharedTruth = Arc<Mutex<GroundTruth>>;
+
+/// The shared ground truth, locked (a panic elsewhere while it was held
+/// leaves plain data behind, still usable).
+pub fn lock(truth: &SharedTruth) -> MutexGuard<'_, GroundTruth> {
+    truth.lock().unwrap_or_else(PoisonError::into_inner)
+}
 
 fn check_seq(truth: &GroundTruth, frame: &Frame, module: &str) -> Result<(), PerceptionError> {
     if truth.seq != frame.seq || !truth.frame.depth.same_size(&frame.rgb) {
@@ -53,7 +58,7 @@ impl LitterDetector for OracleLitter {
     }
 
     fn detect(&mut self, frame: &Frame) -> Result<Vec<Detection<LitterClass>>, PerceptionError> {
-        let t = self.truth.borrow();
+        let t = lock(&self.truth);
         check_seq(&t, frame, "oracle litter detector")?;
         Ok(t.frame
             .boxes
@@ -86,7 +91,7 @@ impl WallObjectDetector for OracleWallObjects {
         frame: &Frame,
         _segmentation: Option<&SegMask>,
     ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
-        let t = self.truth.borrow();
+        let t = lock(&self.truth);
         check_seq(&t, frame, "oracle wall-object detector")?;
         Ok(t.frame
             .boxes
@@ -114,7 +119,7 @@ impl WallFloorSegmenter for OracleSegmenter {
     }
 
     fn segment(&mut self, frame: &Frame, out: &mut SegMask) -> Result<(), PerceptionError> {
-        let t = self.truth.borrow();
+        let t = lock(&self.truth);
         check_seq(&t, frame, "oracle segmenter")?;
         let (w, h) = t.frame.semantic.dimensions();
         out.reset(w, h, SegClass::Other);
@@ -143,7 +148,7 @@ impl DepthEstimator for OracleDepth {
         _previous: Option<&Frame>,
         out: &mut DepthImage,
     ) -> Result<(), PerceptionError> {
-        let t = self.truth.borrow();
+        let t = lock(&self.truth);
         check_seq(&t, frame, "oracle depth")?;
         out.clone_from(&t.frame.depth);
         Ok(())

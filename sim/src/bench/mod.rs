@@ -359,9 +359,6 @@ impl NavBench {
 /// One full navigator step per frame, on frames rendered along a path
 /// beforehand (oracle perception answers from their ground truth).
 pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
-    use std::cell::RefCell;
-    use std::rc::Rc;
-
     let gpu = Gpu::new()?;
     let mut rows = Vec::new();
     for (scenario, task) in [("office_sweep", "sweep"), ("wall_door_right", "wall_follow")] {
@@ -394,7 +391,7 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
                 .collect::<Result<_>>()?;
             let mut times = Vec::new();
             for _ in 0..if quick { 2 } else { 6 } {
-                let truth = Rc::new(RefCell::new(crate::oracle::GroundTruth::default()));
+                let truth = std::sync::Arc::new(std::sync::Mutex::new(crate::oracle::GroundTruth::default()));
                 let perception = crate::scenario::runner::build_perception(&sc, &truth)?;
                 let mut nav = navigator::Navigator::new(
                     crate::scenario::runner::robot_model(&sc.robot),
@@ -404,7 +401,7 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
                 )?;
                 for (i, (frame, gt)) in frames.iter().enumerate() {
                     {
-                        let mut t = truth.borrow_mut();
+                        let mut t = crate::oracle::lock(&truth);
                         t.seq = frame.seq;
                         t.frame.clone_from(gt);
                     }

@@ -592,7 +592,8 @@ impl Scenario {
     /// where it has a plain camera (a real sensor stays). A sweep on a depth
     /// network also bounds free space by the learned floor segmentation and
     /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
-    /// `navigator.obstacle_boxes`). Judged by `[learned_criteria]` when the file has them.
+    /// `navigator.obstacle_boxes`), with the depth network and the
+    /// segmenter on a second thread (`navigator.parallel_perception`). Judged by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
         let mut sc = self.clone();
         let sweep = matches!(sc.task, Task::Sweep(_));
@@ -631,6 +632,8 @@ impl Scenario {
             }
             sc.navigator.obstacle_boxes = p.wall_objects == ModuleChoice::Learned;
             sc.navigator.floor_edge_obstacles = p.segmenter == ModuleChoice::Learned;
+            // Four networks per frame: depth and segmentation on a second core.
+            sc.navigator.parallel_perception = true;
         }
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
         crate::learned::ModelSet::open(&dir, p.threads)

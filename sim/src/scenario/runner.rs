@@ -2,10 +2,8 @@
 //! given what a real robot would have at that moment, its commands applied
 //! to the wheels after the modelled latency.
 
-use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -401,7 +399,7 @@ fn run_loop(
     let mut renderer = Renderer::new(gpu, world)?;
     let mut sensor = SensorModel::new(sc.sensor, spec.camera.depth_range_m, sc.seed);
     renderer.set_exposure(sensor.exposure());
-    let truth: SharedTruth = Rc::new(RefCell::new(GroundTruth::default()));
+    let truth: SharedTruth = std::sync::Arc::new(std::sync::Mutex::new(GroundTruth::default()));
     let perception = build_perception(sc, &truth)?;
     let mut nav = Navigator::new(robot_model(spec), sc.task.clone(), sc.navigator, perception)?;
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
@@ -484,13 +482,13 @@ fn run_loop(
             };
             let r0 = Instant::now();
             {
-                let mut gt = truth.borrow_mut();
+                let mut gt = crate::oracle::lock(&truth);
                 renderer.render_into(&view, &mut gt.frame)?;
                 gt.seq = seq;
             }
             render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
             let (rgb, depth) = {
-                let mut gt = truth.borrow_mut();
+                let mut gt = crate::oracle::lock(&truth);
                 // The camera image moves into the frame (the oracles read only labels and
                 // depth); the frame's old buffer goes back to be rendered into next time.
                 let mut rgb = std::mem::take(&mut spare_rgb);
@@ -583,7 +581,7 @@ fn run_loop(
                     })?;
                     frames_dir_made = true;
                 }
-                let img = crate::overlay::annotate(&frame, dbg, &truth.borrow().frame, t);
+                let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t);
                 dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
             }
             last_state = out.state.clone();
