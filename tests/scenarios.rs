@@ -1,7 +1,7 @@
 //! Every shipped scenario, headless, with oracle perception, must meet its
-//! criteria and the bounds; every shipped scenario on the shipped
-//! networks must meet its `[learned_criteria]`; one scenario run twice gives
-//! the same report (timing aside).
+//! criteria and the bounds; every shipped wall-following scenario on
+//! the shipped networks must meet its `[learned_criteria]` (the sweeps do not
+//! yet); one scenario run twice gives the same report (timing aside).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -135,7 +135,10 @@ fn learned_perception_runs_are_deterministic() {
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
     sc.time_limit_secs = 12.0;
+    assert!(sc.navigator.parallel_perception);
     let a = run_scenario(&sc, &out_dir("determinism_learned_a"));
+    // The second run keeps both networks on one thread: the same report.
+    sc.navigator.parallel_perception = false;
     let b = run_scenario(&sc, &out_dir("determinism_learned_b"));
     assert!(a.frames > 100);
     assert_eq!(without_timing(&a), without_timing(&b));
@@ -214,6 +217,7 @@ fn every_scenario_file_is_covered_and_loads() {
         [c.perception.litter, c.perception.wall_objects, c.perception.segmenter]
     );
     assert!(d.uses_learned());
+    assert_eq!(d.navigator, c.navigator);
     assert_eq!(d.criteria, c.criteria);
 }
 

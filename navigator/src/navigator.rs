@@ -58,10 +58,11 @@ pub struct NavigatorConfig {
     /// floor mask bounds free space even where monocular depth is wrong.
     /// Needs a segmenter. Off by default.
     pub floor_edge_obstacles: bool,
-    /// Sweeping: run the depth estimator and the segmenter on a second
-    /// thread while the detectors run on this one (the modules are
-    /// independent, so results are the same). Worth it for networks, not
-    /// for cheap modules. Off by default.
+    /// Run independent perception modules on a second thread: for a sweep
+    /// the depth estimator and segmenter beside the detectors; for wall
+    /// following the wall-object detector beside the segmenter, when it
+    /// only filters by the mask afterwards. Results are the same either way.
+    /// Worth it for networks, not for cheap modules. Off by default.
     pub parallel_perception: bool,
 }
 
@@ -424,12 +425,33 @@ impl Navigator {
             }
             Behavior::Follow(follower) => {
                 let seg = self.debug.segmentation.get_or_insert_with(SegMask::default);
-                if let Some(s) = self.perception.segmenter.as_mut() {
-                    s.segment(frame, seg)?;
-                }
+                let segmenter = self.perception.segmenter.as_mut();
                 let objects = match self.perception.wall_objects.as_mut() {
-                    Some(d) => d.detect(frame, Some(seg))?,
-                    None => Vec::new(),
+                    // The detector only filters by the mask afterwards: run it
+                    // beside the segmenter, then filter.
+                    Some(d) if self.cfg.parallel_perception && segmenter.is_some() && d.filters_after_detection() => {
+                        let (segmented, detected) = std::thread::scope(|scope| {
+                            let handle = scope.spawn(|| d.detect(frame, None));
+                            let segmented = segmenter.map_or(Ok(()), |s| s.segment(frame, seg));
+                            let detected = handle.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                            (segmented, detected)
+                        });
+                        segmented?;
+                        let mut objects = detected?;
+                        if seg.same_size(&frame.rgb) {
+                            d.filter_by_segmentation(&mut objects, seg);
+                        }
+                        objects
+                    }
+                    d => {
+                        if let Some(s) = segmenter {
+                            s.segment(frame, seg)?;
+                        }
+                        match d {
+                            Some(d) => d.detect(frame, Some(seg))?,
+                            None => Vec::new(),
+                        }
+                    }
                 };
                 let d = follower.step(&FollowInput {
                     stamp_secs: frame.stamp_secs,

@@ -198,6 +198,16 @@ pub trait WallObjectDetector: Send {
         frame: &Frame,
         segmentation: Option<&SegMask>,
     ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError>;
+    /// Whether `detect` uses the segmentation only to drop boxes afterwards,
+    /// through [`filter_by_segmentation`](Self::filter_by_segmentation): then
+    /// `detect(frame, Some(seg))` equals `detect(frame, None)` filtered, and
+    /// the detector may run while the segmenter does. Default: false.
+    fn filters_after_detection(&self) -> bool {
+        false
+    }
+    /// Drops the detections that `detect(frame, Some(segmentation))` would
+    /// have dropped. Default: keeps all.
+    fn filter_by_segmentation(&self, _detections: &mut Vec<Detection<WallObjectClass>>, _segmentation: &SegMask) {}
 }
 
 /// Labels every pixel wall, floor or other.

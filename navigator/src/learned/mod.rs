@@ -426,6 +426,17 @@ impl WallObjectDetector for LearnedWallObjectDetector {
     ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
         let mut d = self.ssd.detect(frame, "learned wall-object detector")?;
         if let Some(seg) = segmentation.filter(|s| s.same_size(&frame.rgb)) {
+            self.filter_by_segmentation(&mut d, seg);
+        }
+        Ok(d)
+    }
+
+    fn filters_after_detection(&self) -> bool {
+        true
+    }
+
+    fn filter_by_segmentation(&self, d: &mut Vec<Detection<WallObjectClass>>, seg: &SegMask) {
+        {
             let min_share = self.min_wall_floor_share;
             d.retain(|det| {
                 let b = det.bbox;
@@ -443,7 +454,6 @@ impl WallObjectDetector for LearnedWallObjectDetector {
                 n == 0 || on as f32 >= min_share * n as f32
             });
         }
-        Ok(d)
     }
 }
 

@@ -635,6 +635,10 @@ impl Scenario {
             // Four networks per frame: depth and segmentation on a second core.
             sc.navigator.parallel_perception = true;
         }
+        // Wall following on two networks: the detector beside the segmenter.
+        if !sweep && p.wall_objects == ModuleChoice::Learned && p.segmenter == ModuleChoice::Learned {
+            sc.navigator.parallel_perception = true;
+        }
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
         crate::learned::ModelSet::open(&dir, p.threads)
             .map_err(|e| LoadError::invalid(&self.source, "perception.models", e.to_string()))?;
