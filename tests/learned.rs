@@ -248,17 +248,13 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         })
         .unwrap_or_else(|e| panic!("{e:#}"))
     };
+    let abs_rel = |r: &sim::eval::EvalReport| r.depth.pixel_weighted.as_ref().map_or(f64::INFINITY, |m| m.abs_rel);
     let r = score(sim::learned::DEPTH_RGB_DELTA);
     eprintln!("{}", r.tables());
     let floors = Floors::shipped();
     let litter_map = r.litter_detection.map_voc.unwrap_or(0.0);
     let wall_f1 = r.wall_object_detection.mean_f1.unwrap_or(0.0);
-    let depth_rel = r
-        .depth
-        .pixel_weighted
-        .as_ref()
-        .map(|m| m.abs_rel)
-        .unwrap_or(f64::INFINITY);
+    let depth_rel = abs_rel(&r);
     assert!(
         litter_map >= floors.litter_map,
         "litter mAP@0.5 {litter_map:.3} < {}",
@@ -286,13 +282,7 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         "RGB-Delta depth AbsRel {depth_rel:.3} > {}",
         floors.depth_abs_rel
     );
-    let rgb = score(sim::learned::DEPTH_RGB);
-    let rgb_rel = rgb
-        .depth
-        .pixel_weighted
-        .as_ref()
-        .map(|m| m.abs_rel)
-        .unwrap_or(f64::INFINITY);
+    let rgb_rel = abs_rel(&score(sim::learned::DEPTH_RGB));
     assert!(
         rgb_rel <= floors.depth_abs_rel,
         "RGB depth AbsRel {rgb_rel:.3} > {}",

@@ -345,7 +345,7 @@ impl Navigator {
             (worker(), detectors())
         };
         let segmented = segmented?;
-        let (mut litter, objects) = detected?;
+        let (litter, objects) = detected?;
         if !self.debug.depth.same_size(&frame.rgb) {
             return Err(NavError::BadInput {
                 seq: frame.seq,
@@ -374,7 +374,6 @@ impl Navigator {
         let mut done = false;
         let (v, w, stop_margin) = match &mut self.behavior {
             Behavior::Sweep(sweep) => {
-                let litter = std::mem::take(&mut litter);
                 let sp = self.debug.superpixels.get_or_insert_with(Superpixels::default);
                 let scale = w.div_ceil(self.cfg.slic_max_width_px.max(8)).max(1);
                 self.debug.superpixel_scale = scale;

@@ -23,7 +23,7 @@ use crate::metrics::detection::{
 };
 use crate::metrics::direction::{DirectionAgreement, DirectionAgreementAccumulator};
 use crate::metrics::segmentation::ConfusionMatrix;
-use crate::oracle::{GroundTruth, OracleDepth, OracleLitter, OracleSegmenter, OracleWallObjects, SharedTruth};
+use crate::oracle::{OracleDepth, OracleLitter, OracleSegmenter, OracleWallObjects, SharedTruth};
 use crate::render::{InstanceBox, RenderedFrame};
 use crate::world::SemanticClass;
 
@@ -362,7 +362,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<EvalReport> {
     if ids.is_empty() {
         bail!("split `{}` of {} has no frames", opts.split, opts.dataset.display());
     }
-    let truth: SharedTruth = std::sync::Arc::new(std::sync::Mutex::new(GroundTruth::default()));
+    let truth: SharedTruth = crate::oracle::shared_truth();
     let mut m = modules(&opts.implementation, &truth)?;
     let mut litter_images = Vec::with_capacity(ids.len());
     let mut wall_images = Vec::with_capacity(ids.len());

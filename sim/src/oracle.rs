@@ -24,6 +24,11 @@ pub struct GroundTruth {
 
 pub type SharedTruth = Arc<Mutex<GroundTruth>>;
 
+/// Empty shared ground truth, for the runner to fill frame by frame.
+pub fn shared_truth() -> SharedTruth {
+    Arc::new(Mutex::new(GroundTruth::default()))
+}
+
 /// The shared ground truth, locked (a panic elsewhere while it was held
 /// leaves plain data behind, still usable).
 pub fn lock(truth: &SharedTruth) -> MutexGuard<'_, GroundTruth> {

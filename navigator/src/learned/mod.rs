@@ -435,25 +435,24 @@ impl WallObjectDetector for LearnedWallObjectDetector {
         true
     }
 
+    /// Keeps boxes with at least `min_wall_floor_share` of wall or floor pixels.
     fn filter_by_segmentation(&self, d: &mut Vec<Detection<WallObjectClass>>, seg: &SegMask) {
-        {
-            let min_share = self.min_wall_floor_share;
-            d.retain(|det| {
-                let b = det.bbox;
-                let (x0, x1) = (b.x_min as u32, (b.x_max as u32).min(seg.width()));
-                let (y0, y1) = (b.y_min as u32, (b.y_max as u32).min(seg.height()));
-                let (mut n, mut on) = (0u32, 0u32);
-                for v in (y0..y1).step_by(2) {
-                    for u in (x0..x1).step_by(2) {
-                        n += 1;
-                        if matches!(seg.get(u, v), Some(SegClass::Wall | SegClass::Floor)) {
-                            on += 1;
-                        }
+        let min_share = self.min_wall_floor_share;
+        d.retain(|det| {
+            let b = det.bbox;
+            let (x0, x1) = (b.x_min as u32, (b.x_max as u32).min(seg.width()));
+            let (y0, y1) = (b.y_min as u32, (b.y_max as u32).min(seg.height()));
+            let (mut n, mut on) = (0u32, 0u32);
+            for v in (y0..y1).step_by(2) {
+                for u in (x0..x1).step_by(2) {
+                    n += 1;
+                    if matches!(seg.get(u, v), Some(SegClass::Wall | SegClass::Floor)) {
+                        on += 1;
                     }
                 }
-                n == 0 || on as f32 >= min_share * n as f32
-            });
-        }
+            }
+            n == 0 || on as f32 >= min_share * n as f32
+        });
     }
 }
 

@@ -391,7 +391,7 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
                 .collect::<Result<_>>()?;
             let mut times = Vec::new();
             for _ in 0..if quick { 2 } else { 6 } {
-                let truth = std::sync::Arc::new(std::sync::Mutex::new(crate::oracle::GroundTruth::default()));
+                let truth = crate::oracle::shared_truth();
                 let perception = crate::scenario::runner::build_perception(&sc, &truth)?;
                 let mut nav = navigator::Navigator::new(
                     crate::scenario::runner::robot_model(&sc.robot),

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use super::report::*;
 use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
-use crate::oracle::{self, GroundTruth, SharedTruth};
+use crate::oracle::{self, SharedTruth};
 use crate::physics::RobotSim;
 use crate::render::{CameraView, Gpu, RenderError, Renderer};
 use crate::robot::CleaningTool;
@@ -399,7 +399,7 @@ fn run_loop(
     let mut renderer = Renderer::new(gpu, world)?;
     let mut sensor = SensorModel::new(sc.sensor, spec.camera.depth_range_m, sc.seed);
     renderer.set_exposure(sensor.exposure());
-    let truth: SharedTruth = std::sync::Arc::new(std::sync::Mutex::new(GroundTruth::default()));
+    let truth: SharedTruth = oracle::shared_truth();
     let perception = build_perception(sc, &truth)?;
     let mut nav = Navigator::new(robot_model(spec), sc.task.clone(), sc.navigator, perception)?;
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
