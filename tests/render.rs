@@ -7,7 +7,7 @@ use std::sync::{Arc, OnceLock};
 use glam::{Affine3A, Vec3};
 use navigator::Pose2;
 use navigator::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
-use sim::render::{CameraView, Gpu, Renderer};
+use sim::render::{CameraView, Gpu, RenderedFrame, Renderer, Shading};
 use sim::world::{SemanticClass, World};
 
 fn gpu() -> Arc<Gpu> {
@@ -204,6 +204,59 @@ fn rendering_is_bit_identical_across_repeats() {
     // A second renderer on the same world gives the same image.
     let mut r2 = Renderer::new(gpu(), &w).expect("renderer");
     assert_eq!(r2.render(&v).expect("render").rgb, a.rgb);
+}
+
+#[test]
+fn flat_shading_changes_only_the_colour_image() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/office.toml");
+    let w = World::from_file(&p, 1).expect("office");
+    let mut r = Renderer::new(gpu(), &w).expect("renderer");
+    let k = CameraIntrinsics::from_hfov(320, 240, 1.05);
+    let v = view(k, Pose2::new(2.6, 2.2, 0.4), 0.3, 0.0, -0.2);
+    let textured = r.render(&v).expect("render");
+    let mut flat = RenderedFrame::default();
+    r.render_shaded_into(&v, Shading::Flat, &mut flat).expect("render");
+    let bits = |d: &navigator::DepthImage| d.pixels().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&flat.depth), bits(&textured.depth));
+    assert_eq!(flat.instance, textured.instance);
+    assert_eq!(flat.semantic, textured.semantic);
+    assert_eq!(flat.boxes, textured.boxes);
+    // Untextured: neighbouring pixels of one surface differ only by the smooth
+    // lighting, where the procedural materials vary from pixel to pixel.
+    let roughness = |img: &navigator::RgbImage| {
+        let (w, h) = img.dimensions();
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for y in 0..h {
+            for x in 1..w {
+                let (a, b) = (img.get(x - 1, y).expect("px"), img.get(x, y).expect("px"));
+                if flat.instance.get(x - 1, y) == flat.instance.get(x, y) {
+                    sum += (0..3).map(|c| f64::from(a[c].abs_diff(b[c]))).sum::<f64>();
+                    n += 1;
+                }
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    let (r_flat, r_textured) = (roughness(&flat.rgb), roughness(&textured.rgb));
+    assert!(
+        r_flat * 4.0 < r_textured,
+        "pixel-to-pixel change flat {r_flat:.2} vs textured {r_textured:.2}"
+    );
+    // The same lighting: mean brightness within a few levels.
+    let mean = |img: &navigator::RgbImage| {
+        img.pixels()
+            .iter()
+            .map(|p| f64::from(p[0]) + f64::from(p[1]) + f64::from(p[2]))
+            .sum::<f64>()
+            / (3.0 * img.pixels().len() as f64)
+    };
+    let (m_flat, m_textured) = (mean(&flat.rgb), mean(&textured.rgb));
+    assert!(
+        (m_flat - m_textured).abs() < 12.0,
+        "mean level flat {m_flat:.1} vs textured {m_textured:.1}"
+    );
+    // Rendering flat in between leaves the next textured frame unchanged.
+    assert_eq!(r.render(&v).expect("render").rgb, textured.rgb);
 }
 
 #[test]

@@ -6,9 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
+use sim::render::Shading;
 use sim::scenario::report::Report;
 use sim::scenario::runner::{FramePolicy, RunOptions, run};
-use sim::scenario::{DepthChoice, ModuleChoice, Scenario};
+use sim::scenario::{CameraShading, DepthChoice, ModuleChoice, Scenario};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -265,4 +266,44 @@ fn wall_following_with_depth_noise_is_deterministic() {
     let b = run_scenario(&sc, &out_dir("determinism_wall_b"));
     assert_eq!(without_timing(&a), without_timing(&b));
     assert!(a.wall_follow.as_ref().is_some_and(|w| w.distance_along_wall_m > 1.0));
+}
+
+#[test]
+fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
+    let path = root().join("scenarios/wall_door_right.toml");
+    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 3.0;
+    assert_eq!(sc.shading(), Shading::Flat, "nothing reads the image of an oracle run");
+    let mut textured = sc.clone();
+    textured.camera.shading = CameraShading::Textured;
+    let run_with_dumps = |sc: &Scenario, name: &str| {
+        let dir = out_dir(name);
+        let _ = std::fs::remove_dir_all(&dir);
+        let opts = RunOptions {
+            out_dir: dir.clone(),
+            frames: FramePolicy::Every(10),
+            progress: false,
+        };
+        let report = run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
+        let frames: Vec<Vec<u8>> = (0..3)
+            .map(|i| std::fs::read(dir.join(format!("frames/frame_{:06}.png", 10 * i))).expect("frame dump"))
+            .collect();
+        (report, frames)
+    };
+    let (flat_report, flat_frames) = run_with_dumps(&sc, "dumps_flat");
+    let (textured_report, textured_frames) = run_with_dumps(&textured, "dumps_textured");
+    assert_eq!(flat_report.camera_shading, Shading::Flat);
+    assert_eq!(textured_report.camera_shading, Shading::Textured);
+    // The navigator never reads the colour of an oracle run: same decisions.
+    let mut same = textured_report.clone();
+    same.camera_shading = Shading::Flat;
+    assert_eq!(without_timing(&flat_report), without_timing(&same));
+    // Dumps re-render the view textured: the same pictures (no RGB noise here).
+    assert!(
+        flat_frames == textured_frames,
+        "dumps of the flat run differ from the textured run's"
+    );
+    // And dumping frames does not change the run.
+    let plain = run_scenario(&sc, &out_dir("dumps_none"));
+    assert_eq!(without_timing(&plain), without_timing(&flat_report));
 }

@@ -415,8 +415,30 @@ fn eval(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// The closed loop renders a frame and then waits for it before anything else
+/// can happen, so Mesa llvmpipe's rasterizer threads only add hand-offs: at
+/// camera resolutions waking them costs more than sharing the pixels saves
+/// (see ARCHITECTURE.md, "Performance"). Closed-loop commands therefore
+/// rasterize on the calling thread unless the user set `LP_NUM_THREADS`.
+/// Other adapters ignore the variable.
+fn rasterize_on_calling_thread(cli: &Cli) {
+    let closed_loop = match &cli.command {
+        None | Some(Command::Run(_)) => true,
+        Some(Command::Bench(b)) => matches!(b.what, BenchWhat::Closed),
+        _ => false,
+    };
+    if closed_loop && std::env::var_os("LP_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in `main`, while this process has one thread.
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("LP_NUM_THREADS", "0");
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    rasterize_on_calling_thread(&cli);
     let lib = match &cli.command {
         Some(Command::Run(a)) => a.backend.onnxruntime.clone(),
         Some(Command::Eval(a)) => a.backend.onnxruntime.clone(),

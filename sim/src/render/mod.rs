@@ -135,6 +135,18 @@ impl Gpu {
     }
 }
 
+/// How the colour image is shaded. Labels and depth are the same either way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Shading {
+    /// The worlds' procedural material textures (what the networks are trained on).
+    #[default]
+    Textured,
+    /// Each material's base colour under the same lighting: several times
+    /// cheaper on a CPU rasterizer, for runs in which nothing reads the image.
+    Flat,
+}
+
 /// Where a camera is and how it images.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraView {
@@ -213,6 +225,7 @@ struct FrameUniforms {
 pub struct Renderer {
     gpu: Arc<Gpu>,
     pipeline: wgpu::RenderPipeline,
+    pipeline_flat: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     frame_buffer: wgpu::Buffer,
     static_vb: wgpu::Buffer,
@@ -273,45 +286,49 @@ impl Renderer {
         });
         let attributes =
             wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32, 4 => Uint32];
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("scene pipeline"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<Vertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &attributes,
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                front_face: wgpu::FrontFace::Ccw,
-                cull_mode: Some(wgpu::Face::Back),
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: wgpu::TextureFormat::Depth32Float,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: wgpu::StencilState::default(),
-                bias: wgpu::DepthBiasState::default(),
-            }),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[
-                    Some(wgpu::TextureFormat::Rgba8Unorm.into()),
-                    Some(wgpu::TextureFormat::Rg32Uint.into()),
-                ],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let make_pipeline = |label: &str, fragment_entry: &str| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<Vertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &attributes,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    front_face: wgpu::FrontFace::Ccw,
+                    cull_mode: Some(wgpu::Face::Back),
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: wgpu::TextureFormat::Depth32Float,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: wgpu::StencilState::default(),
+                    bias: wgpu::DepthBiasState::default(),
+                }),
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(fragment_entry),
+                    compilation_options: Default::default(),
+                    targets: &[
+                        Some(wgpu::TextureFormat::Rgba8Unorm.into()),
+                        Some(wgpu::TextureFormat::Rg32Uint.into()),
+                    ],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline = make_pipeline("textured scene pipeline", "fs_main");
+        let pipeline_flat = make_pipeline("flat scene pipeline", "fs_flat");
         let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame uniforms"),
             size: std::mem::size_of::<FrameUniforms>() as u64,
@@ -364,6 +381,7 @@ impl Renderer {
             triangle_count: mesh.static_vertices.len() / 3 + mesh.litter_vertices.len() / 3,
             gpu,
             pipeline,
+            pipeline_flat,
             bind_group,
             frame_buffer,
             static_vb,
@@ -456,8 +474,19 @@ impl Renderer {
         Ok(())
     }
 
-    /// Renders one view into `out`, reusing its buffers.
+    /// Renders one view into `out` with textured colour, reusing its buffers.
     pub fn render_into(&mut self, view: &CameraView, out: &mut RenderedFrame) -> Result<(), RenderError> {
+        self.render_shaded_into(view, Shading::Textured, out)
+    }
+
+    /// Renders one view into `out`, reusing its buffers. Depth, instance and
+    /// semantic maps and boxes do not depend on `shading`.
+    pub fn render_shaded_into(
+        &mut self,
+        view: &CameraView,
+        shading: Shading,
+        out: &mut RenderedFrame,
+    ) -> Result<(), RenderError> {
         let k = view.intrinsics;
         self.ensure_targets(k.width_px, k.height_px)?;
         let camera_from_world = view.world_from_camera.inverse();
@@ -511,7 +540,10 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(match shading {
+                Shading::Textured => &self.pipeline,
+                Shading::Flat => &self.pipeline_flat,
+            });
             pass.set_bind_group(0, &self.bind_group, &[]);
             pass.set_vertex_buffer(0, self.static_vb.slice(..));
             pass.draw(0..self.static_vertex_count, 0..1);

@@ -1,4 +1,4 @@
-// One pass, two targets: shaded colour, and an Rg32Uint holding exact linear
+// One pass, two targets (textured by `fs_main`, untextured by `fs_flat`): shaded colour, and an Rg32Uint holding exact linear
 // depth (as f32 bits, since R32Float is not renderable on GL) and the instance id.
 
 // Lighting is Lambert from the world's point lights and ambient level, baked
@@ -210,12 +210,8 @@ fn albedo(m: Material, uv: vec2<f32>, world: vec3<f32>, instance: u32) -> vec3<f
     }
 }
 
-@fragment
-fn fs_main(in: VsOut) -> FsOut {
-    var m: Material;
-    m.color = in.color1;
-    m.color2 = in.color2;
-    let base = albedo(m, in.uv, in.world, in.instance);
+// Lighting, exposure and display encoding of an albedo, and the label target.
+fn shade(in: VsOut, base: vec3<f32>) -> FsOut {
     let linear = base * in.irradiance * frame.params.x;
     // Display encoding with gamma 2.
     let encoded = sqrt(clamp(linear, vec3<f32>(0.0), vec3<f32>(1.0)));
@@ -223,4 +219,21 @@ fn fs_main(in: VsOut) -> FsOut {
     o.color = vec4<f32>(encoded, 1.0);
     o.labels = vec2<u32>(bitcast<u32>(dot(in.world - frame.camera_position.xyz, frame.camera_forward.xyz)), in.instance);
     return o;
+}
+
+@fragment
+fn fs_main(in: VsOut) -> FsOut {
+    var m: Material;
+    m.color = in.color1;
+    m.color2 = in.color2;
+    return shade(in, albedo(m, in.uv, in.world, in.instance));
+}
+
+// Untextured colour: each material's base colour under the same lighting, and
+// the same labels. For runs in which nothing reads the camera image (oracle
+// perception), where the procedural textures would cost most of the frame on
+// a CPU rasterizer.
+@fragment
+fn fs_flat(in: VsOut) -> FsOut {
+    return shade(in, in.color1.rgb);
 }

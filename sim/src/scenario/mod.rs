@@ -18,6 +18,7 @@ use navigator::{NavigatorConfig, Pose2, Task};
 use serde::{Deserialize, Serialize};
 
 use crate::physics::PhysicsConfig;
+use crate::render::Shading;
 use crate::robot::{CleaningTool, RobotSpec};
 use crate::sensor::SensorConfig;
 use crate::world::{LoadError, World, parse_toml};
@@ -125,6 +126,8 @@ struct RawCamera {
     height_px: u32,
     pan_rad: Option<f32>,
     tilt_rad: Option<f32>,
+    #[serde(default)]
+    shading: CameraShading,
 }
 
 fn default_rate() -> f64 {
@@ -145,6 +148,7 @@ impl Default for RawCamera {
             height_px: default_height(),
             pan_rad: None,
             tilt_rad: None,
+            shading: CameraShading::Auto,
         }
     }
 }
@@ -157,6 +161,19 @@ pub struct CameraConfig {
     pub height_px: u32,
     pub pan_rad: f32,
     pub tilt_rad: f32,
+    pub shading: CameraShading,
+}
+
+/// How the simulated camera shades its colour image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraShading {
+    /// Textured when a perception module reads the image (any `learned`
+    /// module), flat otherwise; frame dumps are always textured.
+    #[default]
+    Auto,
+    Textured,
+    Flat,
 }
 
 /// Which implementation answers each perception module.
@@ -374,6 +391,7 @@ impl Scenario {
             height_px: c.height_px,
             pan_rad: c.pan_rad.unwrap_or(robot.camera.pan_rad),
             tilt_rad: c.tilt_rad.unwrap_or(robot.camera.tilt_rad),
+            shading: c.shading,
         };
         for (f, v, limits) in [
             ("camera.pan_rad", camera.pan_rad, robot.camera.pan_limits_rad),
@@ -653,6 +671,16 @@ impl Scenario {
         let p = &self.perception;
         [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
             || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta)
+    }
+
+    /// The shading the camera renders with in this run (see [`CameraShading`]).
+    pub fn shading(&self) -> Shading {
+        match self.camera.shading {
+            CameraShading::Textured => Shading::Textured,
+            CameraShading::Flat => Shading::Flat,
+            CameraShading::Auto if self.uses_learned() => Shading::Textured,
+            CameraShading::Auto => Shading::Flat,
+        }
     }
 
     pub fn task_kind(&self) -> &'static str {

@@ -159,6 +159,8 @@ pub struct Report {
     pub perception: super::PerceptionConfig,
     /// `tract` or `onnxruntime (LIB)` when a module is learned.
     pub inference_backend: Option<String>,
+    /// How the camera shaded its colour image (`textured` or `flat`).
+    pub camera_shading: crate::render::Shading,
     /// `running`, `passed`, `failed`, `interrupted` or `error`.
     pub status: String,
     pub passed: bool,
@@ -197,6 +199,7 @@ impl Report {
             version: env!("CARGO_PKG_VERSION").into(),
             perception: scenario.perception.clone(),
             inference_backend: scenario.uses_learned().then(|| crate::learned::backend().to_string()),
+            camera_shading: scenario.shading(),
             status: "running".into(),
             passed: false,
             error: None,

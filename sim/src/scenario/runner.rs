@@ -19,7 +19,7 @@ use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
 use crate::oracle::{self, SharedTruth};
 use crate::physics::RobotSim;
-use crate::render::{CameraView, Gpu, RenderError, Renderer};
+use crate::render::{CameraView, Gpu, RenderError, Renderer, Shading};
 use crate::robot::CleaningTool;
 use crate::sensor::{SensorModel, world_from_robot};
 use crate::world::World;
@@ -466,6 +466,8 @@ fn run_loop(
     let mut rss_over_time = Vec::new();
     let mut next_rss_t = 0.0;
     let mut last_pose = sc.start;
+    let shading = sc.shading();
+    let mut dump_render = crate::render::RenderedFrame::default();
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
@@ -483,7 +485,7 @@ fn run_loop(
             let r0 = Instant::now();
             {
                 let mut gt = crate::oracle::lock(&truth);
-                renderer.render_into(&view, &mut gt.frame)?;
+                renderer.render_shaded_into(&view, shading, &mut gt.frame)?;
                 gt.seq = seq;
             }
             render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
@@ -581,7 +583,22 @@ fn run_loop(
                     })?;
                     frames_dir_made = true;
                 }
-                let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t);
+                let img = if shading == Shading::Textured {
+                    crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t)
+                } else {
+                    // The run renders untextured colour (nothing reads it); the dump shows
+                    // the same view textured, without the sensor's noise, whose random
+                    // stream stays the run's own.
+                    renderer.render_shaded_into(&view, Shading::Textured, &mut dump_render)?;
+                    let shown = Frame {
+                        rgb: std::mem::take(&mut dump_render.rgb),
+                        depth: frame.depth.clone(),
+                        ..frame
+                    };
+                    let img = crate::overlay::annotate(&shown, dbg, &crate::oracle::lock(&truth).frame, t);
+                    dump_render.rgb = shown.rgb;
+                    img
+                };
                 dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
             }
             last_state = out.state.clone();
