@@ -227,7 +227,13 @@ impl FreeSpacePlanner {
             let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
         }
-        self.scratch.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        // Total order (cell, distance, point): the unstable sort gives one answer.
+        self.scratch.sort_unstable_by(|a, b| {
+            a.0.cmp(&b.0)
+                .then(a.1.total_cmp(&b.1))
+                .then(a.2[0].total_cmp(&b.2[0]))
+                .then(a.2[1].total_cmp(&b.2[1]))
+        });
         self.scratch.dedup_by_key(|e| e.0);
         for &(k, _, q) in &self.scratch {
             // Keep the point nearest to the robot within a cell: it bounds the free space.

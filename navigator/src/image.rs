@@ -42,6 +42,18 @@ impl<T: Clone> Image<T> {
         self.pixels.clear();
         self.pixels.resize(width_px as usize * height_px as usize, value);
     }
+
+    /// Gives the image these dimensions for a caller that overwrites every
+    /// pixel: an image already that size keeps its buffer untouched (no fill),
+    /// any other is [`reset`](Self::reset) to `value`.
+    pub fn resize_for_overwrite(&mut self, width_px: u32, height_px: u32, value: T) {
+        if self.width_px != width_px
+            || self.height_px != height_px
+            || self.pixels.len() != width_px as usize * height_px as usize
+        {
+            self.reset(width_px, height_px, value);
+        }
+    }
 }
 
 impl<T> Image<T> {

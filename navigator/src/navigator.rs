@@ -519,20 +519,24 @@ fn downsample_depth(src: &DepthImage, f: u32, out: &mut DepthImage) {
     let (sw, sh) = (w.div_ceil(f), h.div_ceil(f));
     out.reset(sw, sh, 0.0);
     let f = f as usize;
-    let dst = out.pixels_mut();
-    for by in 0..sh as usize {
-        for bx in 0..sw as usize {
-            let (mut sum, mut n) = (0.0f32, 0u32);
-            for y in by * f..((by + 1) * f).min(h as usize) {
-                let row = src.row(y as u32);
-                for d in &row[bx * f..((bx + 1) * f).min(w as usize)] {
-                    if *d > 0.0 {
-                        sum += *d;
-                        n += 1;
-                    }
+    let mut sums = vec![0.0f32; sw as usize];
+    let mut counts = vec![0u32; sw as usize];
+    for (by, dst) in out.pixels_mut().chunks_exact_mut(sw as usize).enumerate() {
+        sums.fill(0.0);
+        counts.fill(0);
+        // Row by row, each block's valid samples are added in the same order
+        // (rows, then columns) as a per-block loop would; invalid ones add 0.
+        for y in by * f..((by + 1) * f).min(h as usize) {
+            for ((chunk, sum), n) in src.row(y as u32).chunks(f).zip(&mut sums).zip(&mut counts) {
+                for &d in chunk {
+                    let valid = d > 0.0;
+                    *sum += if valid { d } else { 0.0 };
+                    *n += u32::from(valid);
                 }
             }
-            dst[by * sw as usize + bx] = if n > 0 { sum / n as f32 } else { 0.0 };
+        }
+        for ((o, sum), n) in dst.iter_mut().zip(&sums).zip(&counts) {
+            *o = if *n > 0 { sum / *n as f32 } else { 0.0 };
         }
     }
 }
@@ -640,6 +644,49 @@ mod tests {
     use crate::geometry::{CameraIntrinsics, CameraModel, robot_from_camera_pan_tilt};
     use crate::perception::BoundingBox;
     use glam::Vec3;
+
+    #[test]
+    fn depth_downsampling_matches_the_per_block_mean_bit_for_bit() {
+        for (w, h, f) in [
+            (320u32, 240u32, 2u32),
+            (161, 121, 2),
+            (100, 37, 3),
+            (9, 5, 4),
+            (7, 7, 1),
+        ] {
+            let px: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let x = (i.wrapping_mul(2654435761) >> 8) as f32 / 16_777_216.0;
+                    if x < 0.15 { 0.0 } else { 0.3 + 7.0 * x }
+                })
+                .collect();
+            let src = DepthImage::from_vec(w, h, px).expect("size");
+            let mut out = DepthImage::default();
+            downsample_depth(&src, f, &mut out);
+            let (sw, sh) = (w.div_ceil(f), h.div_ceil(f));
+            assert_eq!(out.dimensions(), (sw, sh));
+            for by in 0..sh {
+                for bx in 0..sw {
+                    let (mut sum, mut n) = (0.0f32, 0u32);
+                    for y in by * f..((by + 1) * f).min(h) {
+                        for x in bx * f..((bx + 1) * f).min(w) {
+                            let d = *src.get(x, y).expect("px");
+                            if d > 0.0 {
+                                sum += d;
+                                n += 1;
+                            }
+                        }
+                    }
+                    let want = if n > 0 { sum / n as f32 } else { 0.0 };
+                    assert_eq!(
+                        out.get(bx, by).expect("px").to_bits(),
+                        want.to_bits(),
+                        "{w}x{h}/{f} at {bx},{by}"
+                    );
+                }
+            }
+        }
+    }
 
     fn camera() -> CameraModel {
         CameraModel {

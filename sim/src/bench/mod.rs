@@ -13,7 +13,7 @@ use navigator::{Pose2, WheelCommand};
 use serde::Serialize;
 
 use crate::physics::{PhysicsConfig, RobotSim};
-use crate::render::{CameraView, Gpu, Renderer};
+use crate::render::{CameraView, Gpu, Renderer, Shading};
 use crate::robot::RobotSpec;
 use crate::scenario::Scenario;
 use crate::scenario::runner::{FramePolicy, RunOptions};
@@ -41,6 +41,7 @@ fn write_json<T: Serialize>(out_dir: &Path, name: &str, value: &T) -> Result<()>
 
 #[derive(Debug, Serialize)]
 pub struct RenderRow {
+    pub shading: Shading,
     pub width_px: u32,
     pub height_px: u32,
     pub triangles: usize,
@@ -65,14 +66,14 @@ fn office_poses() -> Vec<Pose2> {
         .collect()
 }
 
-fn time_views(r: &mut Renderer, views: &[CameraView], reps: usize) -> Result<f64> {
+fn time_views(r: &mut Renderer, views: &[CameraView], shading: Shading, reps: usize) -> Result<f64> {
     let mut frame = crate::render::RenderedFrame::default();
-    r.render_into(&views[0], &mut frame)?;
+    r.render_shaded_into(&views[0], shading, &mut frame)?;
     let mut times = Vec::new();
     for _ in 0..reps {
         for v in views {
             let t = Instant::now();
-            r.render_into(v, &mut frame)?;
+            r.render_shaded_into(v, shading, &mut frame)?;
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
@@ -88,7 +89,11 @@ pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
     let mut r = Renderer::new(gpu.clone(), &world)?;
     let reps = if quick { 3 } else { 15 };
     let mut office = Vec::new();
-    for (w, h) in [(160, 120), (320, 240), (640, 480)] {
+    let sizes = [(32, 24), (160, 120), (320, 240), (640, 480)];
+    for (shading, (w, h)) in [Shading::Textured, Shading::Flat]
+        .into_iter()
+        .flat_map(|s| sizes.into_iter().map(move |wh| (s, wh)))
+    {
         let views: Vec<CameraView> = office_poses()
             .iter()
             .map(|p| CameraView {
@@ -96,8 +101,9 @@ pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
                 world_from_camera: world_from_robot(p) * robot.camera.robot_from_camera(0.0, robot.camera.tilt_rad),
             })
             .collect();
-        let ms = time_views(&mut r, &views, reps)?;
+        let ms = time_views(&mut r, &views, shading, reps)?;
         office.push(RenderRow {
+            shading,
             width_px: w,
             height_px: h,
             triangles: r.triangle_count(),
@@ -133,8 +139,9 @@ pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
                 }
             })
             .collect();
-        let ms = time_views(&mut rr, &views, reps)?;
+        let ms = time_views(&mut rr, &views, Shading::Textured, reps)?;
         triangle_scaling.push(RenderRow {
+            shading: Shading::Textured,
             width_px: 320,
             height_px: 240,
             triangles: rr.triangle_count(),
@@ -154,13 +161,19 @@ pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
 impl RenderBench {
     pub fn table(&self) -> String {
         let mut s = format!(
-            "render benchmark on {}\n  office, all outputs read back:\n",
-            self.adapter
+            "render benchmark on {} (LP_NUM_THREADS={})\n  office, all outputs read back:\n",
+            self.adapter,
+            std::env::var("LP_NUM_THREADS").unwrap_or_else(|_| "unset".into())
         );
         for r in &self.office {
             s += &format!(
-                "    {:>4}x{:<4} {:>6} tris  {:>7.3} ms  {:>7.0} frames/s\n",
-                r.width_px, r.height_px, r.triangles, r.median_ms, r.frames_per_sec
+                "    {:<8} {:>4}x{:<4} {:>6} tris  {:>7.3} ms  {:>7.0} frames/s\n",
+                format!("{:?}", r.shading).to_lowercase(),
+                r.width_px,
+                r.height_px,
+                r.triangles,
+                r.median_ms,
+                r.frames_per_sec
             );
         }
         s += "  triangle scaling at 320x240:\n";
@@ -224,7 +237,12 @@ pub struct ClosedRow {
     pub height_px: u32,
     pub rate_hz: f64,
     pub sim_secs: f64,
+    /// Whole run: setup, loop and outputs.
     pub real_time_factor: f64,
+    /// The loop alone.
+    pub loop_real_time_factor: f64,
+    pub setup_ms: f64,
+    pub shading: crate::render::Shading,
     pub render_ms: f64,
     pub navigator_ms: f64,
     pub physics_ms_per_sim_sec: f64,
@@ -236,19 +254,25 @@ pub struct ClosedRow {
 }
 
 /// Closed-loop real-time factor of shipped scenarios at several camera
-/// resolutions and rates (oracle perception unless the scenario says otherwise).
+/// resolutions and rates (oracle perception unless the scenario says
+/// otherwise); each configuration runs three times (once with `quick`) and
+/// the run of median speed is reported.
 pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) -> Result<Vec<ClosedRow>> {
     let mut rows = Vec::new();
     let sim_secs: f64 = if quick { 20.0 } else { 60.0 };
-    let configs: Vec<(u32, u32, f64)> = if learned {
-        vec![(160, 120, 10.0), (320, 240, 10.0)]
+    use crate::scenario::CameraShading::{Auto, Textured};
+    let configs = if learned {
+        vec![(160, 120, 10.0, Auto), (320, 240, 10.0, Auto)]
     } else {
         vec![
-            (160, 120, 10.0),
-            (320, 240, 10.0),
-            (640, 480, 10.0),
-            (320, 240, 5.0),
-            (320, 240, 20.0),
+            (160, 120, 10.0, Auto),
+            (320, 240, 10.0, Auto),
+            (640, 480, 10.0, Auto),
+            (320, 240, 5.0, Auto),
+            (320, 240, 20.0, Auto),
+            // What the textures cost when something would read the image.
+            (160, 120, 10.0, Textured),
+            (320, 240, 10.0, Textured),
         ]
     };
     for name in scenarios {
@@ -257,21 +281,29 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
         if learned {
             base = base.with_learned_perception()?;
         }
-        for (w, h, hz) in &configs {
+        for (w, h, hz, shading) in &configs {
             let mut sc = base.clone();
+            sc.camera.shading = *shading;
             sc.camera.width_px = *w;
             sc.camera.height_px = *h;
             sc.camera.rate_hz = *hz;
             sc.time_limit_secs = sim_secs.min(base.time_limit_secs);
             let opts = RunOptions {
                 out_dir: out_dir.join(format!(
-                    "closed_{name}_{w}x{h}_{hz}hz{}",
+                    "closed_{name}_{w}x{h}_{hz}hz_{:?}{}",
+                    shading,
                     if learned { "_learned" } else { "" }
                 )),
                 frames: FramePolicy::None,
                 progress: false,
             };
-            let rep = crate::scenario::runner::run(&sc, &opts, &AtomicBool::new(false))?;
+            // The host is shared: repeat and keep the run of median speed.
+            let mut reps = Vec::new();
+            for _ in 0..if quick { 1 } else { 3 } {
+                reps.push(crate::scenario::runner::run(&sc, &opts, &AtomicBool::new(false))?);
+            }
+            reps.sort_by(|a, b| a.timing.real_time_factor.total_cmp(&b.timing.real_time_factor));
+            let rep = &reps[reps.len() / 2];
             let t = &rep.timing;
             let per_sim = t.wall_time_secs / rep.sim_time_secs.max(1e-9) * 1e3;
             let frames_per_sim = rep.frames as f64 / rep.sim_time_secs.max(1e-9);
@@ -284,6 +316,9 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
                 rate_hz: *hz,
                 sim_secs: rep.sim_time_secs,
                 real_time_factor: t.real_time_factor,
+                loop_real_time_factor: t.loop_real_time_factor,
+                setup_ms: t.setup_ms,
+                shading: rep.camera_shading,
                 render_ms: t.render_ms.median,
                 navigator_ms: t.navigator_ms.median,
                 physics_ms_per_sim_sec: t.physics_ms_per_sim_sec,
@@ -305,16 +340,19 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
 
 pub fn closed_table(rows: &[ClosedRow]) -> String {
     let mut s = String::from(
-        "closed loop (median per frame; shares of wall time)\n  scenario              size     rate   RTF     render   navigator  physics/sim-s  [render nav physics other]\n",
+        "closed loop (RTF of the whole run and of the loop alone; median per frame; shares of wall time)\n  scenario              size     rate  shading   RTF run  RTF loop  setup    render   navigator  physics/sim-s  [render nav physics other]\n",
     );
     for r in rows {
         s += &format!(
-            "  {:<20} {:>4}x{:<4} {:>4.0}Hz {:>6.1}x {:>7.2}ms {:>8.2}ms {:>8.2}ms      [{:.0}% {:.0}% {:.0}% {:.0}%]\n",
+            "  {:<20} {:>4}x{:<4} {:>4.0}Hz  {:<8} {:>6.1}x {:>7.1}x {:>5.0}ms {:>7.2}ms {:>8.2}ms {:>8.2}ms      [{:.0}% {:.0}% {:.0}% {:.0}%]\n",
             r.scenario,
             r.width_px,
             r.height_px,
             r.rate_hz,
+            format!("{:?}", r.shading).to_lowercase(),
             r.real_time_factor,
+            r.loop_real_time_factor,
+            r.setup_ms,
             r.render_ms,
             r.navigator_ms,
             r.physics_ms_per_sim_sec,

@@ -610,28 +610,27 @@ impl Renderer {
                 .map_err(|e| RenderError::Readback(e.to_string()))?;
             let (w, h) = (t.width, t.height);
             let row = t.padded_row as usize;
-            out.rgb.reset(w, h, [0, 0, 0]);
-            out.depth.reset(w, h, 0.0);
-            out.instance.reset(w, h, 0);
-            out.semantic.reset(w, h, 0);
+            // Every pixel of every map is written below.
+            out.rgb.resize_for_overwrite(w, h, [0, 0, 0]);
+            out.depth.resize_for_overwrite(w, h, 0.0);
+            out.instance.resize_for_overwrite(w, h, 0);
+            out.semantic.resize_for_overwrite(w, h, 0);
             let plane = plane as usize;
             let lrow = t.padded_row_labels as usize;
             let wu = w as usize;
-            for y in 0..h as usize {
+            let rgb_rows = out.rgb.pixels_mut().chunks_exact_mut(wu);
+            let depth_rows = out.depth.pixels_mut().chunks_exact_mut(wu);
+            let id_rows = out.instance.pixels_mut().chunks_exact_mut(wu);
+            for (y, ((rgb, depth), ids)) in rgb_rows.zip(depth_rows).zip(id_rows).enumerate() {
                 let src = &data[y * row..y * row + 4 * wu];
-                let dst = &mut out.rgb.pixels_mut()[y * wu..(y + 1) * wu];
-                for (d, s) in dst.iter_mut().zip(src.chunks_exact(4)) {
+                for (d, s) in rgb.iter_mut().zip(src.chunks_exact(4)) {
                     *d = [s[0], s[1], s[2]];
                 }
                 let src = &data[plane + y * lrow..plane + y * lrow + 8 * wu];
-                let depth = &mut out.depth.pixels_mut()[y * wu..(y + 1) * wu];
-                for (d, s) in depth.iter_mut().zip(src.chunks_exact(8)) {
+                for ((d, id), s) in depth.iter_mut().zip(ids.iter_mut()).zip(src.chunks_exact(8)) {
                     let z = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
                     *d = if z.is_finite() && z > 0.0 { z } else { 0.0 };
-                }
-                let inst = &mut out.instance.pixels_mut()[y * wu..(y + 1) * wu];
-                for (d, s) in inst.iter_mut().zip(src.chunks_exact(8)) {
-                    *d = u32::from_le_bytes([s[4], s[5], s[6], s[7]]);
+                    *id = u32::from_le_bytes([s[4], s[5], s[6], s[7]]);
                 }
             }
         }

@@ -134,7 +134,12 @@ pub struct EventRecord {
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Timing {
     pub wall_time_secs: f64,
+    /// Simulated over wall time of the whole run: setup, loop and outputs.
     pub real_time_factor: f64,
+    /// Simulated over wall time of the loop alone (what long runs approach).
+    pub loop_real_time_factor: f64,
+    /// Opening the graphics device, building meshes, pipelines and networks.
+    pub setup_ms: f64,
     pub render_ms: Stats,
     pub navigator_ms: Stats,
     pub physics_ms_per_sim_sec: f64,

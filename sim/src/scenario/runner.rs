@@ -467,6 +467,8 @@ fn run_loop(
     let mut next_rss_t = 0.0;
     let mut last_pose = sc.start;
     let shading = sc.shading();
+    let loop_start = Instant::now();
+    let setup_secs = (loop_start - wall_start).as_secs_f64();
     let mut dump_render = crate::render::RenderedFrame::default();
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
@@ -665,6 +667,7 @@ fn run_loop(
         pb.finish_and_clear();
     }
     let out0 = Instant::now();
+    let loop_secs = (out0 - loop_start).as_secs_f64();
 
     // ---- measurements ----
     report.sim_time_secs = sim.time_secs();
@@ -826,6 +829,8 @@ fn run_loop(
     report.timing = Timing {
         wall_time_secs: wall,
         real_time_factor: report.sim_time_secs / wall.max(1e-9),
+        loop_real_time_factor: report.sim_time_secs / loop_secs.max(1e-9),
+        setup_ms: setup_secs * 1e3,
         render_ms: Stats::of(&render_ms),
         navigator_ms: Stats::of(&nav_ms),
         physics_ms_per_sim_sec: physics_secs * 1e3 / report.sim_time_secs.max(1e-9),
