@@ -196,6 +196,7 @@ impl FreeSpacePlanner {
         let step = cfg.sample_step_px.max(w / 80).max(1);
         let cell = cfg.cell_m;
         let robot_from_odom = odom_from_robot.inverse();
+        let (to_odom, to_robot) = (odom_from_robot.point_map(), robot_from_odom.point_map());
         let key = |p: [f64; 2]| {
             (
                 (p[0] / f64::from(cell)).floor() as i32,
@@ -215,16 +216,15 @@ impl FreeSpacePlanner {
                 }
                 let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
-                    let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
+                    let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
                 } else if p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
-                    self.floor
-                        .push(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]));
+                    self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
                 }
             }
         }
         for p in extra_obstacles {
-            let q = odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]);
+            let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
         }
         // Total order (cell, distance, point): the unstable sort gives one answer.
@@ -250,7 +250,7 @@ impl FreeSpacePlanner {
             if stamp_secs - *last > cfg.memory_secs {
                 return false;
             }
-            let r = robot_from_odom.transform_point(*c);
+            let r = to_robot.apply(*c);
             if r[0] * r[0] + r[1] * r[1] > radius2 {
                 return false;
             }
@@ -264,7 +264,8 @@ impl FreeSpacePlanner {
                 cfg.floor_tolerance_m + 0.02,
             ] {
                 let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
-                let Some(px) = camera.project_robot_point(pr) else {
+                // `camera.project_robot_point`, with the inverse computed once.
+                let Some(px) = k.project(camera_from_robot.transform_point3(pr)) else {
                     continue;
                 };
                 let cam_depth = camera_from_robot.transform_point3(pr).z;
@@ -295,7 +296,7 @@ impl FreeSpacePlanner {
         });
         self.points.clear();
         for c in self.memory.points_in_odom() {
-            let r = robot_from_odom.transform_point(c);
+            let r = to_robot.apply(c);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
         }
         // Corridor profile over the field of view.

@@ -52,8 +52,19 @@ impl Pose2 {
 
     /// Maps a point given in this pose's child frame to its parent frame.
     pub fn transform_point(&self, p: [f64; 2]) -> [f64; 2] {
-        let (s, c) = self.yaw_rad.sin_cos();
-        [self.x_m + c * p[0] - s * p[1], self.y_m + s * p[0] + c * p[1]]
+        self.point_map().apply(p)
+    }
+
+    /// [`transform_point`](Self::transform_point) with the rotation evaluated
+    /// once, for mapping many points (the same results, bit for bit).
+    pub fn point_map(&self) -> PointMap2 {
+        let (sin, cos) = self.yaw_rad.sin_cos();
+        PointMap2 {
+            x_m: self.x_m,
+            y_m: self.y_m,
+            sin,
+            cos,
+        }
     }
 
     /// Maps a point given in the parent frame into this pose's child frame.
@@ -202,6 +213,22 @@ pub fn robot_from_camera_pan_tilt(position_in_robot: Vec3, pan_rad: f32, tilt_ra
     // Tilting up rotates the forward axis towards +z: a rotation about robot -y.
     let tilt = glam::Mat3::from_rotation_y(-tilt_rad);
     Affine3A::from_mat3_translation(pan * tilt * base, position_in_robot)
+}
+
+/// A [`Pose2`] as a point mapping, child frame to parent frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointMap2 {
+    x_m: f64,
+    y_m: f64,
+    sin: f64,
+    cos: f64,
+}
+
+impl PointMap2 {
+    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = (self.sin, self.cos);
+        [self.x_m + c * p[0] - s * p[1], self.y_m + s * p[0] + c * p[1]]
+    }
 }
 
 #[cfg(test)]

@@ -518,6 +518,11 @@ pub struct LearnedDepth {
     model: OnnxModel,
     rgb_delta: bool,
     input: Vec<f32>,
+    planes: [Vec<f32>; 3],
+    /// The last frame's resized planes and its (seq, stamp, size): with
+    /// RGB-Delta they are the next frame's "previous" planes.
+    last_planes: [Vec<f32>; 3],
+    last_key: Option<(u64, u64, u32, u32)>,
 }
 
 impl LearnedDepth {
@@ -539,6 +544,9 @@ impl LearnedDepth {
             model,
             rgb_delta,
             input: Vec::new(),
+            planes: Default::default(),
+            last_planes: Default::default(),
+            last_key: None,
         };
         let probe = s.model.run(&vec![0.0; c * h * w])?;
         expect_shape(&s.model, &probe, "depth", &[1, 1, h, w])?;
@@ -571,13 +579,21 @@ impl DepthEstimator for LearnedDepth {
     ) -> Result<(), PerceptionError> {
         let module = "learned depth";
         let (_, h, w) = self.model.input_chw();
-        // Without a previous frame (the very first one) the delta channel is zero.
-        let prev = if self.rgb_delta {
-            Some(previous.map(|p| &p.rgb).unwrap_or(&frame.rgb))
+        let key = |f: &Frame| (f.seq, f.stamp_secs.to_bits(), f.rgb.width(), f.rgb.height());
+        preprocess::rgb_planes(&frame.rgb, w, h, &mut self.planes);
+        if self.rgb_delta {
+            // Without a previous frame (the very first one) the delta channel is zero.
+            match previous {
+                Some(p) if self.last_key == Some(key(p)) => {}
+                Some(p) => preprocess::rgb_planes(&p.rgb, w, h, &mut self.last_planes),
+                None => self.last_planes.clone_from(&self.planes),
+            }
+            preprocess::tensor_from_planes(&self.planes, Some(&self.last_planes), &mut self.input);
+            std::mem::swap(&mut self.planes, &mut self.last_planes);
+            self.last_key = Some(key(frame));
         } else {
-            None
-        };
-        preprocess::image_tensor(&frame.rgb, prev, w, h, &mut self.input);
+            preprocess::tensor_from_planes(&self.planes, None, &mut self.input);
+        }
         let input = std::mem::take(&mut self.input);
         let res = self.model.run(&input).map_err(|e| to_perception(module, e));
         self.input = input;

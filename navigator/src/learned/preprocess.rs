@@ -82,40 +82,84 @@ fn box_average(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize, out: &mu
     }
 }
 
+/// The frame's R, G and B planes (values 0..255) resized to `w x h` by
+/// [`resample_area`]. Integer factors are averaged straight from the pixels,
+/// with the same sums in the same order as the plane-by-plane path (so the
+/// same bits), without building full-size float planes.
+pub fn rgb_planes(rgb: &RgbImage, w: usize, h: usize, out: &mut [Vec<f32>; 3]) {
+    let (sw, sh) = (rgb.width() as usize, rgb.height() as usize);
+    let px = rgb.pixels();
+    if w == 0 || h == 0 || sw < w || sh < h || !sw.is_multiple_of(w) || !sh.is_multiple_of(h) {
+        let mut plane = Vec::with_capacity(sw * sh);
+        for (c, p) in out.iter_mut().enumerate() {
+            plane.clear();
+            plane.extend(px.iter().map(|q| f32::from(q[c])));
+            resample_area(&plane, sw, sh, w, h, p);
+        }
+        return;
+    }
+    for p in out.iter_mut() {
+        p.clear();
+        p.resize(w * h, 0.0);
+    }
+    let (kx, ky) = (sw / w, sh / h);
+    if kx == 1 && ky == 1 {
+        for (c, p) in out.iter_mut().enumerate() {
+            for (d, q) in p.iter_mut().zip(px) {
+                *d = f32::from(q[c]);
+            }
+        }
+        return;
+    }
+    // As `box_average`: per source row, each block's mean along x; those
+    // means summed over the block's rows, then divided by its height.
+    for y in 0..h {
+        for i in 0..ky {
+            let row = &px[(y * ky + i) * sw..(y * ky + i + 1) * sw];
+            for (x, chunk) in row.chunks_exact(kx).enumerate() {
+                let mut acc = [0.0f32; 3];
+                for q in chunk {
+                    for (a, v) in acc.iter_mut().zip(q) {
+                        *a += f32::from(*v);
+                    }
+                }
+                for (p, a) in out.iter_mut().zip(acc) {
+                    p[y * w + x] += a / kx as f32;
+                }
+            }
+        }
+        for p in out.iter_mut() {
+            for d in &mut p[y * w..(y + 1) * w] {
+                *d /= ky as f32;
+            }
+        }
+    }
+}
+
 /// The network input: the frame resized to `w x h`, planar RGB in 0..1
 /// (NCHW with N = 1), plus the RGB-Delta channel when `previous` is given:
 /// `|Y(previous) - Y(frame)| / 255` on the resized images.
 pub fn image_tensor(rgb: &RgbImage, previous: Option<&RgbImage>, w: usize, h: usize, out: &mut Vec<f32>) {
-    let (sw, sh) = (rgb.width() as usize, rgb.height() as usize);
-    let mut plane = Vec::with_capacity(sw * sh);
-    let mut resized = Vec::with_capacity(w * h);
-    out.clear();
     let mut planes: [Vec<f32>; 3] = Default::default();
-    for (c, p) in planes.iter_mut().enumerate() {
-        plane.clear();
-        plane.extend(rgb.pixels().iter().map(|px| f32::from(px[c])));
-        resample_area(&plane, sw, sh, w, h, &mut resized);
-        p.extend_from_slice(&resized);
-        out.extend(resized.iter().map(|v| v / 255.0));
+    rgb_planes(rgb, w, h, &mut planes);
+    let prev = previous.map(|p| {
+        let mut prev_planes: [Vec<f32>; 3] = Default::default();
+        rgb_planes(p, w, h, &mut prev_planes);
+        prev_planes
+    });
+    tensor_from_planes(&planes, prev.as_ref(), out);
+}
+
+/// [`image_tensor`] from planes already resized by [`rgb_planes`].
+pub fn tensor_from_planes(planes: &[Vec<f32>; 3], previous: Option<&[Vec<f32>; 3]>, out: &mut Vec<f32>) {
+    out.clear();
+    for p in planes {
+        out.extend(p.iter().map(|v| v / 255.0));
     }
     if let Some(prev) = previous {
-        let mut prev_planes: [Vec<f32>; 3] = Default::default();
-        for (c, p) in prev_planes.iter_mut().enumerate() {
-            plane.clear();
-            plane.extend(prev.pixels().iter().map(|px| f32::from(px[c])));
-            resample_area(
-                &plane,
-                prev.width() as usize,
-                prev.height() as usize,
-                w,
-                h,
-                &mut resized,
-            );
-            p.extend_from_slice(&resized);
-        }
-        for i in 0..w * h {
+        for i in 0..planes[0].len() {
             let y_cur = 0.299 * planes[0][i] + 0.587 * planes[1][i] + 0.114 * planes[2][i];
-            let y_prev = 0.299 * prev_planes[0][i] + 0.587 * prev_planes[1][i] + 0.114 * prev_planes[2][i];
+            let y_prev = 0.299 * prev[0][i] + 0.587 * prev[1][i] + 0.114 * prev[2][i];
             out.push((y_prev - y_cur).abs() / 255.0);
         }
     }
@@ -279,6 +323,47 @@ mod tests {
         let c = vec![3.0f32; 7 * 5];
         resample_area(&c, 7, 5, 3, 2, &mut out);
         assert!(out.iter().all(|v| (v - 3.0).abs() < 1e-5));
+    }
+
+    /// The plane-by-plane path `rgb_planes` must reproduce bit for bit.
+    fn planes_reference(rgb: &RgbImage, w: usize, h: usize) -> [Vec<f32>; 3] {
+        let (sw, sh) = (rgb.width() as usize, rgb.height() as usize);
+        let mut out: [Vec<f32>; 3] = Default::default();
+        for (c, p) in out.iter_mut().enumerate() {
+            let plane: Vec<f32> = rgb.pixels().iter().map(|q| f32::from(q[c])).collect();
+            resample_area(&plane, sw, sh, w, h, p);
+        }
+        out
+    }
+
+    #[test]
+    fn rgb_planes_match_the_plane_by_plane_resample_bit_for_bit() {
+        for (sw, sh, w, h) in [
+            (320, 240, 160, 120),
+            (640, 480, 160, 120),
+            (160, 120, 160, 120),
+            (300, 200, 160, 120),
+            (12, 9, 4, 3),
+        ] {
+            let px: Vec<[u8; 3]> = (0..sw * sh)
+                .map(|i: usize| {
+                    let v = i.wrapping_mul(2654435761) >> 7;
+                    [(v & 255) as u8, ((v >> 8) & 255) as u8, ((v >> 16) & 255) as u8]
+                })
+                .collect();
+            let rgb = RgbImage::from_vec(sw as u32, sh as u32, px).expect("size");
+            let mut fast: [Vec<f32>; 3] = Default::default();
+            rgb_planes(&rgb, w, h, &mut fast);
+            let reference = planes_reference(&rgb, w, h);
+            for c in 0..3 {
+                assert_eq!(fast[c].len(), w * h);
+                let same = fast[c]
+                    .iter()
+                    .zip(&reference[c])
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{sw}x{sh} -> {w}x{h}, channel {c}");
+            }
+        }
     }
 
     #[test]
