@@ -146,8 +146,18 @@ pub struct Timing {
     pub output_ms: f64,
     pub adapter: String,
     pub peak_rss_mb: Option<f64>,
-    /// `(simulated seconds, resident MB)` every simulated minute.
-    pub rss_mb_over_time: Vec<(f64, f64)>,
+    /// Resident memory every simulated minute.
+    pub rss_mb_over_time: Vec<RssSample>,
+}
+
+/// One memory sample: resident set size, and how much of it the run's own
+/// per-frame records (trajectory, offset trace, timings, events) account
+/// for, so that growth beyond those records would show a leak.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RssSample {
+    pub time_secs: f64,
+    pub resident_mb: f64,
+    pub per_frame_records_mb: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -619,7 +619,22 @@ fn run_loop(
         }
         if t >= next_rss_t {
             if let Some(mb) = status_mb("VmRSS:") {
-                rss_over_time.push((t, mb));
+                // What the run keeps per frame for its report and plots (bytes in use).
+                fn held<T>(v: &Vec<T>) -> usize {
+                    v.len() * std::mem::size_of::<T>()
+                }
+                let retained = held(&trajectory)
+                    + held(&trace)
+                    + held(&render_ms)
+                    + held(&nav_ms)
+                    + held(&collected_over_time)
+                    + held(&report.alerts)
+                    + held(&report.events);
+                rss_over_time.push(RssSample {
+                    time_secs: t,
+                    resident_mb: mb,
+                    per_frame_records_mb: retained as f64 / (1024.0 * 1024.0),
+                });
             }
             next_rss_t += 60.0;
         }
