@@ -315,37 +315,42 @@ impl Navigator {
         let depth_out = &mut self.debug.depth;
         let seg_out = &mut self.debug.segmentation;
         let seg_job = segmenter.as_mut().filter(|_| want_seg);
-        let worker = move || -> Result<bool, PerceptionError> {
+        // Two independent halves of about equal cost on the shipped networks:
+        // depth and litter, segmentation and obstacle boxes.
+        let mut worker = move || -> Result<_, PerceptionError> {
             depth.estimate(frame, prev, depth_out)?;
-            if let Some(s) = seg_job {
-                s.segment(frame, seg_out.get_or_insert_with(SegMask::default))?;
-                return Ok(true);
-            }
-            Ok(false)
-        };
-        let mut detectors = || -> Result<_, PerceptionError> {
             let litter = match litter_detector.as_mut() {
                 Some(d) if sweeping => d.detect(frame)?,
                 _ => Vec::new(),
+            };
+            Ok(litter)
+        };
+        let floor_and_obstacles = move || -> Result<_, PerceptionError> {
+            let segmented = match seg_job {
+                Some(s) => {
+                    s.segment(frame, seg_out.get_or_insert_with(SegMask::default))?;
+                    true
+                }
+                None => false,
             };
             let objects = match wall_objects.as_mut() {
                 Some(d) if want_objects => Some(d.detect(frame, None)?),
                 _ => None,
             };
-            Ok((litter, objects))
+            Ok((segmented, objects))
         };
-        let (segmented, detected) = if self.cfg.parallel_perception && sweeping {
+        let (litter, rest) = if self.cfg.parallel_perception && sweeping {
             std::thread::scope(|scope| {
                 let handle = scope.spawn(worker);
-                let detected = detectors();
-                let segmented = handle.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
-                (segmented, detected)
+                let rest = floor_and_obstacles();
+                let litter = handle.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                (litter, rest)
             })
         } else {
-            (worker(), detectors())
+            (worker(), floor_and_obstacles())
         };
-        let segmented = segmented?;
-        let (litter, objects) = detected?;
+        let litter = litter?;
+        let (segmented, objects) = rest?;
         if !self.debug.depth.same_size(&frame.rgb) {
             return Err(NavError::BadInput {
                 seq: frame.seq,

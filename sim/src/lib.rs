@@ -16,4 +16,5 @@ pub mod robot;
 pub mod scenario;
 pub mod scene;
 pub mod sensor;
+pub mod timed;
 pub mod world;

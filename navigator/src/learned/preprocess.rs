@@ -113,25 +113,31 @@ pub fn rgb_planes(rgb: &RgbImage, w: usize, h: usize, out: &mut [Vec<f32>; 3]) {
     }
     // As `box_average`: per source row, each block's mean along x; those
     // means summed over the block's rows, then divided by its height.
+    let (kxf, kyf) = (kx as f32, ky as f32);
+    let [pr, pg, pb] = out;
     for y in 0..h {
+        let (r_row, g_row, b_row) = (
+            &mut pr[y * w..(y + 1) * w],
+            &mut pg[y * w..(y + 1) * w],
+            &mut pb[y * w..(y + 1) * w],
+        );
         for i in 0..ky {
             let row = &px[(y * ky + i) * sw..(y * ky + i + 1) * sw];
-            for (x, chunk) in row.chunks_exact(kx).enumerate() {
+            let outs = r_row.iter_mut().zip(g_row.iter_mut()).zip(b_row.iter_mut());
+            for (chunk, ((r, g), b)) in row.chunks_exact(kx).zip(outs) {
                 let mut acc = [0.0f32; 3];
                 for q in chunk {
-                    for (a, v) in acc.iter_mut().zip(q) {
-                        *a += f32::from(*v);
-                    }
+                    acc[0] += f32::from(q[0]);
+                    acc[1] += f32::from(q[1]);
+                    acc[2] += f32::from(q[2]);
                 }
-                for (p, a) in out.iter_mut().zip(acc) {
-                    p[y * w + x] += a / kx as f32;
-                }
+                *r += acc[0] / kxf;
+                *g += acc[1] / kxf;
+                *b += acc[2] / kxf;
             }
         }
-        for p in out.iter_mut() {
-            for d in &mut p[y * w..(y + 1) * w] {
-                *d /= ky as f32;
-            }
+        for d in r_row.iter_mut().chain(g_row.iter_mut()).chain(b_row.iter_mut()) {
+            *d /= kyf;
         }
     }
 }
@@ -251,18 +257,23 @@ pub fn upsample_depth(src: &[f32], sw: usize, sh: usize, dw: u32, dh: u32, out: 
     }
     let sx = sw as f32 / dwu as f32;
     let sy = sh as f32 / dhu as f32;
-    let dst = out.pixels_mut();
-    for y in 0..dhu {
+    // Horizontal taps per output column, computed once (the same values as per pixel).
+    let cols: Vec<(usize, usize, f32)> = (0..dwu)
+        .map(|x| {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
+            let x0 = fx.floor() as usize;
+            (x0, (x0 + 1).min(sw - 1), fx.fract())
+        })
+        .collect();
+    for (y, dst) in out.pixels_mut().chunks_exact_mut(dwu).enumerate() {
         let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
         let (y0, ty) = (fy.floor() as usize, fy.fract());
         let y1 = (y0 + 1).min(sh - 1);
-        for x in 0..dwu {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
-            let (x0, tx) = (fx.floor() as usize, fx.fract());
-            let x1 = (x0 + 1).min(sw - 1);
-            let a = src[y0 * sw + x0] * (1.0 - tx) + src[y0 * sw + x1] * tx;
-            let b = src[y1 * sw + x0] * (1.0 - tx) + src[y1 * sw + x1] * tx;
-            dst[y * dwu + x] = a * (1.0 - ty) + b * ty;
+        let (r0, r1) = (&src[y0 * sw..(y0 + 1) * sw], &src[y1 * sw..(y1 + 1) * sw]);
+        for (d, &(x0, x1, tx)) in dst.iter_mut().zip(&cols) {
+            let a = r0[x0] * (1.0 - tx) + r0[x1] * tx;
+            let b = r1[x0] * (1.0 - tx) + r1[x1] * tx;
+            *d = a * (1.0 - ty) + b * ty;
         }
     }
 }
@@ -376,6 +387,32 @@ mod tests {
         assert_eq!(&t[0..2], &[1.0, 1.0]); // R plane
         assert_eq!(&t[2..6], &[0.0; 4]); // G, B planes
         assert!((t[6] - 0.299).abs() < 1e-6, "delta = |Y(prev) - Y(cur)| / 255");
+    }
+
+    #[test]
+    fn depth_upsampling_matches_the_per_pixel_bilinear_formula_bit_for_bit() {
+        let (sw, sh) = (16usize, 12usize);
+        let src: Vec<f32> = (0..sw * sh).map(|i| ((i * 7919) % 97) as f32 * 0.05 + 0.2).collect();
+        for (dw, dh) in [(32u32, 24u32), (40, 30), (16, 12), (7, 5)] {
+            let mut out = DepthImage::default();
+            upsample_depth(&src, sw, sh, dw, dh, &mut out);
+            let (sx, sy) = (sw as f32 / dw as f32, sh as f32 / dh as f32);
+            for y in 0..dh as usize {
+                let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
+                let (y0, ty) = (fy.floor() as usize, fy.fract());
+                let y1 = (y0 + 1).min(sh - 1);
+                for x in 0..dw as usize {
+                    let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
+                    let (x0, tx) = (fx.floor() as usize, fx.fract());
+                    let x1 = (x0 + 1).min(sw - 1);
+                    let a = src[y0 * sw + x0] * (1.0 - tx) + src[y0 * sw + x1] * tx;
+                    let b = src[y1 * sw + x0] * (1.0 - tx) + src[y1 * sw + x1] * tx;
+                    let want = a * (1.0 - ty) + b * ty;
+                    let got = *out.get(x as u32, y as u32).expect("px");
+                    assert_eq!(got.to_bits(), want.to_bits(), "{dw}x{dh} at {x},{y}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -142,6 +142,9 @@ pub struct Timing {
     pub setup_ms: f64,
     pub render_ms: Stats,
     pub navigator_ms: Stats,
+    /// Per call of each perception module (`litter`, `wall_objects`,
+    /// `segmenter`, `depth`), measured around the module; part of `navigator_ms`.
+    pub perception_ms: std::collections::BTreeMap<String, Stats>,
     pub physics_ms_per_sim_sec: f64,
     pub output_ms: f64,
     pub adapter: String,

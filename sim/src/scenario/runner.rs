@@ -400,7 +400,8 @@ fn run_loop(
     let mut sensor = SensorModel::new(sc.sensor, spec.camera.depth_range_m, sc.seed);
     renderer.set_exposure(sensor.exposure());
     let truth: SharedTruth = oracle::shared_truth();
-    let perception = build_perception(sc, &truth)?;
+    let module_clock = crate::timed::ModuleClock::default();
+    let perception = crate::timed::timed(build_perception(sc, &truth)?, &module_clock);
     let mut nav = Navigator::new(robot_model(spec), sc.task.clone(), sc.navigator, perception)?;
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
     let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
@@ -620,8 +621,8 @@ fn run_loop(
         if t >= next_rss_t {
             if let Some(mb) = status_mb("VmRSS:") {
                 // What the run keeps per frame for its report and plots (bytes in use).
-                fn held<T>(v: &Vec<T>) -> usize {
-                    v.len() * std::mem::size_of::<T>()
+                fn held<T>(v: &[T]) -> usize {
+                    std::mem::size_of_val(v)
                 }
                 let retained = held(&trajectory)
                     + held(&trace)
@@ -848,6 +849,11 @@ fn run_loop(
         setup_ms: setup_secs * 1e3,
         render_ms: Stats::of(&render_ms),
         navigator_ms: Stats::of(&nav_ms),
+        perception_ms: module_clock
+            .samples()
+            .into_iter()
+            .map(|(module, ms)| (module.to_string(), Stats::of(&ms)))
+            .collect(),
         physics_ms_per_sim_sec: physics_secs * 1e3 / report.sim_time_secs.max(1e-9),
         output_ms: out0.elapsed().as_secs_f64() * 1e3,
         adapter: report.timing.adapter.clone(),
