@@ -247,6 +247,8 @@ pub struct ClosedRow {
     pub navigator_ms: f64,
     pub physics_ms_per_sim_sec: f64,
     /// Wall time per simulated second, split: render, navigator, physics, the rest.
+    /// Median ms per call of each perception module (part of `navigator_ms`).
+    pub perception_ms: std::collections::BTreeMap<String, f64>,
     pub share_render: f64,
     pub share_navigator: f64,
     pub share_physics: f64,
@@ -321,6 +323,7 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
                 shading: rep.camera_shading,
                 render_ms: t.render_ms.median,
                 navigator_ms: t.navigator_ms.median,
+                perception_ms: t.perception_ms.iter().map(|(k, v)| (k.clone(), v.median)).collect(),
                 physics_ms_per_sim_sec: t.physics_ms_per_sim_sec,
                 share_render: r_ms / per_sim,
                 share_navigator: n_ms / per_sim,
@@ -361,6 +364,11 @@ pub fn closed_table(rows: &[ClosedRow]) -> String {
             100.0 * r.share_physics,
             100.0 * (1.0 - r.share_render - r.share_navigator - r.share_physics).max(0.0)
         );
+        // Networks: where the navigator's time goes.
+        if r.perception_ms.values().any(|ms| *ms > 0.5) {
+            let parts: Vec<String> = r.perception_ms.iter().map(|(m, ms)| format!("{m} {ms:.2}")).collect();
+            s += &format!("      perception ms per call: {}\n", parts.join(", "));
+        }
     }
     s
 }
