@@ -48,6 +48,11 @@ pub struct FreeSpaceConfig {
     pub cell_m: f32,
     pub memory_secs: f64,
     pub memory_radius_m: f32,
+    /// How long a cell holding a detected obstacle's foot (`update_with`'s
+    /// `detected`) is kept even when the depth map seems to see through it:
+    /// monocular depth misses thin chair legs, so it must not erase what the
+    /// detector found. 0 treats detections like depth points.
+    pub detection_memory_secs: f64,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
 }
@@ -63,6 +68,7 @@ impl Default for FreeSpaceConfig {
             cell_m: 0.05,
             memory_secs: 30.0,
             memory_radius_m: 3.0,
+            detection_memory_secs: 10.0,
             min_superpixel_share: 0.002,
         }
     }
@@ -73,6 +79,8 @@ impl Default for FreeSpaceConfig {
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), ([f64; 2], f64)>,
+    /// When a detected obstacle last fell in a cell.
+    detected: BTreeMap<(i32, i32), f64>,
 }
 
 impl ObstacleMemory {
@@ -86,6 +94,7 @@ impl ObstacleMemory {
 
     pub fn clear(&mut self) {
         self.cells.clear();
+        self.detected.clear();
     }
 
     /// Remembered obstacle points in the odometry frame.
@@ -176,12 +185,14 @@ impl FreeSpacePlanner {
     /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
-        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[]);
+        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[], &[]);
     }
 
     /// [`update`](Self::update) with extra obstacle points of this frame
-    /// (robot frame, on the floor), e.g. the feet of detected furniture that
-    /// the depth map does not show.
+    /// (robot frame, on the floor): `extra_obstacles` are treated like depth
+    /// points (e.g. where the segmented floor ends), `detected` are the feet
+    /// of detected furniture that the depth map may not show, kept for
+    /// `detection_memory_secs` whatever the depth map says afterwards.
     pub fn update_with(
         &mut self,
         depth: &DepthImage,
@@ -189,6 +200,7 @@ impl FreeSpacePlanner {
         odom_from_robot: &Pose2,
         stamp_secs: f64,
         extra_obstacles: &[Vec2],
+        detected: &[Vec2],
     ) {
         let cfg = self.cfg;
         let (w, h) = depth.dimensions();
@@ -223,9 +235,18 @@ impl FreeSpacePlanner {
                 }
             }
         }
-        for p in extra_obstacles {
+        for p in extra_obstacles.iter().chain(detected) {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
+        }
+        if cfg.detection_memory_secs > 0.0 {
+            for p in detected {
+                let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
+                self.memory.detected.insert(key(q), stamp_secs);
+            }
+            self.memory
+                .detected
+                .retain(|_, t| stamp_secs - *t <= cfg.detection_memory_secs);
         }
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
@@ -243,7 +264,8 @@ impl FreeSpacePlanner {
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        self.memory.cells.retain(|_, (c, last)| {
+        let detected_cells = &self.memory.detected;
+        self.memory.cells.retain(|key, (c, last)| {
             if *last == stamp_secs {
                 return true;
             }
@@ -253,6 +275,9 @@ impl FreeSpacePlanner {
             let r = to_robot.apply(*c);
             if r[0] * r[0] + r[1] * r[1] > radius2 {
                 return false;
+            }
+            if detected_cells.contains_key(key) {
+                return true;
             }
             // A cell is cleared only when the camera sees past all of it: its
             // projection (two cells wide, at mid obstacle height and just above

@@ -168,6 +168,7 @@ pub struct Navigator {
     small_rgb: crate::image::RgbImage,
     /// This frame's floor-obstacle feet from detector boxes (robot frame).
     box_obstacles: Vec<Vec2>,
+    edge_obstacles: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
     frame_period_secs: f64,
@@ -224,6 +225,7 @@ impl Navigator {
             small_depth: DepthImage::default(),
             small_rgb: Default::default(),
             box_obstacles: Vec::new(),
+            edge_obstacles: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
             frame_period_secs: 0.1,
@@ -368,11 +370,18 @@ impl Navigator {
             obstacle_feet(&objects, &camera, w, &mut self.box_obstacles);
             self.debug.wall_objects = objects;
         }
+        self.edge_obstacles.clear();
         if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
-            floor_edge_points(seg, &litter, &camera, &mut self.box_obstacles);
+            floor_edge_points(seg, &litter, &camera, &mut self.edge_obstacles);
         }
-        self.free
-            .update_with(&self.debug.depth, &camera, &pose, frame.stamp_secs, &self.box_obstacles);
+        self.free.update_with(
+            &self.debug.depth,
+            &camera,
+            &pose,
+            frame.stamp_secs,
+            &self.edge_obstacles,
+            &self.box_obstacles,
+        );
         let front = self.free.corridor_free_distance(0.0);
 
         let mut alerts = Vec::new();

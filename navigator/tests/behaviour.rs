@@ -370,3 +370,52 @@ fn sweep_state_machine_follows_scripted_detections() {
         SweepState::Inspection { .. } | SweepState::Exploration { .. } | SweepState::Escape { .. }
     ));
 }
+
+#[test]
+fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
+    // A detector put a chair's feet 0.8 m ahead; the depth map (like a
+    // monocular network missing thin legs and misjudging the floor) reads
+    // 4 m everywhere, well beyond them.
+    let cam = turtlebot_camera();
+    let k = cam.intrinsics;
+    let depth = DepthImage::filled(k.width_px, k.height_px, 4.0);
+    let feet: Vec<Vec2> = (-3..=3).map(|i| Vec2::new(0.8, 0.05 * i as f32)).collect();
+    let run = |as_detections: bool| {
+        let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+        let (extra, detected): (&[Vec2], &[Vec2]) = if as_detections { (&[], &feet) } else { (&feet, &[]) };
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, extra, detected);
+        let first = free.corridor_free_distance(0.0);
+        // Later frames of the same view without the points: the depth map sees past them.
+        let mut later = Vec::new();
+        for i in 1..=30 {
+            free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.1 * f64::from(i), &[], &[]);
+            later.push(free.corridor_free_distance(0.0));
+        }
+        (first, later)
+    };
+    let (first, later) = run(false);
+    assert!(
+        first < 0.8,
+        "plain extra points block the corridor at first ({first} m)"
+    );
+    assert!(
+        *later.last().expect("frames") > 2.0,
+        "then the depth map clears them: {later:?}"
+    );
+    let (first, later) = run(true);
+    assert!(first < 0.8, "detected feet block the corridor ({first} m)");
+    assert!(later.iter().all(|d| *d < 0.8), "and stay while remembered: {later:?}");
+    // Past `detection_memory_secs` the depth map clears them too.
+    let cfg = FreeSpaceConfig::default();
+    let mut free = FreeSpacePlanner::new(cfg, 0.176);
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &feet);
+    free.update_with(
+        &depth,
+        &cam,
+        &Pose2::IDENTITY,
+        cfg.detection_memory_secs + 0.5,
+        &[],
+        &[],
+    );
+    assert!(free.corridor_free_distance(0.0) > 2.0);
+}
