@@ -1,7 +1,8 @@
 //! Every shipped scenario, headless, with oracle perception, must meet its
 //! criteria and the bounds; every shipped wall-following scenario on
 //! the shipped networks must meet its `[learned_criteria]` (the sweeps do not
-//! yet); one scenario run twice gives the same report (timing aside).
+//! yet, but the learned office sweep must touch nothing); one scenario run
+//! twice gives the same report (timing aside).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -170,6 +171,28 @@ fn learned_sweep_runs_are_deterministic() {
     assert!(a.frames >= 90, "{} frames", a.frames);
     assert!(a.path_length_m > 0.2, "the robot did not move: {} m", a.path_length_m);
     assert_eq!(without_timing(&a), without_timing(&b));
+}
+
+/// The learned office sweep does not yet collect enough litter, but it must
+/// not touch anything: over its first 200 s the robot collects litter beside
+/// a chair whose legs the depth network does not show (before detected
+/// furniture was kept in the obstacle memory it hit them from 125 s on).
+#[test]
+fn learned_office_sweep_touches_nothing() {
+    let path = root().join("scenarios/office_sweep.toml");
+    let mut sc = Scenario::from_file(&path)
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 200.0;
+    let r = run_scenario(&sc, &out_dir("office_sweep_learned_200s"));
+    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    let litter = r.litter.as_ref().expect("a sweep reports litter");
+    assert!(litter.collected >= 3, "collected only {} items", litter.collected);
+    assert!(
+        r.final_odometry_error_m < 0.1,
+        "odometry drifted {} m",
+        r.final_odometry_error_m
+    );
 }
 
 #[test]
