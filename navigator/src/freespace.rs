@@ -235,19 +235,17 @@ impl FreeSpacePlanner {
                 }
             }
         }
-        for p in extra_obstacles.iter().chain(detected) {
+        let remember_detections = cfg.detection_memory_secs > 0.0;
+        for (i, p) in extra_obstacles.iter().chain(detected).enumerate() {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
-        }
-        if cfg.detection_memory_secs > 0.0 {
-            for p in detected {
-                let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
+            if remember_detections && i >= extra_obstacles.len() {
                 self.memory.detected.insert(key(q), stamp_secs);
             }
-            self.memory
-                .detected
-                .retain(|_, t| stamp_secs - *t <= cfg.detection_memory_secs);
         }
+        self.memory
+            .detected
+            .retain(|_, t| stamp_secs - *t <= cfg.detection_memory_secs);
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
             a.0.cmp(&b.0)
@@ -290,10 +288,11 @@ impl FreeSpacePlanner {
             ] {
                 let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
                 // `camera.project_robot_point`, with the inverse computed once.
-                let Some(px) = k.project(camera_from_robot.transform_point3(pr)) else {
+                let in_camera = camera_from_robot.transform_point3(pr);
+                let Some(px) = k.project(in_camera) else {
                     continue;
                 };
-                let cam_depth = camera_from_robot.transform_point3(pr).z;
+                let cam_depth = in_camera.z;
                 let half_px = (k.fx_px * cell / cam_depth.max(0.05)).max(1.0);
                 let (u0, u1) = (px.x - half_px, px.x + half_px);
                 let (v0, v1) = (px.y - half_px, px.y + half_px);

@@ -246,9 +246,9 @@ pub struct ClosedRow {
     pub render_ms: f64,
     pub navigator_ms: f64,
     pub physics_ms_per_sim_sec: f64,
-    /// Wall time per simulated second, split: render, navigator, physics, the rest.
     /// Median ms per call of each perception module (part of `navigator_ms`).
     pub perception_ms: std::collections::BTreeMap<String, f64>,
+    /// Wall time per simulated second, split: render, navigator, physics, the rest.
     pub share_render: f64,
     pub share_navigator: f64,
     pub share_physics: f64,

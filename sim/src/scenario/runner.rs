@@ -506,7 +506,7 @@ fn run_loop(
                 });
                 (rgb, depth)
             };
-            let frame = Frame {
+            let mut frame = Frame {
                 seq,
                 stamp_secs: t,
                 rgb,
@@ -593,13 +593,9 @@ fn run_loop(
                     // the same view textured, without the sensor's noise, whose random
                     // stream stays the run's own.
                     renderer.render_shaded_into(&view, Shading::Textured, &mut dump_render)?;
-                    let shown = Frame {
-                        rgb: std::mem::take(&mut dump_render.rgb),
-                        depth: frame.depth.clone(),
-                        ..frame
-                    };
-                    let img = crate::overlay::annotate(&shown, dbg, &crate::oracle::lock(&truth).frame, t);
-                    dump_render.rgb = shown.rgb;
+                    std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
+                    let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t);
+                    std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
                     img
                 };
                 dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
