@@ -1,5 +1,11 @@
 //! `sim`: run scenarios, render views, generate datasets, evaluate perception.
 
+/// The per-frame buffers of network inference fragment glibc's heap: a
+/// ten-minute learned sweep at 320x240 grew to 0.9 GB resident with it, and
+/// stays flat with mimalloc.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
