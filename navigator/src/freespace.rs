@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{CameraModel, Pose2};
 use crate::image::DepthImage;
+use crate::perception::{SegClass, SegMask};
 use crate::slic::Superpixels;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -185,7 +186,7 @@ impl FreeSpacePlanner {
     /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
-        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[], &[]);
+        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[], &[], None);
     }
 
     /// [`update`](Self::update) with extra obstacle points of this frame
@@ -193,6 +194,13 @@ impl FreeSpacePlanner {
     /// points (e.g. where the segmented floor ends), `detected` are the feet
     /// of detected furniture that the depth map may not show, kept for
     /// `detection_memory_secs` whatever the depth map says afterwards.
+    /// `floor`, a wall/floor segmentation of the same frame, marks pixels
+    /// whose depth is not used for obstacles: a pixel segmented as floor is
+    /// floor, and its floor point comes from the ray's intersection with the
+    /// floor plane. Monocular depth needs this: a floor pixel whose depth is
+    /// underestimated by a tenth back-projects a few centimetres above the
+    /// floor, a phantom obstacle in front of the robot.
+    #[allow(clippy::too_many_arguments)]
     pub fn update_with(
         &mut self,
         depth: &DepthImage,
@@ -201,9 +209,11 @@ impl FreeSpacePlanner {
         stamp_secs: f64,
         extra_obstacles: &[Vec2],
         detected: &[Vec2],
+        floor: Option<&SegMask>,
     ) {
         let cfg = self.cfg;
         let (w, h) = depth.dimensions();
+        let floor_px = floor.filter(|m| m.dimensions() == (w, h)).map(SegMask::pixels);
         // About 80 samples across the image whatever its resolution, at most every `sample_step_px`.
         let step = cfg.sample_step_px.max(w / 80).max(1);
         let cell = cfg.cell_m;
@@ -222,6 +232,16 @@ impl FreeSpacePlanner {
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
             for u in (0..w).step_by(step as usize) {
+                if let Some(px) = floor_px
+                    && px[(v * w + u) as usize] == SegClass::Floor
+                {
+                    if let Some(p) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
+                        && p.length_squared() < 16.0
+                    {
+                        self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
+                    }
+                    continue;
+                }
                 let d = row[u as usize];
                 if d.is_nan() || d <= 0.0 || d > cfg.max_range_m {
                     continue;

@@ -381,6 +381,7 @@ impl Navigator {
             frame.stamp_secs,
             &self.edge_obstacles,
             &self.box_obstacles,
+            self.debug.segmentation.as_ref().filter(|_| segmented),
         );
         let front = self.free.corridor_free_distance(0.0);
 
@@ -518,7 +519,14 @@ impl Navigator {
         }
         let horizon = 2.0 * self.frame_period_secs;
         let heading = (0.5 * w * horizon.max(0.5)) as f32;
-        let clearance = f64::from(self.free.corridor_free_distance(heading));
+        // A turning robot sweeps the corridors of both its current heading and
+        // the one it turns to (something beside the body on the outside of
+        // the turn lies in the first only).
+        let clearance = f64::from(
+            self.free
+                .corridor_free_distance(heading)
+                .min(self.free.corridor_free_distance(0.0)),
+        );
         let a = self.robot.drive.max_wheel_accel_radps2 * self.robot.drive.wheel_radius_m * self.cfg.braking_share;
         let room = (clearance - margin_m).max(0.0);
         // v^2 / 2a + v * horizon <= room

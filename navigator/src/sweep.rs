@@ -39,6 +39,15 @@ pub struct SweepConfig {
     pub coverage_cell_m: f64,
     /// Give up on a frontier cell after heading for it this long.
     pub frontier_timeout_secs: f64,
+    /// Half-width, in coverage cells, of the square around a frontier cell
+    /// whose unswept floor counts as what reaching it gains. Frontiers are
+    /// ranked by distance over `frontier_gain_floor` + that share, so an open
+    /// unexplored region beats a sliver along a wall or in a corner at the
+    /// same distance; 0 ranks by distance alone.
+    pub frontier_gain_radius_cells: i32,
+    /// See `frontier_gain_radius_cells`: how much a frontier with no unswept
+    /// floor around it still counts.
+    pub frontier_gain_floor: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -63,6 +72,8 @@ impl Default for SweepConfig {
             creep_margin_m: 0.03,
             coverage_cell_m: 0.5,
             frontier_timeout_secs: 20.0,
+            frontier_gain_radius_cells: 2,
+            frontier_gain_floor: 0.25,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -254,8 +265,17 @@ impl SweepBehavior {
             let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
             let visited = self.coverage.contains_key(&c);
-            if visited || d < 0.5 || now_secs - since > self.cfg.frontier_timeout_secs {
+            let timed_out = now_secs - since > self.cfg.frontier_timeout_secs;
+            if visited || d < 0.5 || timed_out {
                 self.coverage.entry(c).or_insert(1);
+                if timed_out {
+                    // Unreachable as far as the robot can tell: so is the floor next to it.
+                    for dx in -1..=1 {
+                        for dy in -1..=1 {
+                            self.coverage.entry((c.0 + dx, c.1 + dy)).or_insert(1);
+                        }
+                    }
+                }
                 self.frontier = None;
             } else {
                 return Some(p);
@@ -269,6 +289,18 @@ impl SweepBehavior {
             let r = Vec2::new(r[0] as f32, r[1] as f32);
             obstacles.iter().any(|o| o.distance_squared(r) < 0.09)
         };
+        let unswept = |c: &(i32, i32)| self.seen_floor.contains(c) && !self.coverage.contains_key(c);
+        let r = self.cfg.frontier_gain_radius_cells.max(0);
+        let window = f64::from((2 * r + 1) * (2 * r + 1));
+        let gain = |c: (i32, i32)| {
+            let mut n = 0u32;
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    n += u32::from(unswept(&(c.0 + dx, c.1 + dy)));
+                }
+            }
+            f64::from(n) / window
+        };
         let best = self
             .seen_floor
             .iter()
@@ -278,8 +310,15 @@ impl SweepBehavior {
                 (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
             })
             .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
-            .min_by(|a, b| a.2.total_cmp(&b.2))
-            .map(|(c, _, d)| (c, d));
+            .map(|(c, _, d)| {
+                let cost = if r == 0 {
+                    d
+                } else {
+                    d / (self.cfg.frontier_gain_floor.max(1e-3) + gain(c))
+                };
+                (c, cost)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
         let (c, _) = best?;
         self.frontier = Some((c, now_secs));
         Some(self.cell_centre(c))

@@ -383,12 +383,12 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let run = |as_detections: bool| {
         let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
         let (extra, detected): (&[Vec2], &[Vec2]) = if as_detections { (&[], &feet) } else { (&feet, &[]) };
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, extra, detected);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, extra, detected, None);
         let first = free.corridor_free_distance(0.0);
         // Later frames of the same view without the points: the depth map sees past them.
         let mut later = Vec::new();
         for i in 1..=30 {
-            free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.1 * f64::from(i), &[], &[]);
+            free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.1 * f64::from(i), &[], &[], None);
             later.push(free.corridor_free_distance(0.0));
         }
         (first, later)
@@ -408,7 +408,7 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     // Past `detection_memory_secs` the depth map clears them too.
     let cfg = FreeSpaceConfig::default();
     let mut free = FreeSpacePlanner::new(cfg, 0.176);
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &feet);
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &feet, None);
     free.update_with(
         &depth,
         &cam,
@@ -416,6 +416,7 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
         cfg.detection_memory_secs + 0.5,
         &[],
         &[],
+        None,
     );
     assert!(free.corridor_free_distance(0.0) > 2.0);
 }

@@ -382,6 +382,20 @@ pub struct TrajectorySample {
     pub truth: navigator::Pose2,
     pub odom_in_world: navigator::Pose2,
     pub command: WheelCommand,
+    /// The behaviour's state after this frame, an index into the run's
+    /// table of state names (`state_names`).
+    pub state_ix: u16,
+}
+
+/// Index of `name` in `names`, appended when new (a behaviour has a handful of states).
+fn state_index(names: &mut Vec<String>, name: &str) -> u16 {
+    match names.iter().position(|n| n == name) {
+        Some(i) => i as u16,
+        None => {
+            names.push(name.to_string());
+            (names.len() - 1) as u16
+        }
+    }
 }
 
 fn run_loop(
@@ -453,6 +467,7 @@ fn run_loop(
     let mut nav_ms = Vec::new();
     let mut physics_secs = 0.0f64;
     let mut trajectory: Vec<TrajectorySample> = Vec::new();
+    let mut state_names: Vec<String> = Vec::new();
     let mut trace: Vec<OffsetSample> = Vec::new();
     let mut collected_seen = 0usize;
     let mut collected_over_time = Vec::new();
@@ -532,6 +547,7 @@ fn run_loop(
                 truth: pose,
                 odom_in_world: world_from_odom.compose(&odom),
                 command: last_cmd,
+                state_ix: state_index(&mut state_names, &out.state),
             });
             *report.state_time_secs.entry(out.state.clone()).or_insert(0.0) += frame_period;
             for a in &out.alerts {
@@ -807,10 +823,11 @@ fn run_loop(
     };
 
     // ---- outputs ----
-    let mut csv = String::from("time_secs,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad,v_cmd_mps,w_cmd_radps\n");
+    let mut csv =
+        String::from("time_secs,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad,v_cmd_mps,w_cmd_radps,state\n");
     for s in &trajectory {
         csv.push_str(&format!(
-            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3}\n",
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{}\n",
             s.time_secs,
             s.truth.x_m,
             s.truth.y_m,
@@ -819,7 +836,8 @@ fn run_loop(
             s.odom_in_world.y_m,
             s.odom_in_world.yaw_rad,
             s.command.v_mps,
-            s.command.w_radps
+            s.command.w_radps,
+            state_names.get(usize::from(s.state_ix)).map_or("", String::as_str)
         ));
     }
     dump::write_atomic(&opts.out_dir.join("trajectory.csv"), csv.as_bytes())?;
