@@ -420,3 +420,56 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     );
     assert!(free.corridor_free_distance(0.0) > 2.0);
 }
+
+#[test]
+fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
+    // An empty floor up to a wall 3 m ahead, seen by a depth network that
+    // reads everything 15 % short: a floor pixel then back-projects a few
+    // centimetres above the floor, a phantom obstacle in front of the robot.
+    let cam = turtlebot_camera();
+    let k = cam.intrinsics;
+    let truth = depth_of(&cam, Some(3.0), &[]);
+    let mut short = truth.clone();
+    for d in short.pixels_mut() {
+        *d *= 0.85;
+    }
+    let mut mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
+    for v in 0..k.height_px {
+        for u in 0..k.width_px {
+            let d = truth.get(u, v).copied().unwrap_or(0.0);
+            let p = cam.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
+            if d > 0.0 && p.z.abs() < 1e-3 {
+                mask.pixels_mut()[(v * k.width_px + u) as usize] = SegClass::Floor;
+            }
+        }
+    }
+    let update = |depth: &DepthImage, floor: Option<&SegMask>| {
+        let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], floor);
+        free
+    };
+    let plain = update(&short, None);
+    assert!(
+        plain.corridor_free_distance(0.0) < 1.0,
+        "without the mask the short floor blocks the corridor ({} m)",
+        plain.corridor_free_distance(0.0)
+    );
+    let fused = update(&short, Some(&mask));
+    let ahead = fused.corridor_free_distance(0.0);
+    assert!(
+        ahead > 2.0 && ahead < 2.6,
+        "with it only the (short) wall bounds the corridor: {ahead} m"
+    );
+    // Floor points come from the floor plane, whatever the network says.
+    let nearest = |f: &FreeSpacePlanner| f.floor_points().iter().map(|p| p[0]).fold(f64::INFINITY, f64::min);
+    let exact = nearest(&update(&truth, None));
+    assert!(fused.floor_points().len() > 100);
+    assert!(
+        (nearest(&fused) - exact).abs() < 1e-3,
+        "nearest floor at {} m, not {exact} m",
+        nearest(&fused)
+    );
+    // A mask of another size is ignored, not misread.
+    let other = SegMask::filled(k.width_px / 2, k.height_px / 2, SegClass::Floor);
+    assert!(update(&short, Some(&other)).corridor_free_distance(0.0) < 1.0);
+}
