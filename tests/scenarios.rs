@@ -195,6 +195,27 @@ fn learned_office_sweep_touches_nothing() {
     );
 }
 
+/// The whole learned dim-room sweep: no contact, and most of the litter
+/// (8 of 10 on the shipped networks). Before floor-segmented pixels stopped
+/// giving phantom obstacles and frontiers were ranked by the unswept floor
+/// around them, it collected 5 of 10.
+#[test]
+fn learned_dim_room_sweep_collects_most_litter_without_contact() {
+    let path = root().join("scenarios/dim_room_sweep.toml");
+    let sc = Scenario::from_file(&path)
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let r = run_scenario(&sc, &out_dir("dim_room_sweep_learned"));
+    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    let litter = r.litter.as_ref().expect("a sweep reports litter");
+    assert!(
+        litter.share_of_reachable >= 0.7,
+        "collected {} of {} reachable items",
+        litter.collected_reachable,
+        litter.reachable
+    );
+}
+
 #[test]
 fn every_scenario_file_is_covered_and_loads() {
     let mut names: Vec<String> = std::fs::read_dir(root().join("scenarios"))

@@ -48,6 +48,10 @@ pub struct SweepConfig {
     /// See `frontier_gain_radius_cells`: how much a frontier with no unswept
     /// floor around it still counts.
     pub frontier_gain_floor: f64,
+    /// Turns in place towards one frontier before it is given up (free space
+    /// that keeps steering exploration away from it means it is not reachable
+    /// from here).
+    pub max_reorients_per_frontier: u32,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -74,6 +78,7 @@ impl Default for SweepConfig {
             frontier_timeout_secs: 20.0,
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
+            max_reorients_per_frontier: 1,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -176,6 +181,8 @@ pub struct SweepBehavior {
     seen_floor: std::collections::BTreeSet<(i32, i32)>,
     /// The frontier cell being headed for, and since when.
     frontier: Option<((i32, i32), f64)>,
+    /// Turns in place made towards the current frontier.
+    frontier_reorients: u32,
     rng: u64,
     last_pose: Option<Pose2>,
     events: Vec<SweepEvent>,
@@ -207,6 +214,7 @@ impl SweepBehavior {
             coverage: Default::default(),
             seen_floor: Default::default(),
             frontier: None,
+            frontier_reorients: 0,
             rng,
             last_pose: None,
             events: Vec::new(),
@@ -269,12 +277,7 @@ impl SweepBehavior {
             if visited || d < 0.5 || timed_out {
                 self.coverage.entry(c).or_insert(1);
                 if timed_out {
-                    // Unreachable as far as the robot can tell: so is the floor next to it.
-                    for dx in -1..=1 {
-                        for dy in -1..=1 {
-                            self.coverage.entry((c.0 + dx, c.1 + dy)).or_insert(1);
-                        }
-                    }
+                    self.abandon_frontier();
                 }
                 self.frontier = None;
             } else {
@@ -321,7 +324,20 @@ impl SweepBehavior {
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let (c, _) = best?;
         self.frontier = Some((c, now_secs));
+        self.frontier_reorients = 0;
         Some(self.cell_centre(c))
+    }
+
+    /// Gives up on the current frontier: unreachable as far as the robot can
+    /// tell, and so is the floor next to it.
+    fn abandon_frontier(&mut self) {
+        if let Some((c, _)) = self.frontier.take() {
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    self.coverage.entry((c.0 + dx, c.1 + dy)).or_insert(1);
+                }
+            }
+        }
     }
 
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
@@ -590,11 +606,21 @@ impl SweepBehavior {
                     _ if frontier_bearing.is_some_and(|fb| fb.abs() > input.free.fov_half_rad() + 0.15)
                         && travelled_m > 0.3 =>
                     {
-                        let fb = f64::from(frontier_bearing.unwrap_or(0.0));
-                        self.state = SweepState::Reorient {
-                            target_yaw_rad: pose.yaw_rad + fb,
-                            turned_rad: 0.0,
-                        };
+                        if self.frontier_reorients >= self.cfg.max_reorients_per_frontier {
+                            // Free space keeps leading away from it: give it up and keep exploring.
+                            self.abandon_frontier();
+                            self.state = SweepState::Exploration {
+                                heading_odom_rad,
+                                travelled_m,
+                            };
+                        } else {
+                            self.frontier_reorients += 1;
+                            let fb = f64::from(frontier_bearing.unwrap_or(0.0));
+                            self.state = SweepState::Reorient {
+                                target_yaw_rad: pose.yaw_rad + fb,
+                                turned_rad: 0.0,
+                            };
+                        }
                     }
                     Some(f) if f.free_distance_m > 0.35 => {
                         let heading = pose.yaw_rad + f64::from(f.bearing_rad);
