@@ -488,7 +488,7 @@ impl Navigator {
         };
 
         // Safety: never drive into what depth shows inside the stopping distance.
-        let (v, limited) = self.safety_limit(v, w, stop_margin);
+        let (v, limited) = self.safety_limit(v, w, stop_margin, front);
         let command = self.robot.drive.limit(v, w);
         self.debug.seq = frame.seq;
         self.debug.stamp_secs = frame.stamp_secs;
@@ -512,8 +512,9 @@ impl Navigator {
     /// Caps forward speed so the robot can stop (at the braking share of its
     /// deceleration limit, allowing for the time until the next command) before
     /// the first obstacle in the corridor it is about to sweep. Reversing is
-    /// not allowed: the camera cannot see behind.
-    fn safety_limit(&self, v: f64, w: f64, margin_m: f64) -> (f64, Option<f64>) {
+    /// not allowed: the camera cannot see behind. `front_m` is this frame's
+    /// free distance straight ahead.
+    fn safety_limit(&self, v: f64, w: f64, margin_m: f64, front_m: f32) -> (f64, Option<f64>) {
         if v <= 0.0 {
             return (0.0, (v < 0.0).then_some(0.0));
         }
@@ -522,11 +523,7 @@ impl Navigator {
         // A turning robot sweeps the corridors of both its current heading and
         // the one it turns to (something beside the body on the outside of
         // the turn lies in the first only).
-        let clearance = f64::from(
-            self.free
-                .corridor_free_distance(heading)
-                .min(self.free.corridor_free_distance(0.0)),
-        );
+        let clearance = f64::from(self.free.corridor_free_distance(heading).min(front_m));
         let a = self.robot.drive.max_wheel_accel_radps2 * self.robot.drive.wheel_radius_m * self.cfg.braking_share;
         let room = (clearance - margin_m).max(0.0);
         // v^2 / 2a + v * horizon <= room

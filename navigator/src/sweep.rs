@@ -274,11 +274,10 @@ impl SweepBehavior {
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
             let visited = self.coverage.contains_key(&c);
             let timed_out = now_secs - since > self.cfg.frontier_timeout_secs;
-            if visited || d < 0.5 || timed_out {
+            if timed_out {
+                self.abandon_frontier();
+            } else if visited || d < 0.5 {
                 self.coverage.entry(c).or_insert(1);
-                if timed_out {
-                    self.abandon_frontier();
-                }
                 self.frontier = None;
             } else {
                 return Some(p);
@@ -313,14 +312,9 @@ impl SweepBehavior {
                 (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
             })
             .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
-            .map(|(c, _, d)| {
-                let cost = if r == 0 {
-                    d
-                } else {
-                    d / (self.cfg.frontier_gain_floor.max(1e-3) + gain(c))
-                };
-                (c, cost)
-            })
+            // The cell itself is unswept, so the gain is never 0 (and with
+            // `r == 0` it is 1: distance alone decides).
+            .map(|(c, _, d)| (c, d / (self.cfg.frontier_gain_floor.max(0.0) + gain(c))))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let (c, _) = best?;
         self.frontier = Some((c, now_secs));
