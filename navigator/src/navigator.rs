@@ -366,8 +366,9 @@ impl Navigator {
             depth_repair::fill_holes(&mut self.debug.depth, p);
         }
         self.box_obstacles.clear();
+        let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
         if let Some(objects) = objects {
-            obstacle_feet(&objects, &camera, w, &mut self.box_obstacles);
+            obstacle_feet(&objects, &camera, w, floor, &mut self.box_obstacles);
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -381,7 +382,7 @@ impl Navigator {
             frame.stamp_secs,
             &self.edge_obstacles,
             &self.box_obstacles,
-            self.debug.segmentation.as_ref().filter(|_| segmented),
+            floor,
         );
         let front = self.free.corridor_free_distance(0.0);
 
@@ -582,14 +583,34 @@ fn downsample_rgb(src: &crate::image::RgbImage, f: u32, out: &mut crate::image::
 }
 
 /// Floor points along the bottom edges of detected floor obstacles (robot
-/// frame), about one per 2 % of the image width, within 4 m.
+/// frame), about one per 2 % of the image width, within 4 m. With a floor
+/// segmentation of the frame, a point is kept only where something other
+/// than floor stands at the box's bottom edge (within half a step either
+/// side and a few rows up): a box whose bottom edge is all floor (a doorway
+/// the detector took for furniture) stands on nothing there.
 fn obstacle_feet(
     objects: &[Detection<WallObjectClass>],
     camera: &crate::geometry::CameraModel,
     width_px: u32,
+    floor: Option<&SegMask>,
     out: &mut Vec<Vec2>,
 ) {
     let step = (width_px / 50).max(1);
+    let floor = floor.filter(|m| m.dimensions() == (camera.intrinsics.width_px, camera.intrinsics.height_px));
+    let stands = |u: f32, v: f32| {
+        let Some(m) = floor else {
+            return true;
+        };
+        let (w, h) = m.dimensions();
+        let (u, v) = (u as i64, (v as i64).min(i64::from(h) - 1));
+        let half = i64::from(step.div_ceil(2));
+        let rise = i64::from((h / 30).max(2));
+        let px = m.pixels();
+        ((v - rise).max(0)..=v).any(|y| {
+            ((u - half).max(0)..=(u + half).min(i64::from(w) - 1))
+                .any(|x| px[(y * i64::from(w) + x) as usize] != SegClass::Floor)
+        })
+    };
     for o in objects {
         if !matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot) {
             continue;
@@ -598,7 +619,8 @@ fn obstacle_feet(
         let v = b.y_max.min(camera.intrinsics.height_px as f32 - 0.5);
         let mut u = b.x_min.max(0.0);
         while u <= b.x_max {
-            if let Some(p) = camera.floor_point(u, v)
+            if stands(u, v)
+                && let Some(p) = camera.floor_point(u, v)
                 && p.length_squared() < 16.0
             {
                 out.push(p);
@@ -796,7 +818,7 @@ mod tests {
             },
         ];
         let mut out = Vec::new();
-        obstacle_feet(&objects, &cam, 160, &mut out);
+        obstacle_feet(&objects, &cam, 160, None, &mut out);
         assert!(!out.is_empty());
         let foot = cam.floor_point(80.0, 90.0).expect("floor");
         for p in &out {
@@ -805,5 +827,55 @@ mod tests {
         }
         // Only the furniture box: 60 px at one point per 3 px.
         assert_eq!(out.len(), 21);
+    }
+
+    #[test]
+    fn obstacle_feet_need_something_standing_on_the_segmented_floor() {
+        let cam = camera();
+        let doorway = [Detection {
+            bbox: BoundingBox {
+                x_min: 50.0,
+                y_min: 10.0,
+                x_max: 110.0,
+                y_max: 90.0,
+            },
+            class: WallObjectClass::Furniture,
+            score: 0.8,
+        }];
+        // Floor from row 40 down: the box's bottom edge is all floor (a
+        // doorway taken for furniture), so it stands on nothing.
+        let mut mask = wall_at_row(40);
+        let mut out = Vec::new();
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        // One leg, two pixels wide at columns 80-81, reaching the edge: feet
+        // only beside it.
+        for y in 40..=90 {
+            for x in 80..=81 {
+                mask.pixels_mut()[y * 160 + x] = SegClass::Other;
+            }
+        }
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
+        assert!(!out.is_empty());
+        let (left, right) = (
+            cam.floor_point(77.0, 90.0).expect("floor"),
+            cam.floor_point(85.0, 90.0).expect("floor"),
+        );
+        for p in &out {
+            assert!(p.y <= left.y + 1e-3 && p.y >= right.y - 1e-3, "{p:?} beside the leg");
+        }
+        // Without a mask (or one of another size) every column counts.
+        let mut all = Vec::new();
+        obstacle_feet(&doorway, &cam, 160, None, &mut all);
+        let mut other_size = Vec::new();
+        obstacle_feet(
+            &doorway,
+            &cam,
+            160,
+            Some(&SegMask::filled(80, 60, SegClass::Floor)),
+            &mut other_size,
+        );
+        assert_eq!(all.len(), 21);
+        assert_eq!(other_size, all);
     }
 }
