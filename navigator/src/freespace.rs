@@ -75,6 +75,32 @@ impl Default for FreeSpaceConfig {
     }
 }
 
+/// The top row of the floor that runs up column `u` of a `w x h` mask from
+/// its bottom row (`h` when the bottom pixel is not floor). The run goes on
+/// past something small lying on the floor (litter, a mislabelled blip): it
+/// ends at a non-floor pixel only where at most a third of the `h / 12` rows
+/// above it are floor, as at the base of a wall.
+pub(crate) fn floor_run_top(px: &[SegClass], w: u32, h: u32, u: u32) -> u32 {
+    let floor = |v: i64| px[v as usize * w as usize + u as usize] == SegClass::Floor;
+    let rise = i64::from((h / 12).max(3));
+    let mut top = i64::from(h);
+    let mut v = i64::from(h) - 1;
+    while v >= 0 {
+        if floor(v) {
+            top = v;
+            v -= 1;
+            continue;
+        }
+        let above = (v - rise + 1).max(0);
+        let floor_above = (above..=v).filter(|&y| floor(y)).count() as i64;
+        if floor_above * 3 <= v - above + 1 {
+            break;
+        }
+        v -= 1;
+    }
+    top as u32
+}
+
 /// Obstacle cells in the odometry frame: for each, the exact obstacle point
 /// last seen in it (so corridor checks carry no quantisation error) and when.
 #[derive(Clone, Debug, Default)]
@@ -137,6 +163,8 @@ pub struct FreeSpacePlanner {
     scratch: Vec<((i32, i32), f32, [f64; 2])>,
     /// Floor seen in this frame within 4 m, odometry frame.
     floor: Vec<[f64; 2]>,
+    /// Per sampled column, the top row of the floor run from the image bottom.
+    run_top: Vec<u32>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
 }
@@ -151,9 +179,20 @@ impl FreeSpacePlanner {
             profile: CorridorProfile::default(),
             scratch: Vec::new(),
             floor: Vec::new(),
+            run_top: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
         }
+    }
+
+    pub fn body_radius_m(&self) -> f32 {
+        self.body_radius_m
+    }
+
+    /// This frame's obstacle points (depth, extra and detected ones; the
+    /// nearest per memory cell), odometry frame.
+    pub fn frame_obstacles_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        self.scratch.iter().map(|e| e.2)
     }
 
     pub fn config(&self) -> &FreeSpaceConfig {
@@ -229,13 +268,25 @@ impl FreeSpacePlanner {
         // flat buffer (sorted by cell) before touching the memory map once per cell.
         self.scratch.clear();
         self.floor.clear();
+        // Floor pixels give floor points only within the floor that runs up
+        // each column from the bottom of the image (a pixel labelled floor
+        // above a wall's base, segmentation noise, would put floor behind the wall)...
+        self.run_top.clear();
+        // ...nor within a few rows of where it ends: the segmentation's floor
+        // bleeds a little way up a wall's base, and those rows lie behind it.
+        let margin_rows = (h / 60).max(2);
+        if let Some(px) = floor_px {
+            self.run_top
+                .extend((0..w).step_by(step as usize).map(|u| floor_run_top(px, w, h, u)));
+        }
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
             for u in (0..w).step_by(step as usize) {
                 if let Some(px) = floor_px
                     && px[(v * w + u) as usize] == SegClass::Floor
                 {
-                    if let Some(p) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
+                    if v >= self.run_top[(u / step) as usize] + margin_rows
+                        && let Some(p) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
                         && p.length_squared() < 16.0
                     {
                         self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
@@ -247,10 +298,24 @@ impl FreeSpacePlanner {
                     continue;
                 }
                 let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
+                let label = floor_px.map(|px| px[(v * w + u) as usize]);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
-                } else if p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
+                } else if label == Some(SegClass::Other) && p.z <= cfg.floor_tolerance_m {
+                    // A pixel the segmentation calls neither wall nor floor is
+                    // furniture, or floor it did not recognise (another room's,
+                    // through a doorway): at floor height, it is floor, where
+                    // its ray meets the floor plane.
+                    if let Some(f) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
+                        && f.length_squared() < 16.0
+                    {
+                        self.floor.push(to_odom.apply([f64::from(f.x), f64::from(f.y)]));
+                    }
+                } else if label.is_none() && p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
+                    // Without a segmentation, depth at floor height is floor.
+                    // (With one, a pixel it calls wall is not: at a wall's base,
+                    // depth read long lands on the floor plane behind the wall.)
                     self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
                 }
             }

@@ -10,6 +10,7 @@ pub mod drive;
 pub mod frame;
 pub mod freespace;
 pub mod geometry;
+pub mod grid;
 pub mod image;
 pub mod learned;
 #[allow(clippy::module_inception)]

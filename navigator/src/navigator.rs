@@ -151,8 +151,9 @@ pub struct StepOutput {
 }
 
 enum Behavior {
-    Sweep(SweepBehavior),
-    Follow(WallFollower),
+    // Boxed: the two differ in size by hundreds of bytes (the sweep's map).
+    Sweep(Box<SweepBehavior>),
+    Follow(Box<WallFollower>),
 }
 
 pub struct Navigator {
@@ -199,7 +200,7 @@ impl Navigator {
                         module: "intake (robot has no intake geometry)",
                     });
                 }
-                Behavior::Sweep(SweepBehavior::new(c))
+                Behavior::Sweep(Box::new(SweepBehavior::new(c)))
             }
             Task::WallFollow(c) => {
                 if perception.segmenter.is_none() {
@@ -208,7 +209,7 @@ impl Navigator {
                         module: "wall/floor segmenter",
                     });
                 }
-                Behavior::Follow(WallFollower::new(c))
+                Behavior::Follow(Box::new(WallFollower::new(c)))
             }
         };
         let mut fs = cfg.free_space;

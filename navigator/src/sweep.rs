@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::freespace::{FreeDirection, FreeSpacePlanner};
 use crate::geometry::{CameraModel, Pose2, wrap_angle};
+use crate::grid::{CostField, GridConfig, OccupancyGrid, lookahead};
 use crate::perception::{Detection, LitterClass};
 use crate::slic::Superpixels;
 use crate::tracking::{LitterTracker, TrackerConfig};
@@ -37,7 +38,8 @@ pub struct SweepConfig {
     pub creep_margin_m: f64,
     /// Cell size of the coverage memory used by exploration.
     pub coverage_cell_m: f64,
-    /// Give up on a frontier cell after heading for it this long.
+    /// Give up on a frontier cell after heading for it this long (plus,
+    /// with a map path, twice the path's length at cruise speed).
     pub frontier_timeout_secs: f64,
     /// Half-width, in coverage cells, of the square around a frontier cell
     /// whose unswept floor counts as what reaching it gains. Frontiers are
@@ -48,10 +50,19 @@ pub struct SweepConfig {
     /// See `frontier_gain_radius_cells`: how much a frontier with no unswept
     /// floor around it still counts.
     pub frontier_gain_floor: f64,
-    /// Turns in place towards one frontier before it is given up (free space
+    /// Turns in place towards one frontier without a map path before it is given up (free space
     /// that keeps steering exploration away from it means it is not reachable
     /// from here).
     pub max_reorients_per_frontier: u32,
+    /// Reach frontiers along shortest paths over the occupancy map
+    /// ([`crate::grid`]) instead of heading straight for them: rank them by
+    /// path cost, skip those the map cannot reach, and steer for a point
+    /// `path_lookahead_m` along the path (through doorways).
+    pub path_planning: bool,
+    pub map: GridConfig,
+    /// How often the map's cost field is recomputed from the robot's position.
+    pub replan_every_secs: f64,
+    pub path_lookahead_m: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -79,6 +90,10 @@ impl Default for SweepConfig {
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
             max_reorients_per_frontier: 1,
+            path_planning: true,
+            map: GridConfig::default(),
+            replan_every_secs: 0.5,
+            path_lookahead_m: 0.8,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -170,6 +185,9 @@ pub struct SweepDecision {
     pub distance_to_target_m: Option<f64>,
     /// The frontier exploration heads for (odometry frame).
     pub frontier: Option<[f64; 2]>,
+    /// The point on the map path to the frontier that exploration steers
+    /// for (odometry frame); `None` without a map path.
+    pub waypoint: Option<[f64; 2]>,
 }
 
 #[derive(Clone, Debug)]
@@ -179,15 +197,29 @@ pub struct SweepBehavior {
     tracker: LitterTracker,
     coverage: std::collections::BTreeMap<(i32, i32), u32>,
     seen_floor: std::collections::BTreeSet<(i32, i32)>,
-    /// The frontier cell being headed for, and since when.
+    /// The frontier cell being headed for, and when it is given up.
     frontier: Option<((i32, i32), f64)>,
     /// Turns in place made towards the current frontier.
     frontier_reorients: u32,
+    grid: OccupancyGrid,
+    field: CostField,
+    planned_at_secs: Option<f64>,
+    /// Map path to the current frontier (odometry frame), empty without one.
+    path: Vec<[f64; 2]>,
+    obstacle_scratch: Vec<[f64; 2]>,
+    /// Where targets vanished before they were reached (odometry frame),
+    /// when last and how often: a detection that comes back there, under a
+    /// new track, and vanishes again whenever the robot turns to it is not
+    /// chased for `retry_after_secs`.
+    lost_spots: Vec<([f64; 2], f64, u32)>,
     rng: u64,
     last_pose: Option<Pose2>,
     events: Vec<SweepEvent>,
     collected: u32,
 }
+
+/// Detections within this of a spot where targets vanished count as there.
+const LOST_SPOT_RADIUS_M: f64 = 0.4;
 
 fn xorshift(state: &mut u64) -> f64 {
     *state ^= *state << 13;
@@ -215,6 +247,12 @@ impl SweepBehavior {
             seen_floor: Default::default(),
             frontier: None,
             frontier_reorients: 0,
+            grid: OccupancyGrid::new(cfg.map),
+            field: CostField::default(),
+            planned_at_secs: None,
+            path: Vec::new(),
+            obstacle_scratch: Vec::new(),
+            lost_spots: Vec::new(),
             rng,
             last_pose: None,
             events: Vec::new(),
@@ -232,6 +270,21 @@ impl SweepBehavior {
 
     pub fn events(&self) -> &[SweepEvent] {
         &self.events
+    }
+
+    /// The occupancy map built so far.
+    pub fn map(&self) -> &OccupancyGrid {
+        &self.grid
+    }
+
+    /// The frontier being explored towards (odometry frame).
+    pub fn frontier(&self) -> Option<[f64; 2]> {
+        self.frontier.map(|(c, _)| self.cell_centre(c))
+    }
+
+    /// The map path to the current frontier (odometry frame).
+    pub fn path(&self) -> &[[f64; 2]] {
+        &self.path
     }
 
     /// Litter the robot believes it has driven over.
@@ -265,24 +318,60 @@ impl SweepBehavior {
         ]
     }
 
-    /// The nearest cell whose floor was seen but which the robot has not
-    /// visited, at least 1 m away; the current one is kept until reached or
-    /// timed out (then it counts as visited).
-    fn update_frontier(&mut self, pose: &Pose2, now_secs: f64, obstacles: &[Vec2]) -> Option<[f64; 2]> {
-        if let Some((c, since)) = self.frontier {
+    /// The frontier to explore towards: a coverage cell whose floor was seen
+    /// but which the robot has not visited, at least 1 m away, ranked by path
+    /// cost over the map (straight-line distance where the map reaches none)
+    /// divided by what reaching it gains. The current one is kept until
+    /// reached, timed out (then it and its neighbours count as visited) or
+    /// found unreachable on the map. Returns the frontier's centre and the
+    /// point to steer for: `path_lookahead_m` along the map path, or the
+    /// centre itself without one.
+    fn update_frontier(
+        &mut self,
+        pose: &Pose2,
+        now_secs: f64,
+        obstacles: &[Vec2],
+        body_radius_m: f64,
+    ) -> Option<([f64; 2], [f64; 2])> {
+        let planning = self.cfg.path_planning;
+        let replanned = planning
+            && self
+                .planned_at_secs
+                .is_none_or(|t| now_secs - t >= self.cfg.replan_every_secs - 1e-9);
+        if replanned {
+            self.field = self.grid.plan_from([pose.x_m, pose.y_m], body_radius_m);
+            self.planned_at_secs = Some(now_secs);
+        }
+        let half = 0.5 * self.cfg.coverage_cell_m;
+        let reach = |field: &CostField, p: [f64; 2]| {
+            if planning {
+                field.cheapest_in([p[0] - half, p[1] - half], [p[0] + half, p[1] + half])
+            } else {
+                None
+            }
+        };
+        if let Some((c, deadline_secs)) = self.frontier {
             let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
             let visited = self.coverage.contains_key(&c);
-            let timed_out = now_secs - since > self.cfg.frontier_timeout_secs;
+            let timed_out = now_secs > deadline_secs;
             if timed_out {
                 self.abandon_frontier();
             } else if visited || d < 0.5 {
                 self.coverage.entry(c).or_insert(1);
                 self.frontier = None;
+            } else if replanned && !self.path.is_empty() && reach(&self.field, p).is_none() {
+                // The map no longer reaches it (what looked like a way there is closed).
+                self.coverage.entry(c).or_insert(1);
+                self.frontier = None;
             } else {
-                return Some(p);
+                if replanned {
+                    self.path = reach(&self.field, p).map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
+                }
+                return Some((p, self.steering_point(pose, p)));
             }
         }
+        self.path.clear();
         // Cells where the robot could not stand (an obstacle within 0.3 m of
         // the centre, as far as the obstacle memory knows) are not frontiers.
         let inv = pose.inverse();
@@ -303,7 +392,8 @@ impl SweepBehavior {
             }
             f64::from(n) / window
         };
-        let best = self
+        // (cell, centre, straight-line distance, map goal cell and path cost).
+        let candidates: Vec<_> = self
             .seen_floor
             .iter()
             .filter(|c| !self.coverage.contains_key(c))
@@ -312,19 +402,61 @@ impl SweepBehavior {
                 (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
             })
             .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
-            // The cell itself is unswept, so the gain is never 0 (and with
-            // `r == 0` it is 1: distance alone decides).
-            .map(|(c, _, d)| (c, d / (self.cfg.frontier_gain_floor.max(0.0) + gain(c))))
+            .map(|(c, p, d)| (c, p, d, reach(&self.field, p)))
+            .collect();
+        // On the map where it reaches any; by straight line where it does not
+        // (the robot is boxed in by what it believes, or planning is off).
+        let on_map = candidates.iter().any(|c| c.3.is_some());
+        // The cell itself is unswept, so the gain is never 0 (and with
+        // `r == 0` it is 1: distance alone decides).
+        let floor = self.cfg.frontier_gain_floor.max(0.0);
+        let best = candidates
+            .iter()
+            .filter_map(|(c, _, d, path)| match path {
+                Some((_, cost)) => Some((*c, *cost)),
+                None if !on_map => Some((*c, *d)),
+                None => None,
+            })
+            .map(|(c, cost)| (c, cost / (floor + gain(c))))
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let (c, _) = best?;
-        self.frontier = Some((c, now_secs));
         self.frontier_reorients = 0;
-        Some(self.cell_centre(c))
+        let p = self.cell_centre(c);
+        self.path = candidates
+            .iter()
+            .find(|k| k.0 == c)
+            .and_then(|k| k.3)
+            .map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
+        let path_m: f64 = self
+            .path
+            .windows(2)
+            .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
+            .sum();
+        let travel_secs = 2.0 * path_m / self.cfg.cruise_speed_mps.max(0.05);
+        self.frontier = Some((c, now_secs + self.cfg.frontier_timeout_secs + travel_secs));
+        Some((p, self.steering_point(pose, p)))
+    }
+
+    /// `path_lookahead_m` along the map path from its point nearest the
+    /// robot; the frontier centre `goal` without a path.
+    fn steering_point(&self, pose: &Pose2, goal: [f64; 2]) -> [f64; 2] {
+        let nearest = self
+            .path
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i, (p[0] - pose.x_m).hypot(p[1] - pose.y_m)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
+        match nearest {
+            Some(i) => lookahead(&self.path[i..], self.cfg.path_lookahead_m).unwrap_or(goal),
+            None => goal,
+        }
     }
 
     /// Gives up on the current frontier: unreachable as far as the robot can
     /// tell, and so is the floor next to it.
     fn abandon_frontier(&mut self) {
+        self.path.clear();
         if let Some((c, _)) = self.frontier.take() {
             for dx in -1..=1 {
                 for dy in -1..=1 {
@@ -336,10 +468,15 @@ impl SweepBehavior {
 
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
         let inv = pose.inverse();
+        let flickers = |p: [f64; 2]| {
+            self.lost_spots
+                .iter()
+                .any(|(q, _, n)| *n >= 2 && (p[0] - q[0]).hypot(p[1] - q[1]) < LOST_SPOT_RADIUS_M)
+        };
         self.tracker
             .tracks()
             .iter()
-            .filter(|t| t.retry_after_secs <= now_secs && t.hits >= 2)
+            .filter(|t| t.retry_after_secs <= now_secs && t.hits >= 2 && !flickers(t.position()))
             .map(|t| {
                 let r = inv.transform_point(t.position());
                 (t.id, r[0].hypot(r[1]) + 0.25 * r[1].atan2(r[0]).abs())
@@ -376,7 +513,27 @@ impl SweepBehavior {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);
         }
+        if self.cfg.path_planning {
+            self.obstacle_scratch.clear();
+            self.obstacle_scratch.extend(input.free.frame_obstacles_odom());
+            let eye = input.odom_from_robot.transform_point([
+                f64::from(input.camera.robot_from_camera.translation.x),
+                f64::from(input.camera.robot_from_camera.translation.y),
+            ]);
+            self.grid.integrate(
+                eye,
+                input.free.floor_points(),
+                &self.obstacle_scratch,
+                ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
+            );
+        }
 
+        let target_before = match self.state {
+            SweepState::Targeting { track, .. }
+            | SweepState::Approach { track, .. }
+            | SweepState::Detour { track, .. } => self.tracker.get(track).map(|t| t.position()),
+            _ => None,
+        };
         // Environment perception: litter tracks and what the robot drove over.
         let upd = self
             .tracker
@@ -404,6 +561,20 @@ impl SweepBehavior {
         {
             if upd.dropped.contains(&t) {
                 self.events.push(SweepEvent::TargetLost { track: t });
+                if let Some(p) = target_before {
+                    let now = input.stamp_secs;
+                    match self
+                        .lost_spots
+                        .iter_mut()
+                        .find(|(q, _, _)| (p[0] - q[0]).hypot(p[1] - q[1]) < LOST_SPOT_RADIUS_M)
+                    {
+                        Some(spot) => {
+                            spot.1 = now;
+                            spot.2 += 1;
+                        }
+                        None => self.lost_spots.push((p, now, 1)),
+                    }
+                }
             }
             // A short look around: the litter was collected or is hidden nearby.
             self.state = SweepState::Inspection {
@@ -418,6 +589,8 @@ impl SweepBehavior {
         };
         let inv = pose.inverse();
 
+        let retry = self.cfg.retry_after_secs;
+        self.lost_spots.retain(|(_, t, _)| input.stamp_secs - t < retry);
         // Targets interrupt inspection, exploration and escape.
         if matches!(
             self.state,
@@ -450,12 +623,24 @@ impl SweepBehavior {
             };
         }
 
-        let frontier = self.update_frontier(&pose, input.stamp_secs, input.free.obstacle_points());
-        let frontier_bearing = frontier.map(|p| {
+        let frontier = self.update_frontier(
+            &pose,
+            input.stamp_secs,
+            input.free.obstacle_points(),
+            f64::from(input.free.body_radius_m()),
+        );
+        let frontier_bearing = frontier.map(|(_, p)| {
             let r = inv.transform_point(p);
             r[1].atan2(r[0]) as f32
         });
-        decision.frontier = frontier;
+        decision.frontier = frontier.map(|f| f.0);
+        decision.waypoint = frontier.filter(|_| !self.path.is_empty()).map(|f| f.1);
+        // Following a map path: its bearing, while the camera sees the corridor along it free.
+        let path_heading = frontier_bearing.filter(|b| {
+            !self.path.is_empty()
+                && b.abs() <= input.free.fov_half_rad()
+                && input.free.corridor_free_distance(*b) > 0.35
+        });
         let novelty = |b: f32| {
             let n = self.novelty(&pose, b);
             match frontier_bearing {
@@ -600,7 +785,9 @@ impl SweepBehavior {
                     _ if frontier_bearing.is_some_and(|fb| fb.abs() > input.free.fov_half_rad() + 0.15)
                         && travelled_m > 0.3 =>
                     {
-                        if self.frontier_reorients >= self.cfg.max_reorients_per_frontier {
+                        // Along a map path, turning to face it is how the path is
+                        // followed; only a straight-line frontier counts turns.
+                        if self.path.is_empty() && self.frontier_reorients >= self.cfg.max_reorients_per_frontier {
                             // Free space keeps leading away from it: give it up and keep exploring.
                             self.abandon_frontier();
                             self.state = SweepState::Exploration {
@@ -615,6 +802,15 @@ impl SweepBehavior {
                                 turned_rad: 0.0,
                             };
                         }
+                    }
+                    _ if let Some(b) = path_heading => {
+                        self.state = SweepState::Exploration {
+                            heading_odom_rad: pose.yaw_rad + f64::from(b),
+                            travelled_m,
+                        };
+                        let (v, w) = self.steer(f64::from(b), self.cfg.cruise_speed_mps);
+                        decision.v_mps = v;
+                        decision.w_radps = w;
                     }
                     Some(f) if f.free_distance_m > 0.35 => {
                         let heading = pose.yaw_rad + f64::from(f.bearing_rad);

@@ -192,6 +192,91 @@ pub fn map(
     img
 }
 
+/// The navigator's own map of a sweep, drawn over the world's walls: cells
+/// it believes occupied (dark red) or floor (green), its path to the current
+/// frontier (magenta) and the frontier, all mapped from the odometry frame
+/// with `world_from_odom` (drift shows as a misfit against the walls).
+pub fn nav_map(
+    world: &World,
+    sweep: &navigator::sweep::SweepBehavior,
+    world_from_odom: &navigator::Pose2,
+    trajectory: &[TrajectorySample],
+) -> RgbImage {
+    let (lo, hi) = world.bounds();
+    let size = hi - lo;
+    let ppm = (1400.0 / size.x).min(900.0 / size.y).clamp(20.0, 220.0);
+    let margin = 30.0;
+    let legend = 40.0;
+    let w = (size.x * ppm + 2.0 * margin) as u32;
+    let h_map = size.y * ppm + 2.0 * margin;
+    let mut img = RgbImage::filled(w.max(420), (h_map + legend) as u32, [255, 255, 255]);
+    let f = MapFrame {
+        lo,
+        ppm,
+        margin,
+        height: h_map,
+    };
+    let mut c = Canvas::new(&mut img);
+    let grid = sweep.map();
+    let cell = grid.config().cell_m;
+    let ((x0, y0), gw, gh) = grid.bounds();
+    let to_world = |p: [f64; 2]| {
+        let q = world_from_odom.transform_point(p);
+        f.px(q[0] as f32, q[1] as f32)
+    };
+    for j in 0..gh as i32 {
+        for i in 0..gw as i32 {
+            let k = (x0 + i, y0 + j);
+            let Some(occupied) = grid.occupied(k) else {
+                continue;
+            };
+            let (ax, ay) = (f64::from(k.0) * cell, f64::from(k.1) * cell);
+            let quad = [
+                to_world([ax, ay]),
+                to_world([ax + cell, ay]),
+                to_world([ax + cell, ay + cell]),
+                to_world([ax, ay + cell]),
+            ];
+            let col = if occupied { [150, 20, 20] } else { [150, 215, 150] };
+            c.fill_polygon(&quad, col, 1.0);
+        }
+    }
+    for wl in &world.walls {
+        for r in wl.piece_rects() {
+            let pts: Vec<(f32, f32)> = r.corners().iter().map(|p| f.px(p.x, p.y)).collect();
+            c.polyline(&[pts.clone(), vec![pts[0]]].concat(), [90, 90, 95], 1.0);
+        }
+    }
+    let truth: Vec<(f32, f32)> = trajectory
+        .iter()
+        .map(|s| f.px(s.truth.x_m as f32, s.truth.y_m as f32))
+        .collect();
+    c.polyline(&truth, draw::BLUE, 1.0);
+    let path: Vec<(f32, f32)> = sweep.path().iter().map(|p| to_world(*p)).collect();
+    c.polyline(&path, draw::MAGENTA, 2.5);
+    if let Some(p) = sweep.frontier() {
+        let (x, y) = to_world(p);
+        c.disc(x, y, 6.0, draw::MAGENTA);
+    }
+    if let Some(last) = trajectory.last() {
+        let (x, y) = f.px(last.truth.x_m as f32, last.truth.y_m as f32);
+        c.disc(x, y, 6.0, [200, 0, 0]);
+    }
+    let ly = h_map + 6.0;
+    let mut x = 10.0;
+    for (col, label) in [
+        ([150, 215, 150], "floor (navigator map)"),
+        ([150, 20, 20], "occupied"),
+        (draw::MAGENTA, "path to frontier"),
+        (draw::BLUE, "true path"),
+    ] {
+        c.fill_rect(x as i32, ly as i32 + 4, x as i32 + 14, ly as i32 + 14, col, 1.0);
+        x += 18.0;
+        x += c.text(x, ly, 13.0, draw::BLACK, label) + 14.0;
+    }
+    img
+}
+
 struct Axes {
     x0: f32,
     y0: f32,

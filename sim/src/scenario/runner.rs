@@ -851,6 +851,10 @@ fn run_loop(
         side.map(|s| s.0),
     );
     dump::save_rgb(&opts.out_dir.join("map.png"), &map)?;
+    if let Some(sweep) = nav.sweep() {
+        let img = crate::plot::nav_map(world, sweep, &world_from_odom, &trajectory);
+        dump::save_rgb(&opts.out_dir.join("nav_map.png"), &img)?;
+    }
     if let Some(wf) = &report.wall_follow {
         let img = crate::plot::dl_plot(wf, &report.alerts);
         dump::save_rgb(&opts.out_dir.join("dl.png"), &img)?;
