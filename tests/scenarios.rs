@@ -196,7 +196,7 @@ fn learned_office_sweep_touches_nothing() {
 }
 
 /// The whole learned dim-room sweep: no contact, and most of the litter
-/// (8 of 10 on the shipped networks). Before floor-segmented pixels stopped
+/// (9 of 10 on the shipped networks with the map planner, 8 without). Before floor-segmented pixels stopped
 /// giving phantom obstacles and frontiers were ranked by the unswept floor
 /// around them, it collected 5 of 10.
 #[test]
