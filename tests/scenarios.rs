@@ -195,6 +195,26 @@ fn learned_office_sweep_touches_nothing() {
     );
 }
 
+/// The map planner (`navigator::grid`) leads exploration along shortest
+/// paths to frontiers: with it the oracle office sweep has all 15 items by
+/// 227 s; heading straight for frontiers (`path_planning = false`) it took
+/// 432 s.
+#[test]
+fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
+    let path = root().join("scenarios/office_sweep.toml");
+    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 300.0;
+    let r = run_scenario(&sc, &out_dir("office_sweep_oracle_300s"));
+    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    let litter = r.litter.as_ref().expect("a sweep reports litter");
+    assert!(
+        litter.share_of_reachable >= 0.95,
+        "collected {} of {} reachable items in 300 s",
+        litter.collected_reachable,
+        litter.reachable
+    );
+}
+
 /// The whole learned dim-room sweep: no contact, and most of the litter
 /// (9 of 10 on the shipped networks with the map planner, 8 without). Before floor-segmented pixels stopped
 /// giving phantom obstacles and frontiers were ranked by the unswept floor
