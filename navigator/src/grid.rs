@@ -97,35 +97,68 @@ impl Default for GridConfig {
 /// `[i, i+1) x [j, j+1)` times the cell size.
 pub type Cell = (i32, i32);
 
+/// A rectangle of cells stored row by row: cell `origin` at index 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct CellRect {
+    origin: Cell,
+    width: usize,
+    height: usize,
+}
+
+impl CellRect {
+    fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    fn index(&self, c: Cell) -> Option<usize> {
+        let x = i64::from(c.0) - i64::from(self.origin.0);
+        let y = i64::from(c.1) - i64::from(self.origin.1);
+        (x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height)
+            .then(|| y as usize * self.width + x as usize)
+    }
+
+    fn cell(&self, i: usize) -> Cell {
+        (
+            self.origin.0 + (i % self.width) as i32,
+            self.origin.1 + (i / self.width) as i32,
+        )
+    }
+}
+
+/// What the map knows of one cell.
+#[derive(Clone, Copy, Debug, Default)]
+struct Evidence {
+    log_odds: f32,
+    seen: bool,
+    /// Frame counter of the last hit / miss (a cell counts once per frame).
+    last_hit: u32,
+    last_miss: u32,
+}
+
 /// Occupancy evidence over a rectangle of cells that grows as the robot
 /// sees more.
 #[derive(Clone, Debug)]
 pub struct OccupancyGrid {
     cfg: GridConfig,
-    /// Cell index of `log_odds[0]`.
-    origin: Cell,
-    width: usize,
-    height: usize,
-    log_odds: Vec<f32>,
-    seen: Vec<bool>,
-    /// Frame counter of the last hit / miss per cell (one per frame).
-    last_hit: Vec<u32>,
-    last_miss: Vec<u32>,
+    rect: CellRect,
+    cells: Vec<Evidence>,
     frame: u32,
+    /// Per-frame buffers: this frame's floor and obstacle cells, one line of sight.
+    floor_cells: Vec<Cell>,
+    obstacle_cells: Vec<Cell>,
+    ray: Vec<Cell>,
 }
 
 impl OccupancyGrid {
     pub fn new(cfg: GridConfig) -> Self {
         Self {
             cfg,
-            origin: (0, 0),
-            width: 0,
-            height: 0,
-            log_odds: Vec::new(),
-            seen: Vec::new(),
-            last_hit: Vec::new(),
-            last_miss: Vec::new(),
+            rect: CellRect::default(),
+            cells: Vec::new(),
             frame: 0,
+            floor_cells: Vec::new(),
+            obstacle_cells: Vec::new(),
+            ray: Vec::new(),
         }
     }
 
@@ -149,110 +182,121 @@ impl OccupancyGrid {
 
     /// The covered rectangle: first cell and size in cells.
     pub fn bounds(&self) -> (Cell, usize, usize) {
-        (self.origin, self.width, self.height)
+        (self.rect.origin, self.rect.width, self.rect.height)
     }
 
-    fn index(&self, c: Cell) -> Option<usize> {
-        let x = i64::from(c.0) - i64::from(self.origin.0);
-        let y = i64::from(c.1) - i64::from(self.origin.1);
-        (x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height)
-            .then(|| y as usize * self.width + x as usize)
+    fn is_occupied(&self, e: &Evidence) -> bool {
+        e.seen && e.log_odds > self.cfg.occupied_above
     }
 
     /// Occupancy of a cell: `None` when never seen.
     pub fn occupied(&self, c: Cell) -> Option<bool> {
-        let i = self.index(c)?;
-        self.seen[i].then(|| self.log_odds[i] > self.cfg.occupied_above)
+        let e = &self.cells[self.rect.index(c)?];
+        e.seen.then(|| self.is_occupied(e))
     }
 
     /// Grows the rectangle to cover `lo..=hi` (with a margin), keeping what
     /// it holds; a request beyond `max_cells_per_side` is clipped.
     fn cover(&mut self, lo: Cell, hi: Cell) {
-        if self.width > 0 && self.index(lo).is_some() && self.index(hi).is_some() {
+        let old = self.rect;
+        if old.len() > 0 && old.index(lo).is_some() && old.index(hi).is_some() {
             return;
         }
         const MARGIN: i32 = 20;
         let (mut x0, mut y0, mut x1, mut y1) = (lo.0 - MARGIN, lo.1 - MARGIN, hi.0 + MARGIN, hi.1 + MARGIN);
-        if self.width > 0 {
-            x0 = x0.min(self.origin.0);
-            y0 = y0.min(self.origin.1);
-            x1 = x1.max(self.origin.0 + self.width as i32 - 1);
-            y1 = y1.max(self.origin.1 + self.height as i32 - 1);
+        if old.len() > 0 {
+            x0 = x0.min(old.origin.0);
+            y0 = y0.min(old.origin.1);
+            x1 = x1.max(old.origin.0 + old.width as i32 - 1);
+            y1 = y1.max(old.origin.1 + old.height as i32 - 1);
         }
         let max = self.cfg.max_cells_per_side.max(1) as i32;
-        let (w, h) = (((x1 - x0 + 1).min(max)) as usize, ((y1 - y0 + 1).min(max)) as usize);
-        let mut log_odds = vec![0.0; w * h];
-        let mut seen = vec![false; w * h];
-        let mut last_hit = vec![0; w * h];
-        let mut last_miss = vec![0; w * h];
-        for y in 0..self.height {
-            for x in 0..self.width {
-                let (cx, cy) = (self.origin.0 + x as i32 - x0, self.origin.1 + y as i32 - y0);
-                if cx < 0 || cy < 0 || cx as usize >= w || cy as usize >= h {
-                    continue;
-                }
-                let (from, to) = (y * self.width + x, cy as usize * w + cx as usize);
-                log_odds[to] = self.log_odds[from];
-                seen[to] = self.seen[from];
-                last_hit[to] = self.last_hit[from];
-                last_miss[to] = self.last_miss[from];
+        let rect = CellRect {
+            origin: (x0, y0),
+            width: (x1 - x0 + 1).min(max) as usize,
+            height: (y1 - y0 + 1).min(max) as usize,
+        };
+        let mut cells = vec![Evidence::default(); rect.len()];
+        for (i, e) in self.cells.iter().enumerate() {
+            if let Some(j) = rect.index(old.cell(i)) {
+                cells[j] = *e;
             }
         }
-        self.origin = (x0, y0);
-        self.width = w;
-        self.height = h;
-        self.log_odds = log_odds;
-        self.seen = seen;
-        self.last_hit = last_hit;
-        self.last_miss = last_miss;
+        self.rect = rect;
+        self.cells = cells;
     }
 
-    /// Adds one frame's evidence: the camera's position, obstacle points and
-    /// floor points, and the robot's body (centre and radius), all in the
+    /// Adds one frame's evidence: the camera's position, floor points and
+    /// obstacle points, and the robot's body (centre and radius), all in the
     /// odometry frame. Points outside the largest map are dropped.
-    pub fn integrate(&mut self, camera: [f64; 2], floor: &[[f64; 2]], obstacles: &[[f64; 2]], body: ([f64; 2], f64)) {
-        let range2 = self.cfg.max_obstacle_range_m.powi(2);
-        let near = |p: &&[f64; 2]| (p[0] - camera[0]).powi(2) + (p[1] - camera[1]).powi(2) <= range2;
-        let obstacles: Vec<Cell> = obstacles.iter().filter(near).map(|p| self.cell_of(*p)).collect();
-        let mut floor: Vec<Cell> = floor.iter().map(|p| self.cell_of(*p)).collect();
+    pub fn integrate(
+        &mut self,
+        camera: [f64; 2],
+        floor: &[[f64; 2]],
+        obstacles: impl IntoIterator<Item = [f64; 2]>,
+        body: ([f64; 2], f64),
+    ) {
+        let cfg = self.cfg;
+        let range2 = cfg.max_obstacle_range_m.powi(2);
+        let cell_of = |p: [f64; 2]| ((p[0] / cfg.cell_m).floor() as i32, (p[1] / cfg.cell_m).floor() as i32);
+        let mut obstacle_cells = std::mem::take(&mut self.obstacle_cells);
+        obstacle_cells.clear();
+        obstacle_cells.extend(
+            obstacles
+                .into_iter()
+                .filter(|p| (p[0] - camera[0]).powi(2) + (p[1] - camera[1]).powi(2) <= range2)
+                .map(cell_of),
+        );
+        let mut floor_cells = std::mem::take(&mut self.floor_cells);
+        floor_cells.clear();
+        floor_cells.extend(floor.iter().map(|p| cell_of(*p)));
         // One line of sight per floor cell (near the robot many points share one).
-        floor.sort_unstable();
-        floor.dedup();
+        floor_cells.sort_unstable();
+        floor_cells.dedup();
         let (centre, radius) = body;
         let (b_lo, b_hi) = (
-            self.cell_of([centre[0] - radius, centre[1] - radius]),
-            self.cell_of([centre[0] + radius, centre[1] + radius]),
+            cell_of([centre[0] - radius, centre[1] - radius]),
+            cell_of([centre[0] + radius, centre[1] + radius]),
         );
-        let eye = self.cell_of(camera);
+        let eye = cell_of(camera);
         let (mut lo, mut hi) = (b_lo, b_hi);
-        for c in floor.iter().chain(&obstacles).chain([&eye]) {
+        for c in floor_cells.iter().chain(&obstacle_cells).chain([&eye]) {
             lo = (lo.0.min(c.0), lo.1.min(c.1));
             hi = (hi.0.max(c.0), hi.1.max(c.1));
         }
         self.cover(lo, hi);
         self.frame = self.frame.wrapping_add(1).max(1);
-        let cfg = self.cfg;
-        for c in &obstacles {
-            if let Some(i) = self.index(*c)
-                && self.last_hit[i] != self.frame
+        let frame = self.frame;
+        for c in &obstacle_cells {
+            if let Some(i) = self.rect.index(*c)
+                && self.cells[i].last_hit != frame
             {
-                self.last_hit[i] = self.frame;
-                self.seen[i] = true;
-                self.log_odds[i] = (self.log_odds[i] + cfg.hit_log_odds).min(cfg.max_log_odds);
+                let e = &mut self.cells[i];
+                e.last_hit = frame;
+                e.seen = true;
+                e.log_odds = (e.log_odds + cfg.hit_log_odds).min(cfg.max_log_odds);
             }
         }
-        let mut ray = Vec::new();
-        for c in &floor {
+        let mut ray = std::mem::take(&mut self.ray);
+        for c in &floor_cells {
             ray.clear();
             cells_on_segment(eye, *c, &mut ray);
             for c in &ray {
+                let Some(i) = self.rect.index(*c) else {
+                    continue;
+                };
+                let e = &mut self.cells[i];
                 // The camera cannot see through what the map holds as an
                 // obstacle: floor beyond it is segmentation or depth error
                 // (the floor run bleeding up a wall's base), not a way through.
-                if self.index(*c).is_some_and(|i| self.log_odds[i] > cfg.opaque_above) {
+                if e.log_odds > cfg.opaque_above {
                     break;
                 }
-                self.miss(*c);
+                if e.last_hit != frame && e.last_miss != frame {
+                    e.last_miss = frame;
+                    e.seen = true;
+                    e.log_odds = (e.log_odds - cfg.miss_log_odds).max(-cfg.max_log_odds);
+                }
             }
         }
         let r2 = radius * radius;
@@ -260,37 +304,27 @@ impl OccupancyGrid {
             for x in b_lo.0..=b_hi.0 {
                 let p = self.cell_centre((x, y));
                 if (p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2) <= r2
-                    && let Some(i) = self.index((x, y))
+                    && let Some(i) = self.rect.index((x, y))
                 {
-                    self.seen[i] = true;
-                    self.log_odds[i] = -cfg.max_log_odds;
+                    self.cells[i].seen = true;
+                    self.cells[i].log_odds = -cfg.max_log_odds;
                 }
             }
         }
-    }
-
-    fn miss(&mut self, c: Cell) {
-        if let Some(i) = self.index(c)
-            && self.last_hit[i] != self.frame
-            && self.last_miss[i] != self.frame
-        {
-            self.last_miss[i] = self.frame;
-            self.seen[i] = true;
-            self.log_odds[i] = (self.log_odds[i] - self.cfg.miss_log_odds).max(-self.cfg.max_log_odds);
-        }
+        self.obstacle_cells = obstacle_cells;
+        self.floor_cells = floor_cells;
+        self.ray = ray;
     }
 
     /// Distance in metres from every cell's centre to the nearest occupied
     /// cell's centre (a chamfer transform, within 4 % of Euclidean), capped at
     /// `cap_m`.
     fn clearance(&self, cap_m: f64) -> Vec<f64> {
-        let (w, h) = (self.width, self.height);
-        let occupied_above = self.cfg.occupied_above;
+        let (w, h) = (self.rect.width, self.rect.height);
         let mut d: Vec<f64> = self
-            .seen
+            .cells
             .iter()
-            .zip(&self.log_odds)
-            .map(|(seen, lo)| if *seen && *lo > occupied_above { 0.0 } else { cap_m })
+            .map(|e| if self.is_occupied(e) { 0.0 } else { cap_m })
             .collect();
         let (a, b) = (self.cfg.cell_m, self.cfg.cell_m * std::f64::consts::SQRT_2);
         for y in 0..h {
@@ -338,24 +372,21 @@ impl OccupancyGrid {
     /// a disc of radius `body_radius_m`.
     pub fn plan_from(&self, start: [f64; 2], body_radius_m: f64) -> CostField {
         let cfg = self.cfg;
-        let (w, h) = (self.width, self.height);
+        let (w, h) = (self.rect.width, self.rect.height);
         let mut field = CostField {
-            origin: self.origin,
-            width: w,
-            height: h,
+            rect: self.rect,
             cell_m: cfg.cell_m,
             cost: vec![f64::INFINITY; w * h],
             parent: vec![u32::MAX; w * h],
             start: None,
         };
-        let start_cell = self.cell_of(start);
-        let Some(s) = self.index(start_cell) else {
+        let Some(s) = self.rect.index(self.cell_of(start)) else {
             return field;
         };
         let limit = body_radius_m + cfg.clearance_margin_m;
         let comfort = cfg.comfort_m.max(1e-6);
         let clearance = self.clearance(limit + comfort + cfg.cell_m);
-        let occupied = |i: usize| self.seen[i] && self.log_odds[i] > cfg.occupied_above;
+        let occupied = |i: usize| self.is_occupied(&self.cells[i]);
         let roomy = |i: usize| clearance[i] >= limit;
         // Entering cell `j` from cell `i` reached at cost `c`.
         let passable =
@@ -394,7 +425,7 @@ impl OccupancyGrid {
                     cfg.cell_m
                 };
                 let closeness = ((limit + comfort - clearance[j]) / comfort).clamp(0.0, 1.0);
-                let unknown = match (self.seen[j], cfg.unknown_cost) {
+                let unknown = match (self.cells[j].seen, cfg.unknown_cost) {
                     (true, _) => 0.0,
                     (false, Some(c)) => c,
                     (false, None) => continue,
@@ -415,9 +446,7 @@ impl OccupancyGrid {
 /// cheapest paths.
 #[derive(Clone, Debug, Default)]
 pub struct CostField {
-    origin: Cell,
-    width: usize,
-    height: usize,
+    rect: CellRect,
     cell_m: f64,
     cost: Vec<f64>,
     parent: Vec<u32>,
@@ -425,23 +454,9 @@ pub struct CostField {
 }
 
 impl CostField {
-    fn index(&self, c: Cell) -> Option<usize> {
-        let x = i64::from(c.0) - i64::from(self.origin.0);
-        let y = i64::from(c.1) - i64::from(self.origin.1);
-        (x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height)
-            .then(|| y as usize * self.width + x as usize)
-    }
-
-    fn cell(&self, i: usize) -> Cell {
-        (
-            self.origin.0 + (i % self.width) as i32,
-            self.origin.1 + (i / self.width) as i32,
-        )
-    }
-
     /// Cost of reaching a cell, `None` when it cannot be reached.
     pub fn cost(&self, c: Cell) -> Option<f64> {
-        self.index(c).map(|i| self.cost[i]).filter(|c| c.is_finite())
+        self.rect.index(c).map(|i| self.cost[i]).filter(|c| c.is_finite())
     }
 
     /// The cheapest reachable cell of the axis-aligned square
@@ -467,12 +482,12 @@ impl CostField {
     /// Cell centres from the start to `goal` (both included); empty when the
     /// goal cannot be reached.
     pub fn path_to(&self, goal: Cell) -> Vec<[f64; 2]> {
-        let Some(mut i) = self.index(goal).filter(|i| self.cost[*i].is_finite()) else {
+        let Some(mut i) = self.rect.index(goal).filter(|i| self.cost[*i].is_finite()) else {
             return Vec::new();
         };
         let mut path = Vec::new();
         loop {
-            let c = self.cell(i);
+            let c = self.rect.cell(i);
             path.push([
                 (f64::from(c.0) + 0.5) * self.cell_m,
                 (f64::from(c.1) + 0.5) * self.cell_m,
@@ -552,9 +567,9 @@ mod tests {
         for p in floor.iter().chain(&walls) {
             let eye = [p[0], p[1]];
             if walls.contains(p) {
-                g.integrate(eye, &[], &[*p], ([-5.0, -5.0], 0.0));
+                g.integrate(eye, &[], [*p], ([-5.0, -5.0], 0.0));
             } else {
-                g.integrate(eye, &[*p], &[], ([-5.0, -5.0], 0.0));
+                g.integrate(eye, &[*p], [], ([-5.0, -5.0], 0.0));
             }
         }
         g
@@ -575,38 +590,38 @@ mod tests {
         let eye = [0.0, 1.0];
         let away = ([-5.0, -5.0], 0.2);
         let p = [1.0, 1.0];
-        g.integrate(eye, &[], &[p], away);
+        g.integrate(eye, &[], [p], away);
         assert_eq!(g.occupied(g.cell_of(p)), Some(true));
         // Floor seen past it: the line of sight clears it, slowly.
-        g.integrate(eye, &[[2.0, 1.0]], &[], away);
+        g.integrate(eye, &[[2.0, 1.0]], [], away);
         assert_eq!(g.occupied(g.cell_of(p)), Some(true), "one sighting is not enough");
-        g.integrate(eye, &[[2.0, 1.0]], &[], away);
+        g.integrate(eye, &[[2.0, 1.0]], [], away);
         assert_eq!(g.occupied(g.cell_of(p)), Some(false));
         assert_eq!(g.occupied(g.cell_of([1.5, 1.0])), Some(false), "on the line of sight");
         assert_eq!(g.occupied(g.cell_of([1.5, 1.5])), None, "off it");
         // Floor and obstacle in one cell in one frame: the obstacle counts.
         for _ in 0..2 {
-            g.integrate(eye, &[p], &[p], away);
+            g.integrate(eye, &[p], [p], away);
         }
         assert_eq!(g.occupied(g.cell_of(p)), Some(true));
         // A mapped obstacle hides what lies behind it: floor seen "through"
         // it clears neither it nor the cells beyond.
         let (low_eye, wall, behind) = ([0.05, 0.05], [1.55, 0.05], [2.55, 0.05]);
         for _ in 0..4 {
-            g.integrate(low_eye, &[], &[wall], away);
+            g.integrate(low_eye, &[], [wall], away);
         }
         for _ in 0..5 {
-            g.integrate(low_eye, &[behind], &[], away);
+            g.integrate(low_eye, &[behind], [], away);
         }
         assert_eq!(g.occupied(g.cell_of(wall)), Some(true));
         assert_eq!(g.occupied(g.cell_of([2.05, 0.05])), None);
         assert_eq!(g.occupied(g.cell_of(behind)), None);
         assert_eq!(g.occupied(g.cell_of([1.05, 0.05])), Some(false), "in front of it");
         // Obstacles beyond the mapping range are not mapped.
-        g.integrate(eye, &[], &[[4.0, 1.0]], away);
+        g.integrate(eye, &[], [[4.0, 1.0]], away);
         assert_eq!(g.occupied(g.cell_of([4.0, 1.0])), None);
         // The robot stands on floor, whatever was believed there.
-        g.integrate(eye, &[], &[], ([1.0, 1.0], 0.18));
+        g.integrate(eye, &[], [], ([1.0, 1.0], 0.18));
         assert_eq!(g.occupied(g.cell_of(p)), Some(false));
     }
 

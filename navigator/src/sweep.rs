@@ -185,9 +185,6 @@ pub struct SweepDecision {
     pub distance_to_target_m: Option<f64>,
     /// The frontier exploration heads for (odometry frame).
     pub frontier: Option<[f64; 2]>,
-    /// The point on the map path to the frontier that exploration steers
-    /// for (odometry frame); `None` without a map path.
-    pub waypoint: Option<[f64; 2]>,
 }
 
 #[derive(Clone, Debug)]
@@ -206,7 +203,6 @@ pub struct SweepBehavior {
     planned_at_secs: Option<f64>,
     /// Map path to the current frontier (odometry frame), empty without one.
     path: Vec<[f64; 2]>,
-    obstacle_scratch: Vec<[f64; 2]>,
     /// Where targets vanished before they were reached (odometry frame),
     /// when last and how often: a detection that comes back there, under a
     /// new track, and vanishes again whenever the robot turns to it is not
@@ -251,7 +247,6 @@ impl SweepBehavior {
             field: CostField::default(),
             planned_at_secs: None,
             path: Vec::new(),
-            obstacle_scratch: Vec::new(),
             lost_spots: Vec::new(),
             rng,
             last_pose: None,
@@ -342,14 +337,10 @@ impl SweepBehavior {
             self.field = self.grid.plan_from([pose.x_m, pose.y_m], body_radius_m);
             self.planned_at_secs = Some(now_secs);
         }
+        // The cheapest map cell of a coverage cell (none while not planning: the field stays empty).
         let half = 0.5 * self.cfg.coverage_cell_m;
-        let reach = |field: &CostField, p: [f64; 2]| {
-            if planning {
-                field.cheapest_in([p[0] - half, p[1] - half], [p[0] + half, p[1] + half])
-            } else {
-                None
-            }
-        };
+        let reach =
+            |field: &CostField, p: [f64; 2]| field.cheapest_in([p[0] - half, p[1] - half], [p[0] + half, p[1] + half]);
         if let Some((c, deadline_secs)) = self.frontier {
             let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
@@ -360,15 +351,18 @@ impl SweepBehavior {
             } else if visited || d < 0.5 {
                 self.coverage.entry(c).or_insert(1);
                 self.frontier = None;
-            } else if replanned && !self.path.is_empty() && reach(&self.field, p).is_none() {
-                // The map no longer reaches it (what looked like a way there is closed).
-                self.coverage.entry(c).or_insert(1);
-                self.frontier = None;
             } else {
-                if replanned {
-                    self.path = reach(&self.field, p).map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
+                let goal = if replanned { reach(&self.field, p) } else { None };
+                if replanned && goal.is_none() && !self.path.is_empty() {
+                    // The map no longer reaches it (what looked like a way there is closed).
+                    self.coverage.entry(c).or_insert(1);
+                    self.frontier = None;
+                } else {
+                    if replanned {
+                        self.path = goal.map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
+                    }
+                    return Some((p, self.steering_point(pose, p)));
                 }
-                return Some((p, self.steering_point(pose, p)));
             }
         }
         self.path.clear();
@@ -514,8 +508,6 @@ impl SweepBehavior {
             self.seen_floor.insert(k);
         }
         if self.cfg.path_planning {
-            self.obstacle_scratch.clear();
-            self.obstacle_scratch.extend(input.free.frame_obstacles_odom());
             let eye = input.odom_from_robot.transform_point([
                 f64::from(input.camera.robot_from_camera.translation.x),
                 f64::from(input.camera.robot_from_camera.translation.y),
@@ -523,7 +515,7 @@ impl SweepBehavior {
             self.grid.integrate(
                 eye,
                 input.free.floor_points(),
-                &self.obstacle_scratch,
+                input.free.frame_obstacles_odom(),
                 ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
             );
         }
@@ -634,7 +626,6 @@ impl SweepBehavior {
             r[1].atan2(r[0]) as f32
         });
         decision.frontier = frontier.map(|f| f.0);
-        decision.waypoint = frontier.filter(|_| !self.path.is_empty()).map(|f| f.1);
         // Following a map path: its bearing, while the camera sees the corridor along it free.
         let path_heading = frontier_bearing.filter(|b| {
             !self.path.is_empty()

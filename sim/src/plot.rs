@@ -26,6 +26,38 @@ impl MapFrame {
     }
 }
 
+impl MapFrame {
+    /// The world's bounds on a white page at up to 220 px/m, with a strip of
+    /// `legend_px` below the map.
+    fn page(world: &World, legend_px: f32) -> (Self, RgbImage) {
+        let (lo, hi) = world.bounds();
+        let size = hi - lo;
+        let ppm = (1400.0 / size.x).min(900.0 / size.y).clamp(20.0, 220.0);
+        let margin = 30.0;
+        let w = (size.x * ppm + 2.0 * margin) as u32;
+        let height = size.y * ppm + 2.0 * margin;
+        let img = RgbImage::filled(w.max(420), (height + legend_px) as u32, [255, 255, 255]);
+        (
+            Self {
+                lo,
+                ppm,
+                margin,
+                height,
+            },
+            img,
+        )
+    }
+}
+
+/// A row of colour swatches with labels from `(x, y)`.
+fn legend<S: AsRef<str>>(c: &mut Canvas<'_>, mut x: f32, y: f32, items: impl IntoIterator<Item = (Rgb, S)>) {
+    for (col, label) in items {
+        c.fill_rect(x as i32, y as i32 + 4, x as i32 + 14, y as i32 + 14, col, 1.0);
+        x += 18.0;
+        x += c.text(x, y, 13.0, draw::BLACK, label.as_ref()) + 14.0;
+    }
+}
+
 fn lighten(c: [f32; 3], k: f32) -> Rgb {
     c.map(|v| ((v + (1.0 - v) * k).clamp(0.0, 1.0) * 255.0) as u8)
 }
@@ -42,21 +74,9 @@ pub fn map(
     alerts: &[AlertRecord],
     side: Option<Side>,
 ) -> RgbImage {
+    let (f, mut img) = MapFrame::page(world, 64.0);
     let (lo, hi) = world.bounds();
-    let size = hi - lo;
-    let ppm = (1400.0 / size.x).min(900.0 / size.y).clamp(20.0, 220.0);
-    let margin = 30.0;
-    let legend = 64.0;
-    let w = (size.x * ppm + 2.0 * margin) as u32;
-    let h_map = size.y * ppm + 2.0 * margin;
-    let h = (h_map + legend) as u32;
-    let mut img = RgbImage::filled(w.max(420), h, [255, 255, 255]);
-    let f = MapFrame {
-        lo,
-        ppm,
-        margin,
-        height: h_map,
-    };
+    let (ppm, margin, h_map) = (f.ppm, f.margin, f.height);
     let mut c = Canvas::new(&mut img);
     for fl in &world.floors {
         let pts: Vec<(f32, f32)> = fl.polygon.iter().map(|p| f.px(p.x, p.y)).collect();
@@ -160,7 +180,6 @@ pub fn map(
     c.line(sx, sy, sx + ppm, sy, draw::BLACK, 2.0);
     c.text(sx + ppm + 4.0, sy - 8.0, 12.0, draw::BLACK, "1 m");
     let ly = h_map + 6.0;
-    let mut x = 10.0;
     let items: Vec<(Rgb, String)> = {
         let mut v = vec![
             (draw::BLUE, "true path".to_string()),
@@ -179,11 +198,7 @@ pub fn map(
         }
         v
     };
-    for (col, label) in items {
-        c.fill_rect(x as i32, ly as i32 + 4, x as i32 + 14, ly as i32 + 14, col, 1.0);
-        x += 18.0;
-        x += c.text(x, ly, 13.0, draw::BLACK, &label) + 14.0;
-    }
+    legend(&mut c, 10.0, ly, items);
     let title = match side {
         Some(s) => format!("{} - wall following ({:?} wall)", world.name, s),
         None => format!("{} - sweep", world.name),
@@ -202,20 +217,7 @@ pub fn nav_map(
     world_from_odom: &navigator::Pose2,
     trajectory: &[TrajectorySample],
 ) -> RgbImage {
-    let (lo, hi) = world.bounds();
-    let size = hi - lo;
-    let ppm = (1400.0 / size.x).min(900.0 / size.y).clamp(20.0, 220.0);
-    let margin = 30.0;
-    let legend = 40.0;
-    let w = (size.x * ppm + 2.0 * margin) as u32;
-    let h_map = size.y * ppm + 2.0 * margin;
-    let mut img = RgbImage::filled(w.max(420), (h_map + legend) as u32, [255, 255, 255]);
-    let f = MapFrame {
-        lo,
-        ppm,
-        margin,
-        height: h_map,
-    };
+    let (f, mut img) = MapFrame::page(world, 40.0);
     let mut c = Canvas::new(&mut img);
     let grid = sweep.map();
     let cell = grid.config().cell_m;
@@ -262,18 +264,17 @@ pub fn nav_map(
         let (x, y) = f.px(last.truth.x_m as f32, last.truth.y_m as f32);
         c.disc(x, y, 6.0, [200, 0, 0]);
     }
-    let ly = h_map + 6.0;
-    let mut x = 10.0;
-    for (col, label) in [
-        ([150, 215, 150], "floor (navigator map)"),
-        ([150, 20, 20], "occupied"),
-        (draw::MAGENTA, "path to frontier"),
-        (draw::BLUE, "true path"),
-    ] {
-        c.fill_rect(x as i32, ly as i32 + 4, x as i32 + 14, ly as i32 + 14, col, 1.0);
-        x += 18.0;
-        x += c.text(x, ly, 13.0, draw::BLACK, label) + 14.0;
-    }
+    legend(
+        &mut c,
+        10.0,
+        f.height + 6.0,
+        [
+            ([150, 215, 150], "floor (navigator map)"),
+            ([150, 20, 20], "occupied"),
+            (draw::MAGENTA, "path to frontier"),
+            (draw::BLUE, "true path"),
+        ],
+    );
     img
 }
 
