@@ -79,6 +79,11 @@ pub struct DatasetSpec {
     pub min_box_pixels: u32,
     #[serde(default)]
     pub scenes_params: SceneParams,
+    /// Share of frames aimed through a doorway (a gap between two wall
+    /// pieces) from either side, where the world has one. 0 (the default)
+    /// draws nothing, so specs without it sample the same poses as before.
+    #[serde(default)]
+    pub doorway_view_share: f64,
     /// Use these world files (relative to the spec) instead of random scenes:
     /// scene `i` is world `i mod n`, its litter scattered with its own seed.
     /// For evaluating on worlds the networks never saw.
@@ -155,6 +160,22 @@ impl DatasetSpec {
         }
         if !(0.0..=1.0).contains(&spec.noise_share) {
             return Err(err("noise_share", "must lie in 0..=1".into()));
+        }
+        if !(0.0..=0.25).contains(&spec.doorway_view_share) {
+            return Err(err(
+                "doorway_view_share",
+                "must lie in 0..=0.25 (it takes its share from the free-roaming poses)".into(),
+            ));
+        }
+        let sp = &spec.scenes_params;
+        if !(0.0..=1.0).contains(&sp.partition_share) {
+            return Err(err("scenes_params.partition_share", "must lie in 0..=1".into()));
+        }
+        if !(sp.doorway_width_m[0] > 0.0 && sp.doorway_width_m[1] >= sp.doorway_width_m[0]) {
+            return Err(err(
+                "scenes_params.doorway_width_m",
+                "must be [min, max] with 0 < min <= max".into(),
+            ));
         }
         Ok(spec)
     }
@@ -314,14 +335,91 @@ fn pose_ok(world: &World, p: Vec2, clearance_m: f32) -> bool {
             .all(|b| b.signed_distance(p) >= clearance_m)
 }
 
+/// A gap between the ends of two wall pieces in line with each other.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Doorway {
+    pub centre: Vec2,
+    /// Unit vector along the wall line.
+    pub along: Vec2,
+    pub width_m: f32,
+}
+
+/// The world's doorways: pairs of solid wall-piece ends, 0.5-2 m apart,
+/// facing each other on one line (room-outline openings and gaps between
+/// interior walls alike), with nothing across the gap.
+pub fn doorways(world: &World) -> Vec<Doorway> {
+    // (end point, outward direction along the wall, piece id)
+    let mut ends: Vec<(Vec2, Vec2, usize)> = Vec::new();
+    let mut piece = 0;
+    for w in &world.walls {
+        let d = w.direction();
+        for &(a, b) in &w.solid {
+            ends.push((w.start + d * a, -d, piece));
+            ends.push((w.start + d * b, d, piece));
+            piece += 1;
+        }
+    }
+    let pieces: Vec<_> = world.walls.iter().flat_map(|w| w.piece_rects()).collect();
+    let mut out: Vec<Doorway> = Vec::new();
+    for (i, &(p, dp, k)) in ends.iter().enumerate() {
+        for &(q, dq, l) in &ends[i + 1..] {
+            let gap = q - p;
+            let width = gap.length();
+            if k == l || !(0.5..=2.0).contains(&width) {
+                continue;
+            }
+            let u = gap / width;
+            if dp.dot(u) < 0.999 || dq.dot(-u) < 0.999 {
+                continue;
+            }
+            let open = [0.2f32, 0.5, 0.8]
+                .iter()
+                .all(|t| pieces.iter().all(|r| r.signed_distance(p + gap * *t) >= 0.05));
+            let centre = 0.5 * (p + q);
+            if open && out.iter().all(|o| o.centre.distance(centre) > 0.1) {
+                out.push(Doorway {
+                    centre,
+                    along: u,
+                    width_m: width,
+                });
+            }
+        }
+    }
+    out
+}
+
 /// Samples a camera pose: free-roaming, looking at litter, looking at a wall
-/// fixture, or following a wall.
-fn sample_pose(world: &World, robot: &RobotSpec, rng: &mut ChaCha8Rng) -> Option<(Pose2, f32, f32)> {
+/// fixture, following a wall, or (`doorway_share` of the poses, taken from
+/// the free-roaming ones) looking through a doorway.
+fn sample_pose(
+    world: &World,
+    robot: &RobotSpec,
+    doorways: &[Doorway],
+    doorway_share: f64,
+    rng: &mut ChaCha8Rng,
+) -> Option<(Pose2, f32, f32)> {
     let r = robot.body_radius_m + 0.03;
     let hsr = robot.camera.has_depth;
     let mode = rng.random_range(0.0..1.0);
     for _ in 0..60 {
-        let (pose, pan, tilt) = if (0.35..0.55).contains(&mode) && !world.fixtures.is_empty() {
+        let (pose, pan, tilt) = if doorway_share > 0.0 && mode >= 1.0 - doorway_share && !doorways.is_empty() {
+            // From 0.6..3.5 m on either side, aimed at the doorway.
+            let door = &doorways[rng.random_range(0..doorways.len())];
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let a = rng.random_range(-0.6..0.6f32);
+            let d = rng.random_range(0.6..3.5f32);
+            let normal = door.along.perp() * side;
+            let c = door.centre + (normal * a.cos() + door.along * a.sin()) * d;
+            let target = door.centre + door.along * rng.random_range(-0.3..0.3f32) * door.width_m;
+            let yaw = (target - c).to_angle() + rng.random_range(-0.2..0.2);
+            let pan = if hsr { rng.random_range(-0.3..0.3) } else { 0.0 };
+            let tilt = if hsr {
+                rng.random_range(-0.6..-0.15)
+            } else {
+                robot.camera.tilt_rad + rng.random_range(-0.12..0.12)
+            };
+            (Pose2::new(f64::from(c.x), f64::from(c.y), f64::from(yaw)), pan, tilt)
+        } else if (0.35..0.55).contains(&mode) && !world.fixtures.is_empty() {
             // Looking at a wall fixture from 0.8..3 m, the camera aimed near its height.
             let f = &world.fixtures[rng.random_range(0..world.fixtures.len())];
             let d = rng.random_range(0.8..3.0f32);
@@ -499,6 +597,7 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
         let Some(world) = world else {
             bail!("scene {scene}: no valid random world in 20 attempts; loosen scenes_params");
         };
+        let doorways = doorways(&world);
         let mut renderer = Renderer::new(gpu.clone(), &world)?;
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ (u64::from(scene) << 20) ^ 0xF4A3E);
         for id in &ids {
@@ -516,7 +615,7 @@ pub fn generate(spec: &DatasetSpec, out: &Path, resume: bool, progress: bool, st
                 }
                 pick -= w;
             }
-            let sampled = sample_pose(&world, robot, &mut rng);
+            let sampled = sample_pose(&world, robot, &doorways, spec.doorway_view_share, &mut rng);
             let noisy = rng.random_bool(spec.noise_share);
             let exposure = if noisy { rng.random_range(0.7..1.35f32) } else { 1.0 };
             let noise_std = if noisy { rng.random_range(1.0..6.0f32) } else { 0.0 };

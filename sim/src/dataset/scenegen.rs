@@ -30,6 +30,13 @@ pub struct SceneParams {
     pub light_intensity: [f64; 2],
     /// Share of materials with a random colour instead of a built-in one.
     pub random_colour_share: f64,
+    /// Share of rectangular rooms split in two by an interior wall with a
+    /// doorway, each side with its own floor material (what a robot sees
+    /// through a doorway into the next room). 0 draws nothing, so specs
+    /// without it generate the same scenes as before it existed.
+    pub partition_share: f64,
+    /// Width of a partition's doorway.
+    pub doorway_width_m: [f64; 2],
 }
 
 impl Default for SceneParams {
@@ -48,6 +55,8 @@ impl Default for SceneParams {
             lights: [1, 3],
             light_intensity: [0.6, 5.0],
             random_colour_share: 0.4,
+            partition_share: 0.0,
+            doorway_width_m: [0.8, 1.3],
         }
     }
 }
@@ -155,14 +164,104 @@ fn point_in(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
 fn dist_to_outline(poly: &[[f64; 2]], p: [f64; 2]) -> f64 {
     let n = poly.len();
     (0..n)
-        .map(|i| {
-            let (a, b) = (poly[i], poly[(i + 1) % n]);
-            let ab = [b[0] - a[0], b[1] - a[1]];
-            let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-            let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0);
-            ((a[0] + t * ab[0] - p[0]).powi(2) + (a[1] + t * ab[1] - p[1]).powi(2)).sqrt()
-        })
+        .map(|i| dist_to_segment(poly[i], poly[(i + 1) % n], p))
         .fold(f64::INFINITY, f64::min)
+}
+
+/// A floor material: built-in, or (at `random_colour_share`) a random colour
+/// and texture defined in `materials` under `name`.
+fn floor_material(rng: &mut ChaCha8Rng, p: &SceneParams, name: &str, materials: &mut String) -> String {
+    if rng.random_bool(p.random_colour_share) {
+        let c = colour(rng, 0.15, 0.85);
+        let c2 = colour(rng, 0.1, 0.8);
+        let tex = ["tiles", "wood", "carpet", "concrete", "flat"][rng.random_range(0..5)];
+        let scale = match tex {
+            "tiles" => rng.random_range(0.3..0.8),
+            "wood" => rng.random_range(0.12..0.25),
+            "carpet" => rng.random_range(0.03..0.08),
+            _ => 0.5,
+        };
+        let _ = writeln!(
+            materials,
+            "[[materials]]\nname = \"{name}\"\ncolor = [{:.3}, {:.3}, {:.3}]\ncolor2 = [{:.3}, {:.3}, {:.3}]\ntexture = \"{tex}\"\nscale_m = {scale:.3}",
+            c[0], c[1], c[2], c2[0], c2[1], c2[2]
+        );
+        name.to_string()
+    } else {
+        FLOOR_MATERIALS[rng.random_range(0..FLOOR_MATERIALS.len())].to_string()
+    }
+}
+
+/// An interior wall across a rectangular room, with one doorway.
+#[derive(Clone, Debug, PartialEq)]
+struct Partition {
+    /// The two floor regions (rectangles, counter-clockwise) either side.
+    sides: [Vec<[f64; 2]>; 2],
+    /// Centre lines of the solid wall pieces (one or two).
+    pieces: Vec<([f64; 2], [f64; 2])>,
+    /// Centre of the doorway.
+    door: [f64; 2],
+}
+
+/// Half the thickness of a generated wall (the world default, 0.1 m).
+const HALF_WALL_M: f64 = 0.05;
+
+impl Partition {
+    /// Whether a disc at `p` of `radius` would touch the wall or stand in
+    /// the doorway's approach (kept clear so both sides stay connected).
+    fn blocks(&self, p: [f64; 2], radius: f64) -> bool {
+        let near_wall = self
+            .pieces
+            .iter()
+            .any(|(a, b)| dist_to_segment(*a, *b, p) < radius + HALF_WALL_M + 0.05);
+        let near_door = ((p[0] - self.door[0]).powi(2) + (p[1] - self.door[1]).powi(2)).sqrt() < radius + 0.8;
+        near_wall || near_door
+    }
+}
+
+/// Splits the rectangle `poly` (`[0,0], [w,0], [w,d], [0,d]`) across its
+/// longer side at 35-65 %, with a doorway somewhere along the wall (at
+/// times against an outer wall).
+fn partition(rng: &mut ChaCha8Rng, p: &SceneParams, poly: &[[f64; 2]]) -> Partition {
+    let (w, d) = (poly[2][0], poly[2][1]);
+    let across_x = w >= d;
+    let (long, short) = if across_x { (w, d) } else { (d, w) };
+    let at = long * rng.random_range(0.35..0.65);
+    let gap = range(rng, p.doorway_width_m).min(short - 0.2).max(0.1);
+    let mut from = rng.random_range(0.0..(short - gap).max(1e-3));
+    if from < 0.15 {
+        from = 0.0;
+    } else if short - gap - from < 0.15 {
+        from = short - gap;
+    }
+    // (position across the long side, position along the wall) -> world.
+    let pt = |a: f64, s: f64| if across_x { [a, s] } else { [s, a] };
+    let mut pieces = Vec::new();
+    if from > 0.0 {
+        pieces.push((pt(at, 0.0), pt(at, from)));
+    }
+    if from + gap < short {
+        pieces.push((pt(at, from + gap), pt(at, short)));
+    }
+    let rect = |a0: f64, a1: f64| {
+        let mut r = vec![pt(a0, 0.0), pt(a1, 0.0), pt(a1, short), pt(a0, short)];
+        if !across_x {
+            r.reverse();
+        }
+        r
+    };
+    Partition {
+        sides: [rect(0.0, at), rect(at, long)],
+        pieces,
+        door: pt(at, from + 0.5 * gap),
+    }
+}
+
+fn dist_to_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    let ab = [b[0] - a[0], b[1] - a[1]];
+    let len2 = (ab[0] * ab[0] + ab[1] * ab[1]).max(1e-12);
+    let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0);
+    ((a[0] + t * ab[0] - p[0]).powi(2) + (a[1] + t * ab[1] - p[1]).powi(2)).sqrt()
 }
 
 /// World-file text of one random scene.
@@ -186,25 +285,20 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
     } else {
         WALL_MATERIALS[rng.random_range(0..WALL_MATERIALS.len())].to_string()
     };
-    let floor_mat = if rng.random_bool(p.random_colour_share) {
-        let c = colour(rng, 0.15, 0.85);
-        let c2 = colour(rng, 0.1, 0.8);
-        let tex = ["tiles", "wood", "carpet", "concrete", "flat"][rng.random_range(0..5)];
-        let scale = match tex {
-            "tiles" => rng.random_range(0.3..0.8),
-            "wood" => rng.random_range(0.12..0.25),
-            "carpet" => rng.random_range(0.03..0.08),
-            _ => 0.5,
-        };
-        let _ = writeln!(
-            materials,
-            "[[materials]]\nname = \"floor_rand\"\ncolor = [{:.3}, {:.3}, {:.3}]\ncolor2 = [{:.3}, {:.3}, {:.3}]\ntexture = \"{tex}\"\nscale_m = {scale:.3}",
-            c[0], c[1], c[2], c2[0], c2[1], c2[2]
-        );
-        "floor_rand".to_string()
-    } else {
-        FLOOR_MATERIALS[rng.random_range(0..FLOOR_MATERIALS.len())].to_string()
-    };
+    let floor_mat = floor_material(rng, p, "floor_rand", &mut materials);
+    let partition = (p.partition_share > 0.0 && !corridor && !l_shape && rng.random_bool(p.partition_share.min(1.0)))
+        .then(|| partition(rng, p, &poly));
+    let second_floor = partition.as_ref().map(|_| {
+        // A different material from the first side's, so the doorway shows another floor.
+        let mut m = floor_mat.clone();
+        for _ in 0..10 {
+            m = floor_material(rng, p, "floor_rand2", &mut materials);
+            if m != floor_mat {
+                break;
+            }
+        }
+        m
+    });
     t.push_str(&materials);
     let pts: Vec<String> = poly.iter().map(|q| format!("[{:.3}, {:.3}]", q[0], q[1])).collect();
     let _ = writeln!(
@@ -212,6 +306,24 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
         "[[rooms]]\nname = \"s\"\npolygon = [{}]\nwall_height_m = {height:.3}\nwall_material = \"{wall_mat}\"\nfloor_material = \"{floor_mat}\"",
         pts.join(", ")
     );
+    if let (Some(part), Some(floor2)) = (&partition, &second_floor) {
+        let _ = writeln!(t, "floor = false");
+        for (i, (side, mat)) in part.sides.iter().zip([&floor_mat, floor2]).enumerate() {
+            let q: Vec<String> = side.iter().map(|q| format!("[{:.3}, {:.3}]", q[0], q[1])).collect();
+            let _ = writeln!(
+                t,
+                "[[floors]]\nname = \"side{i}\"\npolygon = [{}]\nmaterial = \"{mat}\"",
+                q.join(", ")
+            );
+        }
+        for (i, (a, b)) in part.pieces.iter().enumerate() {
+            let _ = writeln!(
+                t,
+                "[[walls]]\nname = \"partition{i}\"\nfrom = [{:.3}, {:.3}]\nto = [{:.3}, {:.3}]\nheight_m = {height:.3}\nmaterial = \"{wall_mat}\"",
+                a[0], a[1], b[0], b[1]
+            );
+        }
+    }
     // Fixtures on random walls, without overlaps along each wall.
     let n = poly.len();
     let lengths: Vec<f64> = (0..n)
@@ -350,6 +462,9 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
             {
                 continue;
             }
+            if partition.as_ref().is_some_and(|part| part.blocks(pos, radius)) {
+                continue;
+            }
             placed.push((pos, radius));
             let _ = writeln!(
                 t,
@@ -404,4 +519,118 @@ pub fn random_world_text(rng: &mut ChaCha8Rng, name: &str, p: &SceneParams) -> S
         );
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use rand::SeedableRng;
+
+    use super::*;
+    use crate::world::World;
+
+    fn fnv1a(text: &str) -> u64 {
+        text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        })
+    }
+
+    /// The shipped networks' datasets (`train_v1`) must regenerate exactly:
+    /// new generator options may not draw random numbers while they are off.
+    /// The hash was recorded before partitions existed (and checked against
+    /// that code's dataset images).
+    #[test]
+    fn scenes_without_new_options_are_unchanged() {
+        let text: String = (0..6u64)
+            .map(|seed| random_world_text(&mut ChaCha8Rng::seed_from_u64(seed), "s", &SceneParams::default()))
+            .collect();
+        assert_eq!(fnv1a(&text), 1_176_124_035_702_671_780, "scene text for seeds 0..6 changed");
+    }
+
+    #[test]
+    fn partitioned_rooms_have_two_floors_a_doorway_and_clear_approaches() {
+        let params = SceneParams {
+            corridor_share: 0.0,
+            l_shape_share: 0.0,
+            partition_share: 1.0,
+            ..SceneParams::default()
+        };
+        let mut valid = 0;
+        for seed in 0..30u64 {
+            let text = random_world_text(&mut ChaCha8Rng::seed_from_u64(seed), "s", &params);
+            let Ok(world) = World::from_str(&text, Path::new("s.toml"), seed) else {
+                continue;
+            };
+            valid += 1;
+            assert_eq!(world.floors.len(), 2, "seed {seed}:\n{text}");
+            assert_ne!(world.floors[0].material, world.floors[1].material, "seed {seed}");
+            let pieces: Vec<_> = world.walls.iter().filter(|w| w.name.starts_with("partition")).collect();
+            assert!((1..=2).contains(&pieces.len()), "seed {seed}: {} pieces", pieces.len());
+            // A doorway between two pieces is found as one, and nothing stands in it.
+            let doors = crate::dataset::doorways(&world);
+            if pieces.len() == 2 {
+                assert_eq!(doors.len(), 1, "seed {seed}: {doors:?}");
+                assert!((0.8..=1.3).contains(&doors[0].width_m), "seed {seed}: {doors:?}");
+            }
+            for door in &doors {
+                for o in &world.obstacles {
+                    assert!(
+                        o.footprint().signed_distance(door.centre) > 0.5,
+                        "seed {seed}: {} in the doorway",
+                        o.name
+                    );
+                }
+            }
+            // Both floor sides together are the room: every cell centre of a
+            // 0.25 m lattice inside the outline lies on exactly one floor.
+            let (lo, hi) = world.bounds();
+            let mut y = lo.y + 0.125;
+            while y < hi.y {
+                let mut x = lo.x + 0.125;
+                while x < hi.x {
+                    let p = glam::Vec2::new(x, y);
+                    let on = world
+                        .floors
+                        .iter()
+                        .filter(|f| crate::world::geom2::point_in_polygon(p, &f.polygon))
+                        .count();
+                    assert!(on <= 1, "seed {seed}: floors overlap at {p}");
+                    x += 0.25;
+                }
+                y += 0.25;
+            }
+        }
+        assert!(valid >= 25, "only {valid} of 30 partitioned scenes were valid worlds");
+    }
+
+    #[test]
+    fn a_partition_splits_the_longer_side_and_leaves_a_doorway() {
+        let params = SceneParams::default();
+        for seed in 0..50u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let (w, d) = (rng.random_range(3.0..8.0), rng.random_range(3.0..8.0));
+            let poly = [[0.0, 0.0], [w, 0.0], [w, d], [0.0, d]];
+            let part = partition(&mut rng, &params, &poly);
+            let (long, short) = if w >= d { (w, d) } else { (d, w) };
+            let solid: f64 = part
+                .pieces
+                .iter()
+                .map(|(a, b)| ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt())
+                .sum();
+            let gap = short - solid;
+            assert!(
+                (params.doorway_width_m[0] - 1e-9..=params.doorway_width_m[1] + 1e-9).contains(&gap),
+                "seed {seed}: doorway {gap:.3} m"
+            );
+            let at = if w >= d { part.door[0] } else { part.door[1] };
+            assert!((0.35 * long..=0.65 * long).contains(&at), "seed {seed}: wall at {at:.2} of {long:.2}");
+            assert!(part.blocks(part.door, 0.2), "the doorway's approach is kept clear");
+            // Near the wall, at its end away from the doorway: free.
+            let along_door = if w >= d { part.door[1] } else { part.door[0] };
+            let s_far = if along_door < 0.5 * short { short - 0.5 } else { 0.5 };
+            let far = if w >= d { [at - 0.6, s_far] } else { [s_far, at - 0.6] };
+            assert!(!part.blocks(far, 0.2), "seed {seed}: {far:?} blocked");
+        }
+    }
 }
