@@ -239,7 +239,10 @@ fn doorways_are_found_between_wall_pieces_in_line() {
     // bedroom at y = 4 between x = 6.5 and 7.5. Corners are not doorways.
     assert_eq!(doors.len(), 2, "{doors:?}");
     for (d, want) in doors.iter().zip([[4.0, 3.0, 1.0], [7.0, 4.0, 1.0]]) {
-        assert!(d.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-3), "{d:?} vs {want:?}");
+        assert!(
+            d.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-3),
+            "{d:?} vs {want:?}"
+        );
     }
 }
 
@@ -249,11 +252,21 @@ fn doorway_options_out_of_range_name_their_field() {
     std::fs::create_dir_all(&dir).expect("dir");
     for (extra, field) in [
         ("doorway_view_share = 0.5\n", "doorway_view_share"),
-        ("[scenes_params]\npartition_share = 1.5\n", "scenes_params.partition_share"),
-        ("[scenes_params]\ndoorway_width_m = [1.0, 0.5]\n", "scenes_params.doorway_width_m"),
+        (
+            "[scenes_params]\npartition_share = 1.5\n",
+            "scenes_params.partition_share",
+        ),
+        (
+            "[scenes_params]\ndoorway_width_m = [1.0, 0.5]\n",
+            "scenes_params.doorway_width_m",
+        ),
     ] {
         let path = dir.join("spec.toml");
-        std::fs::write(&path, format!("name = \"x\"\nscenes = 2\nframes_per_scene = 1\n{extra}")).expect("write");
+        std::fs::write(
+            &path,
+            format!("name = \"x\"\nscenes = 2\nframes_per_scene = 1\n{extra}"),
+        )
+        .expect("write");
         let e = DatasetSpec::from_file(&path).expect_err(extra).to_string();
         assert!(e.contains(field) && e.contains("spec.toml"), "{e}");
     }

@@ -274,6 +274,7 @@ struct Ssd<C> {
     score_threshold: f32,
     nms_iou: f32,
     input: Vec<f32>,
+    planes: [Vec<f32>; 3],
 }
 
 impl<C: Copy> Ssd<C> {
@@ -315,6 +316,7 @@ impl<C: Copy> Ssd<C> {
             score_threshold: spec.score_threshold.unwrap_or(0.5),
             nms_iou: 0.45,
             input: Vec::new(),
+            planes: Default::default(),
         };
         let probe = s.model.run(&vec![0.0; 3 * h * w])?;
         let a = s.anchors.len();
@@ -325,7 +327,8 @@ impl<C: Copy> Ssd<C> {
 
     fn detect(&mut self, frame: &Frame, module: &str) -> Result<Vec<Detection<C>>, PerceptionError> {
         let (_, h, w) = self.model.input_chw();
-        preprocess::image_tensor(&frame.rgb, None, w, h, &mut self.input);
+        preprocess::rgb_planes(&frame.rgb, w, h, &mut self.planes);
+        preprocess::tensor_from_planes(&self.planes, None, &mut self.input);
         let input = std::mem::take(&mut self.input);
         let out = self.model.run(&input).map_err(|e| to_perception(module, e));
         self.input = input;
@@ -461,6 +464,8 @@ impl WallObjectDetector for LearnedWallObjectDetector {
 pub struct LearnedSegmenter {
     model: OnnxModel,
     input: Vec<f32>,
+    planes: [Vec<f32>; 3],
+    scratch: Vec<f32>,
 }
 
 impl LearnedSegmenter {
@@ -477,6 +482,8 @@ impl LearnedSegmenter {
         let mut s = Self {
             model,
             input: Vec::new(),
+            planes: Default::default(),
+            scratch: Vec::new(),
         };
         let probe = s.model.run(&vec![0.0; 3 * h * w])?;
         expect_shape(&s.model, &probe, "logits", &[1, 3, h, w])?;
@@ -492,7 +499,8 @@ impl WallFloorSegmenter for LearnedSegmenter {
     fn segment(&mut self, frame: &Frame, out: &mut SegMask) -> Result<(), PerceptionError> {
         let module = "learned segmenter";
         let (_, h, w) = self.model.input_chw();
-        preprocess::image_tensor(&frame.rgb, None, w, h, &mut self.input);
+        preprocess::rgb_planes(&frame.rgb, w, h, &mut self.planes);
+        preprocess::tensor_from_planes(&self.planes, None, &mut self.input);
         let input = std::mem::take(&mut self.input);
         let res = self.model.run(&input).map_err(|e| to_perception(module, e));
         self.input = input;
@@ -506,7 +514,17 @@ impl WallFloorSegmenter for LearnedSegmenter {
             1 => SegClass::Wall,
             _ => SegClass::Floor,
         };
-        preprocess::upsample_logits_argmax(logits, 3, w, h, frame.rgb.width(), frame.rgb.height(), label, out);
+        preprocess::upsample_logits_argmax(
+            logits,
+            3,
+            w,
+            h,
+            frame.rgb.width(),
+            frame.rgb.height(),
+            label,
+            out,
+            &mut self.scratch,
+        );
         Ok(())
     }
 }

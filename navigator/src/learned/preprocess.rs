@@ -199,7 +199,8 @@ pub fn upsample_labels<T: Copy + Default>(src: &[T], sw: usize, sh: usize, dw: u
 /// Per-pixel argmax of `k` class planes (`logits`, CHW, `sw x sh`) after
 /// bilinear upsampling of the logits to `dw x dh` (pixel centres aligned), as
 /// FCNs upsample their scores: class boundaries land between the network's
-/// pixels instead of on its grid. `label(c)` maps a class index to a label.
+/// pixels instead of on its grid. `label(c)` maps a class index to a label;
+/// `scratch` keeps its buffer between calls.
 pub fn upsample_logits_argmax<T: Copy + Default>(
     logits: &[f32],
     k: usize,
@@ -209,6 +210,7 @@ pub fn upsample_logits_argmax<T: Copy + Default>(
     dh: u32,
     label: impl Fn(usize) -> T,
     out: &mut Image<T>,
+    scratch: &mut Vec<f32>,
 ) {
     out.reset(dw, dh, T::default());
     let plane = sw * sh;
@@ -226,23 +228,38 @@ pub fn upsample_logits_argmax<T: Copy + Default>(
             (x0, (x0 + 1).min(sw - 1), fx - x0 as f32)
         })
         .collect();
+    // Each class plane's source rows interpolated horizontally once
+    // (`rows[(c * sh + y) * dw + x]`), the same products as per pixel, so
+    // every output pixel costs one vertical blend per class.
+    let rows = scratch;
+    rows.clear();
+    rows.resize(k * sh * dwu, 0.0);
+    for c in 0..k {
+        let p = &logits[c * plane..(c + 1) * plane];
+        for y in 0..sh {
+            let src = &p[y * sw..(y + 1) * sw];
+            let dst = &mut rows[(c * sh + y) * dwu..(c * sh + y + 1) * dwu];
+            for (d, &(x0, x1, tx)) in dst.iter_mut().zip(&cols) {
+                *d = src[x0] * (1.0 - tx) + src[x1] * tx;
+            }
+        }
+    }
     let dst = out.pixels_mut();
-    for y in 0..dhu {
+    for (y, out_row) in dst.chunks_exact_mut(dwu).enumerate() {
         let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
         let y0 = fy.floor() as usize;
         let (y1, ty) = ((y0 + 1).min(sh - 1), fy - y0 as f32);
-        for (x, &(x0, x1, tx)) in cols.iter().enumerate() {
+        for (x, o) in out_row.iter_mut().enumerate() {
             let (mut best, mut best_v) = (0, f32::NEG_INFINITY);
             for c in 0..k {
-                let p = &logits[c * plane..(c + 1) * plane];
-                let top = p[y0 * sw + x0] * (1.0 - tx) + p[y0 * sw + x1] * tx;
-                let bottom = p[y1 * sw + x0] * (1.0 - tx) + p[y1 * sw + x1] * tx;
+                let top = rows[(c * sh + y0) * dwu + x];
+                let bottom = rows[(c * sh + y1) * dwu + x];
                 let v = top * (1.0 - ty) + bottom * ty;
                 if v > best_v {
                     (best, best_v) = (c, v);
                 }
             }
-            dst[y * dwu + x] = label(best);
+            *o = label(best);
         }
     }
 }
@@ -311,15 +328,72 @@ mod tests {
         let c1 = [-1.0, -1.0, 1.0, 1.0];
         let logits: Vec<f32> = c0.iter().chain(c1.iter()).copied().collect();
         let mut out = Image::<u8>::default();
-        upsample_logits_argmax(&logits, 2, sw, sh, 16, 2, |c| c as u8, &mut out);
+        upsample_logits_argmax(&logits, 2, sw, sh, 16, 2, |c| c as u8, &mut out, &mut Vec::new());
         let row = out.row(0).to_vec();
         // Source coordinate of output pixel x: (x + 0.5) / 4 - 0.5; the
         // scores cross at 1.5, i.e. between output pixels 7 and 8.
         assert_eq!(row, [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1]);
         assert_eq!(out.get(3, 1), Some(&0));
         // Same size: a plain argmax.
-        upsample_logits_argmax(&logits, 2, sw, sh, 4, 1, |c| c as u8, &mut out);
+        upsample_logits_argmax(&logits, 2, sw, sh, 4, 1, |c| c as u8, &mut out, &mut Vec::new());
         assert_eq!(out.row(0), [0, 0, 1, 1]);
+    }
+
+    /// Argmax of the bilinear logits at each output pixel, computed per
+    /// pixel straight from the formula.
+    fn argmax_reference(logits: &[f32], k: usize, sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<u8> {
+        let (sx, sy) = (sw as f32 / dw as f32, sh as f32 / dh as f32);
+        let mut out = Vec::new();
+        for y in 0..dh {
+            let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f32);
+            let y0 = fy.floor() as usize;
+            let (y1, ty) = ((y0 + 1).min(sh - 1), fy - y0 as f32);
+            for x in 0..dw {
+                let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f32);
+                let x0 = fx.floor() as usize;
+                let (x1, tx) = ((x0 + 1).min(sw - 1), fx - x0 as f32);
+                let (mut best, mut best_v) = (0u8, f32::NEG_INFINITY);
+                for c in 0..k {
+                    let p = &logits[c * sw * sh..(c + 1) * sw * sh];
+                    let top = p[y0 * sw + x0] * (1.0 - tx) + p[y0 * sw + x1] * tx;
+                    let bottom = p[y1 * sw + x0] * (1.0 - tx) + p[y1 * sw + x1] * tx;
+                    let v = top * (1.0 - ty) + bottom * ty;
+                    if v > best_v {
+                        (best, best_v) = (c as u8, v);
+                    }
+                }
+                out.push(best);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn logit_upsampling_matches_the_per_pixel_formula() {
+        let (k, sw, sh) = (3, 20, 15);
+        // Irregular, close scores, so rounding would show.
+        let logits: Vec<f32> = (0..k * sw * sh)
+            .map(|i| (((i * 7919) % 1000) as f32 * 0.001 - 0.5) * 1.3)
+            .collect();
+        let mut out = Image::<u8>::default();
+        for (dw, dh) in [(20, 15), (40, 30), (64, 48), (33, 17), (7, 5)] {
+            upsample_logits_argmax(
+                &logits,
+                k,
+                sw,
+                sh,
+                dw as u32,
+                dh as u32,
+                |c| c as u8,
+                &mut out,
+                &mut Vec::new(),
+            );
+            assert_eq!(
+                out.pixels(),
+                argmax_reference(&logits, k, sw, sh, dw, dh).as_slice(),
+                "{dw}x{dh}"
+            );
+        }
     }
 
     #[test]

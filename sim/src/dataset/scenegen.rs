@@ -545,7 +545,11 @@ mod tests {
         let text: String = (0..6u64)
             .map(|seed| random_world_text(&mut ChaCha8Rng::seed_from_u64(seed), "s", &SceneParams::default()))
             .collect();
-        assert_eq!(fnv1a(&text), 1_176_124_035_702_671_780, "scene text for seeds 0..6 changed");
+        assert_eq!(
+            fnv1a(&text),
+            1_176_124_035_702_671_780,
+            "scene text for seeds 0..6 changed"
+        );
     }
 
     #[test]
@@ -624,7 +628,10 @@ mod tests {
                 "seed {seed}: doorway {gap:.3} m"
             );
             let at = if w >= d { part.door[0] } else { part.door[1] };
-            assert!((0.35 * long..=0.65 * long).contains(&at), "seed {seed}: wall at {at:.2} of {long:.2}");
+            assert!(
+                (0.35 * long..=0.65 * long).contains(&at),
+                "seed {seed}: wall at {at:.2} of {long:.2}"
+            );
             assert!(part.blocks(part.door, 0.2), "the doorway's approach is kept clear");
             // Near the wall, at its end away from the doorway: free.
             let along_door = if w >= d { part.door[1] } else { part.door[0] };
