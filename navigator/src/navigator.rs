@@ -51,10 +51,7 @@ pub struct NavigatorConfig {
     /// Sweeping: floor obstacles found by the wall-object/obstacle detector
     /// (furniture, dustbins, plant pots) also enter the free-space map, along
     /// their boxes' bottom edges on the floor — for depth that misses thin
-    /// chair legs (the monocular networks). Where a box's bottom edge is
-    /// not on the floor (a chair's seat boxed without its legs), the object's
-    /// near face as depth sees it inside the box bounds it instead, when that
-    /// is nearer. Off by default.
+    /// chair legs (the monocular networks). Off by default.
     pub obstacle_boxes: bool,
     /// Sweeping: where the segmented floor ends below something standing on
     /// it (not litter), that foot point enters the free-space map — the
@@ -372,14 +369,7 @@ impl Navigator {
         self.box_obstacles.clear();
         let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
         if let Some(objects) = objects {
-            obstacle_feet(
-                &objects,
-                &camera,
-                w,
-                floor,
-                Some(&self.debug.depth),
-                &mut self.box_obstacles,
-            );
+            obstacle_feet(&objects, &camera, w, floor, &mut self.box_obstacles);
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -604,12 +594,10 @@ fn obstacle_feet(
     camera: &crate::geometry::CameraModel,
     width_px: u32,
     floor: Option<&SegMask>,
-    depth: Option<&DepthImage>,
     out: &mut Vec<Vec2>,
 ) {
     let step = (width_px / 50).max(1);
     let floor = floor.filter(|m| m.dimensions() == (camera.intrinsics.width_px, camera.intrinsics.height_px));
-    let depth = depth.filter(|d| d.dimensions() == (camera.intrinsics.width_px, camera.intrinsics.height_px));
     let stands = |u: f32, v: f32| {
         let Some(m) = floor else {
             return true;
@@ -624,72 +612,23 @@ fn obstacle_feet(
                 .any(|x| px[(y * i64::from(w) + x) as usize] != SegClass::Floor)
         })
     };
-    let mut samples = Vec::new();
     for o in objects {
         if !matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot) {
             continue;
         }
         let b = o.bbox;
         let v = b.y_max.min(camera.intrinsics.height_px as f32 - 0.5);
-        let near = depth.and_then(|d| near_face_depth(d, floor, &b, &mut samples));
         let mut u = b.x_min.max(0.0);
         while u <= b.x_max {
             if stands(u, v)
-                && let Some(foot) = camera.floor_point(u, v)
+                && let Some(p) = camera.floor_point(u, v)
+                && p.length_squared() < 16.0
             {
-                // The near face at this column, where it is nearer than the
-                // foot the bottom edge projects to (the edge is above the floor).
-                let p = near
-                    .map(|d| camera.point_in_robot(u, v, d).truncate())
-                    .filter(|q| q.length_squared() < foot.length_squared())
-                    .unwrap_or(foot);
-                if p.length_squared() < 16.0 {
-                    out.push(p);
-                }
+                out.push(p);
             }
             u += step as f32;
         }
     }
-}
-
-/// Depth of an object's near face inside its box: the 25th percentile of
-/// the valid depths of its pixels that are not floor (on an 8 x 8 grid or
-/// finer), `None` with fewer than 8 such pixels.
-fn near_face_depth(
-    depth: &DepthImage,
-    floor: Option<&SegMask>,
-    b: &crate::perception::BoundingBox,
-    samples: &mut Vec<f32>,
-) -> Option<f32> {
-    let (w, h) = depth.dimensions();
-    let (x0, x1) = (
-        b.x_min.max(0.0) as u32,
-        (b.x_max.max(0.0) as u32).min(w.saturating_sub(1)),
-    );
-    let (y0, y1) = (
-        b.y_min.max(0.0) as u32,
-        (b.y_max.max(0.0) as u32).min(h.saturating_sub(1)),
-    );
-    if x1 < x0 || y1 < y0 {
-        return None;
-    }
-    let (sx, sy) = (((x1 - x0) / 8).max(1), ((y1 - y0) / 8).max(1));
-    samples.clear();
-    for y in (y0..=y1).step_by(sy as usize) {
-        for x in (x0..=x1).step_by(sx as usize) {
-            let on_floor = floor.is_some_and(|m| m.get(x, y) == Some(&SegClass::Floor));
-            match depth.get(x, y) {
-                Some(&d) if d > 0.05 && d.is_finite() && !on_floor => samples.push(d),
-                _ => {}
-            }
-        }
-    }
-    if samples.len() < 8 {
-        return None;
-    }
-    let k = samples.len() / 4;
-    let (_, d, _) = samples.select_nth_unstable_by(k, f32::total_cmp);
-    Some(*d)
 }
 
 /// For each sampled column, the first pixel above the floor region seen
@@ -859,49 +798,6 @@ mod tests {
     }
 
     #[test]
-    fn a_box_above_the_floor_is_bounded_by_its_near_face() {
-        // A chair seat boxed without its legs: the bottom edge (row 50) is
-        // above the floor, so its floor projection lies beyond the chair.
-        let cam = camera();
-        let seat = [Detection {
-            bbox: BoundingBox {
-                x_min: 50.0,
-                y_min: 20.0,
-                x_max: 110.0,
-                y_max: 50.0,
-            },
-            class: WallObjectClass::Furniture,
-            score: 0.8,
-        }];
-        let depth_with_face = |face_m: f32| {
-            let mut d = DepthImage::filled(160, 120, 5.0);
-            for y in 20..=50 {
-                for x in 50..=110 {
-                    d.pixels_mut()[y * 160 + x] = face_m;
-                }
-            }
-            d
-        };
-        let mut feet = Vec::new();
-        obstacle_feet(&seat, &cam, 160, None, None, &mut feet);
-        let nearest_foot = feet.iter().map(|p| p.length()).fold(f32::INFINITY, f32::min);
-        assert!(nearest_foot > 1.2, "{nearest_foot}");
-        // Depth sees the seat 0.6 m away: the obstacle is there.
-        let mut near = Vec::new();
-        obstacle_feet(&seat, &cam, 160, None, Some(&depth_with_face(0.6)), &mut near);
-        assert_eq!(near.len(), feet.len());
-        for (p, u) in near.iter().zip((50..=110).step_by(3)) {
-            let want = cam.point_in_robot(u as f32, 50.0, 0.6).truncate();
-            assert!(p.distance(want) < 1e-4, "{p:?} vs {want:?}");
-            assert!(p.length() < 0.9, "{p:?}");
-        }
-        // A face farther than the feet leaves the feet.
-        let mut far = Vec::new();
-        obstacle_feet(&seat, &cam, 160, None, Some(&depth_with_face(3.0)), &mut far);
-        assert_eq!(far, feet);
-    }
-
-    #[test]
     fn obstacle_feet_follow_the_bottom_edge_of_floor_obstacles_only() {
         let cam = camera();
         let bbox = BoundingBox {
@@ -923,7 +819,7 @@ mod tests {
             },
         ];
         let mut out = Vec::new();
-        obstacle_feet(&objects, &cam, 160, None, None, &mut out);
+        obstacle_feet(&objects, &cam, 160, None, &mut out);
         assert!(!out.is_empty());
         let foot = cam.floor_point(80.0, 90.0).expect("floor");
         for p in &out {
@@ -951,7 +847,7 @@ mod tests {
         // doorway taken for furniture), so it stands on nothing.
         let mut mask = wall_at_row(40);
         let mut out = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), None, &mut out);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
         assert!(out.is_empty(), "{out:?}");
         // One leg, two pixels wide at columns 80-81, reaching the edge: feet
         // only beside it.
@@ -960,7 +856,7 @@ mod tests {
                 mask.pixels_mut()[y * 160 + x] = SegClass::Other;
             }
         }
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), None, &mut out);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
         assert!(!out.is_empty());
         let (left, right) = (
             cam.floor_point(77.0, 90.0).expect("floor"),
@@ -971,14 +867,13 @@ mod tests {
         }
         // Without a mask (or one of another size) every column counts.
         let mut all = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, None, None, &mut all);
+        obstacle_feet(&doorway, &cam, 160, None, &mut all);
         let mut other_size = Vec::new();
         obstacle_feet(
             &doorway,
             &cam,
             160,
             Some(&SegMask::filled(80, 60, SegClass::Floor)),
-            None,
             &mut other_size,
         );
         assert_eq!(all.len(), 21);
