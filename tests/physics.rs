@@ -246,3 +246,44 @@ fn odometry_follows_ground_truth_without_slip_and_drifts_with_it() {
         }
     }
 }
+
+/// Whatever pushes the robot counts as touching it: driving past a chair at
+/// lateral gaps from 3 cm of overlap to 3 cm of clearance, whenever the
+/// chair turns or shifts the robot off its commanded straight line, the run
+/// records a collision with the chair (and a clear pass records none).
+#[test]
+fn anything_that_pushes_the_robot_is_a_collision() {
+    let spec = turtlebot();
+    let r = f64::from(spec.body_radius_m);
+    let mut pushed_runs = 0;
+    for i in 0..=12 {
+        let gap = -0.03 + 0.005 * f64::from(i);
+        let y = 0.225 + r + gap;
+        let world = open_room(&format!(
+            "[[obstacles]]\nclass = \"chair\"\nposition = [0.0, {y:.4}]\nyaw_rad = 0.0\nsize_m = [0.45, 0.45, 0.85]\n"
+        ));
+        let cfg = PhysicsConfig {
+            slip: SlipConfig::default(),
+            ..PhysicsConfig::default()
+        };
+        let mut sim = RobotSim::new(&world, &spec, Pose2::new(-1.5, 0.0, 0.0), cfg, 0);
+        sim.set_command(command(&spec.drive, 0.3, 0.0));
+        sim.run_until(10.0);
+        let p = sim.pose();
+        let pushed = p.y_m.abs() > 1e-3 || p.yaw_rad.abs() > 1e-3;
+        let touched = sim.collisions().iter().any(|c| c.class == "chair");
+        eprintln!(
+            "gap {gap:+.3}: pose ({:.4}, {:.4}, {:.4}) collisions {:?}",
+            p.x_m,
+            p.y_m,
+            p.yaw_rad,
+            sim.collisions().len()
+        );
+        pushed_runs += usize::from(pushed);
+        assert_eq!(
+            pushed, touched,
+            "gap {gap:+.3} m: pushed {pushed}, collision recorded {touched}"
+        );
+    }
+    assert!(pushed_runs > 0, "some gaps must make contact");
+}

@@ -380,8 +380,15 @@ impl RobotSim {
             let Some((_, contact)) = pair.find_deepest_contact() else {
                 continue;
             };
-            // Speculative contacts (still apart) do not count as touching.
-            if contact.dist > 1e-3 {
+            // Touching: the shapes meet (within 1 mm), or the solver pushed
+            // on this pair this step. A speculative contact (the shapes
+            // reported still apart) can carry an impulse, and that impulse
+            // turns and stops the robot as a touch would. So it counts.
+            let pushed = pair
+                .manifolds()
+                .iter()
+                .any(|m| m.points.iter().any(|p| p.data.impulse > 0.0));
+            if contact.dist > 1e-3 && !pushed {
                 continue;
             }
             deepest = deepest.max(-contact.dist);
