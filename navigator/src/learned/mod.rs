@@ -327,8 +327,7 @@ impl<C: Copy> Ssd<C> {
 
     fn detect(&mut self, frame: &Frame, module: &str) -> Result<Vec<Detection<C>>, PerceptionError> {
         let (_, h, w) = self.model.input_chw();
-        preprocess::rgb_planes(&frame.rgb, w, h, &mut self.planes);
-        preprocess::tensor_from_planes(&self.planes, None, &mut self.input);
+        preprocess::image_tensor(&frame.rgb, None, w, h, &mut self.planes, &mut self.input);
         let input = std::mem::take(&mut self.input);
         let out = self.model.run(&input).map_err(|e| to_perception(module, e));
         self.input = input;
@@ -499,8 +498,7 @@ impl WallFloorSegmenter for LearnedSegmenter {
     fn segment(&mut self, frame: &Frame, out: &mut SegMask) -> Result<(), PerceptionError> {
         let module = "learned segmenter";
         let (_, h, w) = self.model.input_chw();
-        preprocess::rgb_planes(&frame.rgb, w, h, &mut self.planes);
-        preprocess::tensor_from_planes(&self.planes, None, &mut self.input);
+        preprocess::image_tensor(&frame.rgb, None, w, h, &mut self.planes, &mut self.input);
         let input = std::mem::take(&mut self.input);
         let res = self.model.run(&input).map_err(|e| to_perception(module, e));
         self.input = input;

@@ -144,16 +144,23 @@ pub fn rgb_planes(rgb: &RgbImage, w: usize, h: usize, out: &mut [Vec<f32>; 3]) {
 
 /// The network input: the frame resized to `w x h`, planar RGB in 0..1
 /// (NCHW with N = 1), plus the RGB-Delta channel when `previous` is given:
-/// `|Y(previous) - Y(frame)| / 255` on the resized images.
-pub fn image_tensor(rgb: &RgbImage, previous: Option<&RgbImage>, w: usize, h: usize, out: &mut Vec<f32>) {
-    let mut planes: [Vec<f32>; 3] = Default::default();
-    rgb_planes(rgb, w, h, &mut planes);
+/// `|Y(previous) - Y(frame)| / 255` on the resized images. `planes` keeps
+/// the resized frame (and its buffers) between calls.
+pub fn image_tensor(
+    rgb: &RgbImage,
+    previous: Option<&RgbImage>,
+    w: usize,
+    h: usize,
+    planes: &mut [Vec<f32>; 3],
+    out: &mut Vec<f32>,
+) {
+    rgb_planes(rgb, w, h, planes);
     let prev = previous.map(|p| {
         let mut prev_planes: [Vec<f32>; 3] = Default::default();
         rgb_planes(p, w, h, &mut prev_planes);
         prev_planes
     });
-    tensor_from_planes(&planes, prev.as_ref(), out);
+    tensor_from_planes(planes, prev.as_ref(), out);
 }
 
 /// [`image_tensor`] from planes already resized by [`rgb_planes`].
@@ -456,7 +463,7 @@ mod tests {
         let cur = RgbImage::filled(4, 2, [255, 0, 0]);
         let prev = RgbImage::filled(4, 2, [0, 0, 0]);
         let mut t = Vec::new();
-        image_tensor(&cur, Some(&prev), 2, 1, &mut t);
+        image_tensor(&cur, Some(&prev), 2, 1, &mut Default::default(), &mut t);
         assert_eq!(t.len(), 4 * 2);
         assert_eq!(&t[0..2], &[1.0, 1.0]); // R plane
         assert_eq!(&t[2..6], &[0.0; 4]); // G, B planes

@@ -203,8 +203,8 @@ struct Partition {
     door: [f64; 2],
 }
 
-/// Half the thickness of a generated wall (the world default, 0.1 m).
-const HALF_WALL_M: f64 = 0.05;
+/// Half the thickness of a generated wall (it gives none: the world default).
+const HALF_WALL_M: f64 = 0.5 * crate::world::DEFAULT_WALL_THICKNESS_M as f64;
 
 impl Partition {
     /// Whether a disc at `p` of `radius` would touch the wall or stand in

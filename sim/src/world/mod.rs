@@ -29,7 +29,8 @@ use raw::{Face, RawWorld};
 pub type InstanceId = u32;
 
 const DEFAULT_WALL_HEIGHT_M: f32 = 2.5;
-const DEFAULT_WALL_THICKNESS_M: f32 = 0.1;
+/// Thickness of walls that do not give one.
+pub(crate) const DEFAULT_WALL_THICKNESS_M: f32 = 0.1;
 const DEFAULT_WALL_MATERIAL: &str = "paint_white";
 const DEFAULT_FLOOR_MATERIAL: &str = "tiles_grey";
 const DEFAULT_CEILING_MATERIAL: &str = "ceiling_white";
