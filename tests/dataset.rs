@@ -271,3 +271,20 @@ fn doorway_options_out_of_range_name_their_field() {
         assert!(e.contains(field) && e.contains("spec.toml"), "{e}");
     }
 }
+
+#[test]
+fn every_shipped_dataset_spec_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/datasets");
+    let mut specs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("assets/datasets")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    specs.sort();
+    assert!(specs.len() >= 5, "{specs:?}");
+    for path in &specs {
+        let spec = DatasetSpec::from_file(path).unwrap_or_else(|e| panic!("{e}"));
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+        assert_eq!(spec.name, stem, "{}: name should match the file", path.display());
+    }
+}

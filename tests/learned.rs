@@ -300,14 +300,14 @@ struct Floors {
 
 impl Floors {
     /// Set about 0.05-0.1 below what the shipped models score on the check
-    /// split (measured: litter mAP 0.665, wall-object mean F1 0.554, pixel
+    /// split (measured: litter mAP 0.756, wall-object mean F1 0.709, pixel
     /// accuracy 0.954, wall IoU 0.934, RGB-Delta AbsRel 0.342; see
     /// assets/models/README.md), so a retrained or broken model, or a
     /// pre/post-processing regression, fails while split noise does not.
     fn shipped() -> Floors {
         Floors {
-            litter_map: 0.60,
-            wall_f1: 0.50,
+            litter_map: 0.65,
+            wall_f1: 0.62,
             seg_pixel_acc: 0.93,
             seg_wall_iou: 0.90,
             depth_abs_rel: 0.45,

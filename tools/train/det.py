@@ -174,17 +174,35 @@ def voc_ap07(rec, prec):
     return float(ap)
 
 
-def evaluate(dets_per_image, gts_per_image, class_names, score_thresholds=(0.5,), iou_thr=0.5):
+def box_side(b):
+    """sqrt(area) of xyxy boxes [k,>=4] in pixels."""
+    b = np.asarray(b, np.float64)
+    return np.sqrt(np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None))
+
+
+def evaluate(dets_per_image, gts_per_image, class_names, score_thresholds=(0.5,), iou_thr=0.5, size_range=None):
     """dets_per_image: list of lists (x0,y0,x1,y1,score,cls); gts_per_image: list of [k,5] arrays.
 
     Returns a dict with per-class AP (all-point and 11-point), mAP and
     precision/recall/F1 at each score threshold (macro over classes with GT).
+
+    size_range=(lo, hi) scores only objects whose box side sqrt(w h) lies in
+    [lo, hi) pixels, as COCO's AP_small/medium/large do: the other ground
+    truths are ignored (a detection that hits one is neither a hit nor a
+    false alarm), and an unmatched detection outside the range is ignored.
     """
     res = {"classes": {}, "images": len(gts_per_image)}
     per_thr = {t: {"p": [], "r": [], "f1": [], "tp": 0, "fp": 0, "gt": 0} for t in score_thresholds}
     aps, aps07 = [], []
+    in_range = (lambda side: (side >= size_range[0]) & (side < size_range[1])) if size_range else None
     for c, name in enumerate(class_names):
-        gts = [g[g[:, 4] == c, :4] if len(g) else np.zeros((0, 4)) for g in gts_per_image]
+        gts_all = [g[g[:, 4] == c, :4] if len(g) else np.zeros((0, 4)) for g in gts_per_image]
+        if in_range is None:
+            gts, ignored = gts_all, [np.zeros((0, 4))] * len(gts_all)
+        else:
+            keep = [in_range(box_side(g)) for g in gts_all]
+            gts = [g[k] for g, k in zip(gts_all, keep)]
+            ignored = [g[~k] for g, k in zip(gts_all, keep)]
         n_gt = sum(len(g) for g in gts)
         dets = [(i, d[4], d[:4]) for i, ds in enumerate(dets_per_image) for d in ds if d[5] == c]
         order = np.argsort(-np.array([d[1] for d in dets]), kind="stable") if dets else []
@@ -199,6 +217,10 @@ def evaluate(dets_per_image, gts_per_image, class_names, score_thresholds=(0.5,)
                 if ious[k] > iou_thr and not taken[i][k]:
                     taken[i][k] = True
                     hit = True
+            if not hit and in_range is not None:
+                on_ignored = _iou_one(np.asarray(b), ignored[i])
+                if (on_ignored.size and on_ignored.max() > iou_thr) or not in_range(box_side(np.asarray(b)[None]))[0]:
+                    continue
             hits.append(hit)
             scores.append(s)
         hits = np.array(hits, bool)
