@@ -175,7 +175,7 @@ def voc_ap07(rec, prec):
 
 
 def box_side(b):
-    """sqrt(area) of xyxy boxes [k,>=4] in pixels."""
+    """sqrt(area) of xyxy boxes [k, 4+] in pixels."""
     b = np.asarray(b, np.float64)
     return np.sqrt(np.clip(b[:, 2] - b[:, 0], 0, None) * np.clip(b[:, 3] - b[:, 1], 0, None))
 
@@ -198,7 +198,7 @@ def evaluate(dets_per_image, gts_per_image, class_names, score_thresholds=(0.5,)
     for c, name in enumerate(class_names):
         gts_all = [g[g[:, 4] == c, :4] if len(g) else np.zeros((0, 4)) for g in gts_per_image]
         if in_range is None:
-            gts, ignored = gts_all, [np.zeros((0, 4))] * len(gts_all)
+            gts, ignored = gts_all, None
         else:
             keep = [in_range(box_side(g)) for g in gts_all]
             gts = [g[k] for g, k in zip(gts_all, keep)]

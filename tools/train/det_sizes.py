@@ -14,15 +14,14 @@ import json
 import os
 import types
 
-import numpy as np
-
 import common
 import data
 import det
 import train as T
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
-BINS = [(0, 8), (8, 12), (12, 20), (20, 1e9)]
+# (row label, size range or None for every object)
+BINS = [("all", None), ("0-8", (0, 8)), ("8-12", (8, 12)), ("12-20", (12, 20)), (">= 20", (20, float("inf")))]
 
 
 def main():
@@ -48,11 +47,10 @@ def main():
     print(f"{os.path.basename(model)} on {args.data} {args.split} ({len(split)} frames), score threshold {thr:g}\n")
     print("| box side (px) | objects | mAP@0.5 | mean recall@thr | " + " | ".join(f"{c} AP" for c in task.classes) + " |")
     print("|---|---|---|---|" + "---|" * len(task.classes))
-    for lo, hi in [(0, 1e9)] + BINS:
-        r = det.evaluate(dets, gts, task.classes, (thr,), size_range=None if (lo, hi) == (0, 1e9) else (lo, hi))
+    for name, size_range in BINS:
+        r = det.evaluate(dets, gts, task.classes, (thr,), size_range=size_range)
         n = sum(v["gt"] for v in r["classes"].values())
         rec = r["at_threshold"][f"{thr:g}"]["mean_recall"]
-        name = "all" if (lo, hi) == (0, 1e9) else (f"{lo:g}-{hi:g}" if hi < 1e9 else f">= {lo:g}")
         per = " | ".join("-" if v.get("ap_voc") is None else f"{100 * v['ap_voc']:.1f} ({v['gt']})" for v in r["classes"].values())
         print(f"| {name} | {n} | {100 * r['map_voc']:.2f} | {100 * (rec or 0):.2f} | {per} |")
 
