@@ -56,6 +56,10 @@ pub struct FreeSpaceConfig {
     pub detection_memory_secs: f64,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
+    /// With a wall/floor segmentation, a pixel segmented as wall is placed
+    /// no nearer than where the floor below it ends (see `update_with`):
+    /// walls stand on the floor, and monocular depth reads them short.
+    pub wall_base_bound: bool,
 }
 
 impl Default for FreeSpaceConfig {
@@ -71,6 +75,7 @@ impl Default for FreeSpaceConfig {
             memory_radius_m: 3.0,
             detection_memory_secs: 10.0,
             min_superpixel_share: 0.002,
+            wall_base_bound: true,
         }
     }
 }
@@ -165,6 +170,10 @@ pub struct FreeSpacePlanner {
     floor: Vec<[f64; 2]>,
     /// Per sampled column, the top row of the floor run from the image bottom.
     run_top: Vec<u32>,
+    /// Per sampled column, the horizontal distance from the camera to where
+    /// that floor run ends (0 where the column has none): no wall pixel of
+    /// the column is nearer.
+    wall_base_m: Vec<f32>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
 }
@@ -180,6 +189,7 @@ impl FreeSpacePlanner {
             scratch: Vec::new(),
             floor: Vec::new(),
             run_top: Vec::new(),
+            wall_base_m: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
         }
@@ -238,7 +248,13 @@ impl FreeSpacePlanner {
     /// floor, and its floor point comes from the ray's intersection with the
     /// floor plane. Monocular depth needs this: a floor pixel whose depth is
     /// underestimated by a tenth back-projects a few centimetres above the
-    /// floor, a phantom obstacle in front of the robot.
+    /// floor, a phantom obstacle in front of the robot. Likewise (with
+    /// `wall_base_bound`) a pixel segmented as wall, above the floor that
+    /// runs up its column from the image bottom, is moved out along its ray
+    /// to no nearer than where that floor ends (less the rows floor may
+    /// bleed up a wall's base): read short, it would be an obstacle standing
+    /// on floor the same frame sees empty, and a map built from such frames
+    /// draws every wall half a metre into the room.
     #[allow(clippy::too_many_arguments)]
     pub fn update_with(
         &mut self,
@@ -275,9 +291,22 @@ impl FreeSpacePlanner {
         // ...nor within a few rows of where it ends: the segmentation's floor
         // bleeds a little way up a wall's base, and those rows lie behind it.
         let margin_rows = (h / 60).max(2);
+        // Walls stand on the floor and do not overhang it: no wall pixel of a
+        // column is nearer than where its floor run ends, less the same
+        // margin (`wall_base_bound`, see the doc comment).
+        self.wall_base_m.clear();
+        let eye = camera.robot_from_camera.translation;
         if let Some(px) = floor_px {
             self.run_top
                 .extend((0..w).step_by(step as usize).map(|u| floor_run_top(px, w, h, u)));
+            for (i, &top) in self.run_top.iter().enumerate() {
+                let u = i as u32 * step;
+                let base = (top < h)
+                    .then(|| camera.floor_point(u as f32 + 0.5, (top + margin_rows).min(h) as f32))
+                    .flatten()
+                    .map_or(0.0, |e| (e - Vec2::new(eye.x, eye.y)).length());
+                self.wall_base_m.push(base);
+            }
         }
         for v in (0..h).step_by(step as usize) {
             let row = depth.row(v);
@@ -293,12 +322,25 @@ impl FreeSpacePlanner {
                     }
                     continue;
                 }
-                let d = row[u as usize];
+                let mut d = row[u as usize];
                 if d.is_nan() || d <= 0.0 || d > cfg.max_range_m {
                     continue;
                 }
-                let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 let label = floor_px.map(|px| px[(v * w + u) as usize]);
+                if cfg.wall_base_bound && label == Some(SegClass::Wall) {
+                    let base_m = self.wall_base_m.get((u / step) as usize).copied().unwrap_or(0.0);
+                    let dir = camera
+                        .robot_from_camera
+                        .transform_vector3(camera.intrinsics.ray(u as f32 + 0.5, v as f32 + 0.5));
+                    let across_m = d * dir.truncate().length();
+                    if base_m > 0.0 && across_m > 0.0 && across_m < base_m {
+                        d *= base_m / across_m;
+                        if d > cfg.max_range_m {
+                            continue;
+                        }
+                    }
+                }
+                let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));

@@ -422,6 +422,30 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
 }
 
 #[test]
+fn a_wall_with_no_floor_below_it_in_view_keeps_its_depth() {
+    // Right up against a wall, the camera sees no floor: nothing bounds the
+    // wall's distance from below, and the depth reading stands, short or not.
+    let cam = turtlebot_camera();
+    let k = cam.intrinsics;
+    let mut depth = depth_of(&cam, Some(0.45), &[]);
+    for d in depth.pixels_mut() {
+        *d *= 0.8;
+    }
+    let mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
+    let ahead = |bound: bool| {
+        let cfg = FreeSpaceConfig {
+            wall_base_bound: bound,
+            ..FreeSpaceConfig::default()
+        };
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&mask));
+        free.corridor_free_distance(0.0)
+    };
+    assert!(ahead(true) < 0.3, "the wall blocks the corridor: {} m", ahead(true));
+    assert_eq!(ahead(true), ahead(false));
+}
+
+#[test]
 fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
     // An empty floor up to a wall 3 m ahead, seen by a depth network that
     // reads everything 15 % short: a floor pixel then back-projects a few
@@ -456,10 +480,39 @@ fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
     );
     let fused = update(&short, Some(&mask));
     let ahead = fused.corridor_free_distance(0.0);
+    // With it only the wall bounds the corridor, and no nearer than its base
+    // where the segmented floor ends, less two rows of floor bleeding up the
+    // wall (the wall stands at 3 m, less the body's half-width), not where
+    // the network's short reading puts it (2.55 m).
+    let exact_ahead = update(&truth, Some(&mask)).corridor_free_distance(0.0);
     assert!(
-        ahead > 2.0 && ahead < 2.6,
-        "with it only the (short) wall bounds the corridor: {ahead} m"
+        exact_ahead > 2.7 && exact_ahead < 2.85,
+        "true depth: wall at {exact_ahead} m"
     );
+    let unbounded = {
+        let cfg = FreeSpaceConfig {
+            wall_base_bound: false,
+            ..FreeSpaceConfig::default()
+        };
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&short, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&mask));
+        free.corridor_free_distance(0.0)
+    };
+    assert!(
+        unbounded > 2.2 && unbounded < 2.4,
+        "unbounded, the short wall reading stands: {unbounded} m"
+    );
+    assert!(
+        ahead > unbounded + 0.08 && ahead <= exact_ahead + 0.01,
+        "the short wall is pushed out towards its base: {ahead} m (unbounded {unbounded} m, truth {exact_ahead} m)"
+    );
+    // A wall read too far stays where depth puts it: beyond its base, nothing contradicts it.
+    let mut long = truth.clone();
+    for d in long.pixels_mut() {
+        *d *= 1.1;
+    }
+    let far = update(&long, Some(&mask)).corridor_free_distance(0.0);
+    assert!(far > exact_ahead + 0.2, "a long wall reading is kept: {far} m");
     // Floor points come from the floor plane, whatever the network says.
     let nearest = |f: &FreeSpacePlanner| f.floor_points().iter().map(|p| p[0]).fold(f64::INFINITY, f64::min);
     let exact = nearest(&update(&truth, None));
