@@ -193,6 +193,12 @@ fn learned_office_sweep_touches_nothing() {
         "odometry drifted {} m",
         r.final_odometry_error_m
     );
+    // The map's walls stand where the walls are: 20 % of its occupied cells
+    // lie on empty floor after 200 s, 51 % when wall pixels take the depth
+    // network's short readings (`free_space.wall_base_bound = false`).
+    let map = r.map.expect("a sweep reports its map");
+    assert!(map.occupied_cells > 100, "{map:?}");
+    assert!(map.phantom_share < 0.35, "phantom obstacles on the map: {map:?}");
 }
 
 /// The map planner (`navigator::grid`) leads exploration along shortest
@@ -206,6 +212,10 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     sc.time_limit_secs = 300.0;
     let r = run_scenario(&sc, &out_dir("office_sweep_oracle_300s"));
     assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    // On true depth every occupied cell of the map is on something standing.
+    let map = r.map.expect("a sweep reports its map");
+    assert!(map.occupied_cells > 100 && map.known_cells > 2000, "{map:?}");
+    assert!(map.phantom_share < 0.02, "phantom obstacles on the map: {map:?}");
     let litter = r.litter.as_ref().expect("a sweep reports litter");
     assert!(
         litter.share_of_reachable >= 0.95,

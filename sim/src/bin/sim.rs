@@ -316,6 +316,16 @@ fn run(args: &RunArgs) -> Result<u8> {
             c.bound
         );
     }
+    if let Some(m) = &report.map {
+        eprintln!(
+            "  map: {} cells seen, {} occupied, {} of them ({:.1} %) more than {:.2} m from anything standing (nav_map.png)",
+            m.known_cells,
+            m.occupied_cells,
+            m.phantom_cells,
+            100.0 * m.phantom_share,
+            m.phantom_distance_m
+        );
+    }
     eprintln!(
         "{}: {:.1} s simulated in {:.1} s (real-time factor {:.1}x); report: {}",
         report.status.to_uppercase(),

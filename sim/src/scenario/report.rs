@@ -59,6 +59,29 @@ pub struct LitterReport {
     pub items: Vec<LitterItem>,
 }
 
+/// How well a sweep's map (the navigator's occupancy grid, drawn in
+/// `nav_map.png`) matches the world at the end of the run. Only cells whose
+/// centre lies on the world's floor count: what the map holds beyond a wall
+/// is neither right nor wrong.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct MapReport {
+    pub cell_m: f64,
+    /// Cells the map has seen (free or occupied).
+    pub known_cells: usize,
+    pub occupied_cells: usize,
+    /// Occupied cells whose centre is farther than `phantom_distance_m` from
+    /// every wall, obstacle and floor-standing fixture: obstacles perception
+    /// put on empty floor.
+    pub phantom_cells: usize,
+    /// `phantom_cells / occupied_cells` (0 without occupied cells).
+    pub phantom_share: f64,
+    pub phantom_distance_m: f64,
+    /// Free cells whose centre lies more than half a cell inside a wall,
+    /// obstacle or fixture footprint (under a chair's seat the floor really
+    /// is seen, between its legs).
+    pub free_inside_obstacle_cells: usize,
+}
+
 /// Summary statistics of a series.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Stats {
@@ -194,6 +217,8 @@ pub struct Report {
     pub contact_time_secs: f64,
     pub max_penetration_m: f64,
     pub litter: Option<LitterReport>,
+    /// Sweeps: the navigator's map against the world.
+    pub map: Option<MapReport>,
     pub wall_follow: Option<WallFollowReport>,
     pub alerts: Vec<AlertRecord>,
     pub events: Vec<EventRecord>,
@@ -232,6 +257,7 @@ impl Report {
             contact_time_secs: 0.0,
             max_penetration_m: 0.0,
             litter: None,
+            map: None,
             wall_follow: None,
             alerts: Vec::new(),
             events: Vec::new(),

@@ -148,6 +148,61 @@ pub fn robot_model(spec: &crate::robot::RobotSpec) -> RobotModel {
     }
 }
 
+/// Occupied map cells farther than this from anything that stands on the
+/// floor are phantoms (a cell is 0.1 m; a well-placed obstacle point lies in
+/// a cell whose centre is within 0.07 m of it).
+pub const PHANTOM_DISTANCE_M: f32 = 0.2;
+
+/// The sweep's map (odometry frame, placed in the world by the start pose)
+/// scored against the world's walls, obstacles and floor fixtures.
+pub fn map_report(
+    world: &World,
+    grid: &navigator::grid::OccupancyGrid,
+    world_from_odom: &navigator::Pose2,
+) -> MapReport {
+    let blockers = world.blocking_footprints();
+    let cell_m = grid.config().cell_m;
+    let ((x0, y0), w, h) = grid.bounds();
+    let (mut known, mut occupied, mut phantom, mut free_inside) = (0, 0, 0, 0);
+    for j in 0..h as i32 {
+        for i in 0..w as i32 {
+            let c = (x0 + i, y0 + j);
+            let Some(occ) = grid.occupied(c) else {
+                continue;
+            };
+            let q = world_from_odom.transform_point(grid.cell_centre(c));
+            let p = Vec2::new(q[0] as f32, q[1] as f32);
+            if !world.on_floor(p) {
+                continue;
+            }
+            known += 1;
+            let d = blockers
+                .iter()
+                .map(|b| b.signed_distance(p))
+                .fold(f32::INFINITY, f32::min);
+            if occ {
+                occupied += 1;
+                phantom += usize::from(d > PHANTOM_DISTANCE_M);
+            } else if d < -0.5 * cell_m as f32 {
+                free_inside += 1;
+            }
+        }
+    }
+    MapReport {
+        cell_m,
+        known_cells: known,
+        occupied_cells: occupied,
+        phantom_cells: phantom,
+        phantom_share: if occupied == 0 {
+            0.0
+        } else {
+            phantom as f64 / occupied as f64
+        },
+        phantom_distance_m: f64::from(PHANTOM_DISTANCE_M),
+        free_inside_obstacle_cells: free_inside,
+    }
+}
+
 /// Litter the robot can reach: some collision-free centre position, connected
 /// to the start, lies within the intake's forward reach of the item.
 pub fn reachable_litter(world: &World, start: Vec2, body_radius_m: f32, reach_m: f32) -> Vec<bool> {
@@ -746,6 +801,9 @@ fn run_loop(
             collected_over_time,
             items,
         });
+    }
+    if let Some(sweep) = nav.sweep() {
+        report.map = Some(map_report(world, sweep.map(), &world_from_odom));
     }
     if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
         let err_straight: Vec<f64> = trace
