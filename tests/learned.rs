@@ -168,6 +168,7 @@ fn shipped_models_load_and_match_recorded_outputs() {
         sim::learned::LITTER,
         sim::learned::WALL_OBJECTS,
         sim::learned::SEGMENTER,
+        sim::learned::SWEEP_SEGMENTER,
         sim::learned::DEPTH_RGB,
         sim::learned::DEPTH_RGB_DELTA,
     ] {
@@ -177,6 +178,8 @@ fn shipped_models_load_and_match_recorded_outputs() {
     set.litter().unwrap_or_else(|e| panic!("{e}"));
     set.wall_objects().unwrap_or_else(|e| panic!("{e}"));
     set.segmenter(sim::learned::SEGMENTER).unwrap_or_else(|e| panic!("{e}"));
+    set.segmenter(sim::learned::SWEEP_SEGMENTER)
+        .unwrap_or_else(|e| panic!("{e}"));
     set.depth(sim::learned::DEPTH_RGB).unwrap_or_else(|e| panic!("{e}"));
     set.depth(sim::learned::DEPTH_RGB_DELTA)
         .unwrap_or_else(|e| panic!("{e}"));
@@ -234,14 +237,14 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
     let dir = root.join("target/test-runs/shipped_models_check");
     let _ = std::fs::remove_dir_all(&dir);
     sim::dataset::generate(&spec, &dir, false, false, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e:#}"));
-    let score = |depth: &str| {
+    let score = |depth: &str, segmenter: &str| {
         sim::eval::evaluate(&sim::eval::EvalOptions {
             dataset: dir.clone(),
             split: "test".into(),
             implementation: sim::eval::Implementation::Learned {
                 models: shipped_dir(),
                 depth: depth.into(),
-                segmenter: sim::learned::SEGMENTER.into(),
+                segmenter: segmenter.into(),
             },
             limit: None,
             progress: false,
@@ -249,7 +252,7 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         .unwrap_or_else(|e| panic!("{e:#}"))
     };
     let abs_rel = |r: &sim::eval::EvalReport| r.depth.pixel_weighted.as_ref().map_or(f64::INFINITY, |m| m.abs_rel);
-    let r = score(sim::learned::DEPTH_RGB_DELTA);
+    let r = score(sim::learned::DEPTH_RGB_DELTA, sim::learned::SEGMENTER);
     eprintln!("{}", r.tables());
     let floors = Floors::shipped();
     let litter_map = r.litter_detection.map_voc.unwrap_or(0.0);
@@ -282,11 +285,28 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         "RGB-Delta depth AbsRel {depth_rel:.3} > {}",
         floors.depth_abs_rel
     );
-    let rgb_rel = abs_rel(&score(sim::learned::DEPTH_RGB));
+    // The RGB-only depth network, beside the sweeps' segmenter.
+    let r = score(sim::learned::DEPTH_RGB, sim::learned::SWEEP_SEGMENTER);
+    eprintln!("{}", r.tables());
+    let rgb_rel = abs_rel(&r);
     assert!(
         rgb_rel <= floors.depth_abs_rel,
         "RGB depth AbsRel {rgb_rel:.3} > {}",
         floors.depth_abs_rel
+    );
+    assert!(
+        r.segmentation.pixel_accuracy >= floors.seg_pixel_acc,
+        "{}: segmentation pixel accuracy {:.3} < {}",
+        sim::learned::SWEEP_SEGMENTER,
+        r.segmentation.pixel_accuracy,
+        floors.seg_pixel_acc
+    );
+    assert!(
+        r.segmentation.wall_iou >= floors.seg_wall_iou,
+        "{}: wall IoU {:.3} < {}",
+        sim::learned::SWEEP_SEGMENTER,
+        r.segmentation.wall_iou,
+        floors.seg_wall_iou
     );
 }
 
@@ -301,7 +321,8 @@ struct Floors {
 impl Floors {
     /// Set about 0.05-0.1 below what the shipped models score on the check
     /// split (measured: litter mAP 0.756, wall-object mean F1 0.709, pixel
-    /// accuracy 0.954, wall IoU 0.934, RGB-Delta AbsRel 0.342; see
+    /// accuracy 0.954, wall IoU 0.934, `wall_floor_fcn_doorways` 0.952 and
+    /// 0.930, RGB-Delta AbsRel 0.336, RGB 0.355; see
     /// assets/models/README.md), so a retrained or broken model, or a
     /// pre/post-processing regression, fails while split noise does not.
     fn shipped() -> Floors {

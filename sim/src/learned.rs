@@ -24,6 +24,13 @@ use sha2::{Digest, Sha256};
 pub const LITTER: &str = "litter_ssd";
 pub const WALL_OBJECTS: &str = "wall_objects_ssd";
 pub const SEGMENTER: &str = "wall_floor_fcn";
+/// The segmenter learned sweeps use by default: [`SEGMENTER`]'s architecture
+/// and training command on `train_v2` (partitioned rooms, a floor per side,
+/// frames aimed through doorways). It takes another room's floor seen
+/// through a doorway for floor, where `wall_floor_fcn` calls it "other" and
+/// the sweep's map closes the doorway; but beside the pipe scenes' wall base
+/// it misses the wall-following bounds, so wall following keeps [`SEGMENTER`].
+pub const SWEEP_SEGMENTER: &str = "wall_floor_fcn_doorways";
 pub const DEPTH_RGB: &str = "depth_rgb";
 pub const DEPTH_RGB_DELTA: &str = "depth_rgbd";
 

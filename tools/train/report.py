@@ -25,7 +25,7 @@ def main():
         print(f"| {m['name']} | {m['params']:,} | {t['epochs']} ({t['best_epoch']}) | {t['seconds'] / 60:.1f} min | "
               f"{m['onnx']['bytes']:,} | {m['ort_ms_1thread']:.2f} |")
     print()
-    seg = [ms[n] for n in ("wall_floor_fcn", "wall_floor_noskip") if n in ms]
+    seg = [ms[n] for n in ("wall_floor_fcn", "wall_floor_noskip", "wall_floor_fcn_doorways") if n in ms]
     if seg:
         print("Segmentation (pixel-weighted over the split, %):\n")
         print("| model | split | pixel acc | wall IoU | floor IoU | other IoU | mean IoU | mean F1 |")

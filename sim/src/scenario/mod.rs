@@ -211,10 +211,22 @@ pub struct PerceptionConfig {
     /// Folder of the networks for `learned` modules (relative to the
     /// scenario file); default `assets/models` or `CLEANBOT_MODELS`.
     pub models: Option<PathBuf>,
-    /// Which segmenter network (`wall_floor_fcn` or `wall_floor_noskip`).
-    pub segmenter_model: String,
+    /// Which segmenter network (`wall_floor_fcn`, `wall_floor_noskip` or
+    /// `wall_floor_fcn_doorways`, or any segmenter of `models`); unset, the
+    /// task's own: `wall_floor_fcn_doorways` for sweeps, `wall_floor_fcn`
+    /// for wall following (see `learned::SWEEP_SEGMENTER`). Filled in on
+    /// loading, so reports name the network that ran.
+    pub segmenter_model: Option<String>,
     /// Intra-op threads per network.
     pub threads: usize,
+}
+
+/// A task's segmenter network when the scenario names none.
+fn default_segmenter(task: &Task) -> &'static str {
+    match task {
+        Task::Sweep(_) => crate::learned::SWEEP_SEGMENTER,
+        Task::WallFollow(_) => crate::learned::SEGMENTER,
+    }
 }
 
 impl Default for PerceptionConfig {
@@ -225,7 +237,7 @@ impl Default for PerceptionConfig {
             segmenter: ModuleChoice::Oracle,
             depth: DepthChoice::Oracle,
             models: None,
-            segmenter_model: crate::learned::SEGMENTER.into(),
+            segmenter_model: None,
             threads: 1,
         }
     }
@@ -571,6 +583,9 @@ impl Scenario {
         if name.is_empty() || name.contains(['/', '\\']) {
             return Err(err("name", "must be non-empty and contain no path separators".into()));
         }
+        if p.segmenter_model.is_none() {
+            p.segmenter_model = Some(default_segmenter(&task).into());
+        }
         Ok(Scenario {
             name,
             description: raw.description.unwrap_or_default(),
@@ -664,6 +679,15 @@ impl Scenario {
             sc.criteria = c.clone();
         }
         Ok(sc)
+    }
+
+    /// The segmenter network a `learned` segmenter runs: the scenario's
+    /// `perception.segmenter_model`, else the task's default.
+    pub fn segmenter_model(&self) -> &str {
+        self.perception
+            .segmenter_model
+            .as_deref()
+            .unwrap_or_else(|| default_segmenter(&self.task))
     }
 
     /// Whether any perception module runs a network.

@@ -116,7 +116,7 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
     };
     let segmenter: Option<Box<dyn navigator::perception::WallFloorSegmenter>> = match p.segmenter {
         ModuleChoice::Oracle => Some(Box::new(oracle::OracleSegmenter { truth: truth.clone() })),
-        ModuleChoice::Learned => Some(Box::new(set()?.segmenter(&p.segmenter_model)?)),
+        ModuleChoice::Learned => Some(Box::new(set()?.segmenter(sc.segmenter_model())?)),
         ModuleChoice::None => None,
     };
     let depth: Box<dyn navigator::perception::DepthEstimator> = match p.depth {
