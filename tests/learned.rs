@@ -268,18 +268,7 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         "wall-object mean F1 {wall_f1:.3} < {}",
         floors.wall_f1
     );
-    assert!(
-        r.segmentation.pixel_accuracy >= floors.seg_pixel_acc,
-        "segmentation pixel accuracy {:.3} < {}",
-        r.segmentation.pixel_accuracy,
-        floors.seg_pixel_acc
-    );
-    assert!(
-        r.segmentation.wall_iou >= floors.seg_wall_iou,
-        "wall IoU {:.3} < {}",
-        r.segmentation.wall_iou,
-        floors.seg_wall_iou
-    );
+    floors.check_segmentation(sim::learned::SEGMENTER, &r.segmentation);
     assert!(
         depth_rel <= floors.depth_abs_rel,
         "RGB-Delta depth AbsRel {depth_rel:.3} > {}",
@@ -294,20 +283,7 @@ fn shipped_models_score_above_floors_on_a_fresh_split() {
         "RGB depth AbsRel {rgb_rel:.3} > {}",
         floors.depth_abs_rel
     );
-    assert!(
-        r.segmentation.pixel_accuracy >= floors.seg_pixel_acc,
-        "{}: segmentation pixel accuracy {:.3} < {}",
-        sim::learned::SWEEP_SEGMENTER,
-        r.segmentation.pixel_accuracy,
-        floors.seg_pixel_acc
-    );
-    assert!(
-        r.segmentation.wall_iou >= floors.seg_wall_iou,
-        "{}: wall IoU {:.3} < {}",
-        sim::learned::SWEEP_SEGMENTER,
-        r.segmentation.wall_iou,
-        floors.seg_wall_iou
-    );
+    floors.check_segmentation(sim::learned::SWEEP_SEGMENTER, &r.segmentation);
 }
 
 struct Floors {
@@ -319,6 +295,21 @@ struct Floors {
 }
 
 impl Floors {
+    fn check_segmentation(&self, model: &str, m: &sim::eval::SegmentationRow) {
+        assert!(
+            m.pixel_accuracy >= self.seg_pixel_acc,
+            "{model}: segmentation pixel accuracy {:.3} < {}",
+            m.pixel_accuracy,
+            self.seg_pixel_acc
+        );
+        assert!(
+            m.wall_iou >= self.seg_wall_iou,
+            "{model}: wall IoU {:.3} < {}",
+            m.wall_iou,
+            self.seg_wall_iou
+        );
+    }
+
     /// Set about 0.05-0.1 below what the shipped models score on the check
     /// split (measured: litter mAP 0.756, wall-object mean F1 0.709, pixel
     /// accuracy 0.954, wall IoU 0.934, `wall_floor_fcn_doorways` 0.952 and
