@@ -143,7 +143,14 @@ fn bad_models_fail_with_clear_errors() {
     // Checksum mismatch.
     expect_err(s.segmenter("bad_checksum"), &["tiny_segmenter.onnx", "sha256"]);
     // Unknown model name and missing folder.
-    expect_err(s.depth("depth_nonexistent"), &["manifest", "depth_nonexistent"]);
+    expect_err(
+        s.depth("depth_nonexistent"),
+        &[
+            "manifest",
+            "depth_nonexistent",
+            "it lists `litter_ssd`, `wall_objects_ssd`, `wall_floor_fcn`",
+        ],
+    );
     let missing = ModelSet::open(Path::new("/nonexistent/models"), 1).expect_err("no manifest");
     assert!(
         missing.to_string().contains("/nonexistent/models/manifest.json"),

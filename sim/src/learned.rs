@@ -43,8 +43,12 @@ pub enum ModelError {
     NoManifest { path: PathBuf },
     #[error("{path}: {reason}")]
     Manifest { path: PathBuf, reason: String },
-    #[error("{path}: the manifest lists no model `{name}`")]
-    Missing { path: PathBuf, name: String },
+    #[error("{path}: the manifest lists no model `{name}` (it lists {available})")]
+    Missing {
+        path: PathBuf,
+        name: String,
+        available: String,
+    },
     #[error("cannot read model file {path}: {source}")]
     Read {
         path: PathBuf,
@@ -164,6 +168,13 @@ impl ModelSet {
         let spec = self.manifest.get(name).ok_or_else(|| ModelError::Missing {
             path: self.dir.join("manifest.json"),
             name: name.into(),
+            available: self
+                .manifest
+                .models
+                .iter()
+                .map(|m| format!("`{}`", m.name))
+                .collect::<Vec<_>>()
+                .join(", "),
         })?;
         let path = self.dir.join(&spec.file);
         let bytes = std::fs::read(&path).map_err(|source| ModelError::Read {
