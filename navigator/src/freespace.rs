@@ -322,25 +322,24 @@ impl FreeSpacePlanner {
                     }
                     continue;
                 }
-                let mut d = row[u as usize];
+                let d = row[u as usize];
                 if d.is_nan() || d <= 0.0 || d > cfg.max_range_m {
                     continue;
                 }
                 let label = floor_px.map(|px| px[(v * w + u) as usize]);
+                let mut p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if cfg.wall_base_bound && label == Some(SegClass::Wall) {
+                    // Out along the ray from the eye to the wall's base.
                     let base_m = self.wall_base_m.get((u / step) as usize).copied().unwrap_or(0.0);
-                    let dir = camera
-                        .robot_from_camera
-                        .transform_vector3(camera.intrinsics.ray(u as f32 + 0.5, v as f32 + 0.5));
-                    let across_m = d * dir.truncate().length();
+                    let across_m = (p - glam::Vec3::from(eye)).truncate().length();
                     if base_m > 0.0 && across_m > 0.0 && across_m < base_m {
-                        d *= base_m / across_m;
-                        if d > cfg.max_range_m {
+                        let f = base_m / across_m;
+                        if d * f > cfg.max_range_m {
                             continue;
                         }
+                        p = glam::Vec3::from(eye) + (p - glam::Vec3::from(eye)) * f;
                     }
                 }
-                let p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                     self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));

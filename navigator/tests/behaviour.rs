@@ -421,6 +421,18 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     assert!(free.corridor_free_distance(0.0) > 2.0);
 }
 
+/// Free distance straight ahead after one frame of `depth` under a
+/// wall/floor `mask`, with or without `free_space.wall_base_bound`.
+fn corridor_ahead(depth: &DepthImage, cam: &CameraModel, mask: &SegMask, wall_base_bound: bool) -> f32 {
+    let cfg = FreeSpaceConfig {
+        wall_base_bound,
+        ..FreeSpaceConfig::default()
+    };
+    let mut free = FreeSpacePlanner::new(cfg, 0.176);
+    free.update_with(depth, cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(mask));
+    free.corridor_free_distance(0.0)
+}
+
 #[test]
 fn a_wall_with_no_floor_below_it_in_view_keeps_its_depth() {
     // Right up against a wall, the camera sees no floor: nothing bounds the
@@ -432,15 +444,7 @@ fn a_wall_with_no_floor_below_it_in_view_keeps_its_depth() {
         *d *= 0.8;
     }
     let mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
-    let ahead = |bound: bool| {
-        let cfg = FreeSpaceConfig {
-            wall_base_bound: bound,
-            ..FreeSpaceConfig::default()
-        };
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&mask));
-        free.corridor_free_distance(0.0)
-    };
+    let ahead = |bound: bool| corridor_ahead(&depth, &cam, &mask, bound);
     assert!(ahead(true) < 0.3, "the wall blocks the corridor: {} m", ahead(true));
     assert_eq!(ahead(true), ahead(false));
 }
@@ -489,15 +493,7 @@ fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
         exact_ahead > 2.7 && exact_ahead < 2.85,
         "true depth: wall at {exact_ahead} m"
     );
-    let unbounded = {
-        let cfg = FreeSpaceConfig {
-            wall_base_bound: false,
-            ..FreeSpaceConfig::default()
-        };
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&short, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&mask));
-        free.corridor_free_distance(0.0)
-    };
+    let unbounded = corridor_ahead(&short, &cam, &mask, false);
     assert!(
         unbounded > 2.2 && unbounded < 2.4,
         "unbounded, the short wall reading stands: {unbounded} m"
