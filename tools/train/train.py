@@ -412,6 +412,13 @@ def train(args, task, train_split, val_split):
         common.set_rng_state(ck["rng"])
         start_epoch, best, best_epoch = ck["epoch"], ck["best"], ck["best_epoch"]
         history, seconds = ck["history"], ck["seconds"]
+        restarts = list(ck.get("restarts", []))
+        total_before = ck.get("epochs_total")
+        if args.epochs and total_before and args.epochs != total_before:
+            # A warm restart: the cosine now spans the new total from where it stopped.
+            restarts.append({"after_epoch": start_epoch, "epochs_total_before": total_before,
+                             "epochs_total_after": args.epochs})
+        args.restarts = restarts
         print(f"resumed from {last_path}: {start_epoch} epochs done, best {task.metric_key}={best:.4f} "
               f"(epoch {best_epoch}), {seconds:.0f} s so far", flush=True)
     elif args.resume:
@@ -472,7 +479,8 @@ def train(args, task, train_split, val_split):
             common.atomic_save({"model": model.state_dict(), "epoch": epoch + 1, "metric": best}, best_path)
         common.atomic_save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1,
                             "rng": common.rng_state(), "best": best, "best_epoch": best_epoch,
-                            "history": history, "seconds": seconds, "epochs_total": epochs}, last_path)
+                            "history": history, "seconds": seconds, "epochs_total": epochs,
+                            "restarts": getattr(args, "restarts", [])}, last_path)
         print(f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.4f}" for k, v in rec.items()
                                                        if k not in ("epoch",) and isinstance(v, float))
               + (" *best*" if improved else ""), flush=True)
@@ -493,6 +501,7 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     if not history and os.path.exists(last_path):
         lk = torch.load(last_path, weights_only=False)
         history, seconds, best_epoch = lk["history"], lk["seconds"], lk["best_epoch"]
+        args.restarts = lk.get("restarts", [])
     test = data.subset(data.Split(args.data, "test"), args.limit)
     sample = make_input(test, np.arange(8), None, task.in_ch)
     onnx_path = os.path.join(args.out, cfg["file"])
@@ -531,12 +540,21 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     entry["dataset"] = {"spec": f"assets/datasets/{spec['name']}.toml", "seed": spec["spec"]["seed"],
                         "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(args.data)}
     epochs_run = len(history)
-    cmd = f"python3 tools/train/train.py {args.model} --data {args.data} --out {args.out}"
-    if args.epochs:
-        cmd += f" --epochs {args.epochs}"
+    base = f"python3 tools/train/train.py {args.model} --data {args.data} --out {args.out}"
+    restarts = getattr(args, "restarts", [])
+    if restarts:
+        # Reproduce the first schedule, then each warm restart in turn.
+        cmd = base + f" --epochs {restarts[0]['epochs_total_before']}"
+        for r in restarts:
+            cmd += f" && {base} --resume --epochs {r['epochs_total_after']}"
+    else:
+        cmd = base + (f" --epochs {args.epochs}" if args.epochs else "")
     entry["training"] = {"command": cmd, "epochs": epochs_run, "best_epoch": best_epoch + 1, "seed": args.seed,
                          "seconds": round(seconds, 1), "batch": cfg["batch"], "lr": cfg["lr"], "optimizer": "AdamW",
-                         "weight_decay": args.wd, "schedule": "1 epoch warm-up, cosine",
+                         "weight_decay": args.wd,
+                         "schedule": "1 epoch warm-up, cosine" + "".join(
+                             f"; warm restart after epoch {r['after_epoch']}: the cosine re-spans "
+                             f"{r['epochs_total_after']} epochs instead of {r['epochs_total_before']}" for r in restarts),
                          "hardware": "2 CPU cores shared with cargo builds; torch threads " + str(args.threads) + " (auto: per epoch the faster of 1 and 2)",
                          "final_val": {k: v for k, v in history[-1].items() if k.startswith("val_")} if history else {},
                          "best_val": {k: v for k, v in history[best_epoch].items() if k.startswith("val_")} if history else {}}
