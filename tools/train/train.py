@@ -404,7 +404,7 @@ def train(args, task, train_split, val_split):
     common.seed_all(args.seed)
     model = task.build()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg["lr"], weight_decay=args.wd)
-    start_epoch, best, best_epoch, history, seconds = 0, -np.inf, -1, [], 0.0
+    start_epoch, best, best_epoch, history, seconds, restarts = 0, -np.inf, -1, [], 0.0, []
     if args.resume and os.path.exists(last_path):
         ck = torch.load(last_path, weights_only=False)
         model.load_state_dict(ck["model"])
@@ -418,7 +418,6 @@ def train(args, task, train_split, val_split):
             # A warm restart: the cosine now spans the new total from where it stopped.
             restarts.append({"after_epoch": start_epoch, "epochs_total_before": total_before,
                              "epochs_total_after": args.epochs})
-        args.restarts = restarts
         print(f"resumed from {last_path}: {start_epoch} epochs done, best {task.metric_key}={best:.4f} "
               f"(epoch {best_epoch}), {seconds:.0f} s so far", flush=True)
     elif args.resume:
@@ -480,7 +479,7 @@ def train(args, task, train_split, val_split):
         common.atomic_save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1,
                             "rng": common.rng_state(), "best": best, "best_epoch": best_epoch,
                             "history": history, "seconds": seconds, "epochs_total": epochs,
-                            "restarts": getattr(args, "restarts", [])}, last_path)
+                            "restarts": restarts}, last_path)
         print(f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.4f}" for k, v in rec.items()
                                                        if k not in ("epoch",) and isinstance(v, float))
               + (" *best*" if improved else ""), flush=True)
@@ -498,10 +497,11 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     ck = torch.load(best_path, weights_only=False)
     model.load_state_dict(ck["model"])
     model.eval()
-    if not history and os.path.exists(last_path):
-        lk = torch.load(last_path, weights_only=False)
+    lk = torch.load(last_path, weights_only=False) if os.path.exists(last_path) else {}
+    if not history and lk:
         history, seconds, best_epoch = lk["history"], lk["seconds"], lk["best_epoch"]
-        args.restarts = lk.get("restarts", [])
+    # Warm restarts, as the last checkpoint of this run recorded them.
+    restarts = lk.get("restarts", [])
     test = data.subset(data.Split(args.data, "test"), args.limit)
     sample = make_input(test, np.arange(8), None, task.in_ch)
     onnx_path = os.path.join(args.out, cfg["file"])
@@ -541,9 +541,9 @@ def finish(args, task, history, seconds, best_epoch, val_split):
                         "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(args.data)}
     epochs_run = len(history)
     base = f"python3 tools/train/train.py {args.model} --data {args.data} --out {args.out}"
-    restarts = getattr(args, "restarts", [])
     if restarts:
-        # Reproduce the first schedule, then each warm restart in turn.
+        # Reproduce the first schedule, then each warm restart in turn (exact
+        # when the first schedule ran to its end before the restart).
         cmd = base + f" --epochs {restarts[0]['epochs_total_before']}"
         for r in restarts:
             cmd += f" && {base} --resume --epochs {r['epochs_total_after']}"
