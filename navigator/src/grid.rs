@@ -14,8 +14,14 @@
 //!   cell holding a floor point, or crossed by the line of sight from the
 //!   camera to one, loses `miss_log_odds` (each cell counts once per frame;
 //!   a line of sight ends at the first cell above `opaque_above`, an obstacle
-//!   seen again and again: what lies behind it is not seen),
-//!   clamped to `±max_log_odds`. The cells under the robot's body are floor,
+//!   seen again and again: what lies behind it is not seen; unless it
+//!   passes over that cell higher than `see_over_m`: floor seen that far past
+//!   a cell is not behind a wall, and clears it), clamped to `±max_log_odds`.
+//!   The height is the camera's, scaled by how far short of the floor point
+//!   the cell lies; for floor read up a wall's base it is the height on the
+//!   wall the misread pixel shows, a few centimetres, so bleeding floor does
+//!   not clear walls, while a doorway's post read short, in the doorway, is
+//!   cleared by the floor of the next room seen through it. The cells under the robot's body are floor,
 //!   whatever the camera says. A cell is occupied above `occupied_above`; a
 //!   cell never touched is unknown. Monocular depth is least reliable far
 //!   away, and a wall placed too near puts phantom obstacles on floor the
@@ -54,6 +60,13 @@ pub struct GridConfig {
     /// cleared by floor seen past it; a wall seen repeatedly hides what is
     /// behind it).
     pub opaque_above: f32,
+    /// A line of sight that passes over a cell higher than this still sees
+    /// (and clears) it, however opaque the cell: floor seen far past a cell
+    /// is not behind a wall. (Floor read a few rows up a wall's base, the
+    /// segmentation's usual error, passes over the wall at the height of the
+    /// error.) At or above the camera's height, opaque cells end every line
+    /// of sight.
+    pub see_over_m: f64,
     /// Obstacle points farther than this from the camera are not mapped.
     pub max_obstacle_range_m: f64,
     /// Clearance beyond the body radius a cell needs to be traversable.
@@ -82,6 +95,7 @@ impl Default for GridConfig {
             max_log_odds: 2.5,
             occupied_above: 0.3,
             opaque_above: 2.0,
+            see_over_m: 0.15,
             max_obstacle_range_m: 1.5,
             clearance_margin_m: 0.0,
             comfort_m: 0.25,
@@ -226,17 +240,20 @@ impl OccupancyGrid {
         self.cells = cells;
     }
 
-    /// Adds one frame's evidence: the camera's position, floor points and
-    /// obstacle points, and the robot's body (centre and radius), all in the
-    /// odometry frame. Points outside the largest map are dropped.
+    /// Adds one frame's evidence: the camera's position (x, y and height
+    /// above the floor), floor points and obstacle points, and the robot's
+    /// body (centre and radius), all in the odometry frame. Points outside
+    /// the largest map are dropped.
     pub fn integrate(
         &mut self,
-        camera: [f64; 2],
+        camera: [f64; 3],
         floor: &[[f64; 2]],
         obstacles: impl IntoIterator<Item = [f64; 2]>,
         body: ([f64; 2], f64),
     ) {
         let cfg = self.cfg;
+        let [camera_x, camera_y, eye_height_m] = camera;
+        let camera = [camera_x, camera_y];
         let range2 = cfg.max_obstacle_range_m.powi(2);
         let cell_of = |p: [f64; 2]| ((p[0] / cfg.cell_m).floor() as i32, (p[1] / cfg.cell_m).floor() as i32);
         let mut obstacle_cells = std::mem::take(&mut self.obstacle_cells);
@@ -278,9 +295,12 @@ impl OccupancyGrid {
             }
         }
         let mut ray = std::mem::take(&mut self.ray);
+        let centre_of = |c: Cell| [(f64::from(c.0) + 0.5) * cfg.cell_m, (f64::from(c.1) + 0.5) * cfg.cell_m];
+        let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
         for c in &floor_cells {
             ray.clear();
             cells_on_segment(eye, *c, &mut ray);
+            let seen_m = dist(camera, centre_of(*c)).max(1e-9);
             for c in &ray {
                 let Some(i) = self.rect.index(*c) else {
                     continue;
@@ -289,8 +309,13 @@ impl OccupancyGrid {
                 // The camera cannot see through what the map holds as an
                 // obstacle: floor beyond it is segmentation or depth error
                 // (the floor run bleeding up a wall's base), not a way through.
+                // Unless the line of sight passes high over it (floor seen
+                // far past it, through a doorway the map had closed).
                 if e.log_odds > cfg.opaque_above {
-                    break;
+                    let over_m = eye_height_m * (1.0 - dist(camera, centre_of(*c)) / seen_m);
+                    if over_m <= cfg.see_over_m {
+                        break;
+                    }
                 }
                 if e.last_hit != frame && e.last_miss != frame {
                     e.last_miss = frame;
@@ -565,7 +590,7 @@ mod tests {
         }
         // Seen from above: every point is its own line of sight.
         for p in floor.iter().chain(&walls) {
-            let eye = [p[0], p[1]];
+            let eye = [p[0], p[1], 0.3];
             if walls.contains(p) {
                 g.integrate(eye, &[], [*p], ([-5.0, -5.0], 0.0));
             } else {
@@ -587,7 +612,7 @@ mod tests {
     #[test]
     fn floor_seen_often_enough_clears_a_phantom_obstacle() {
         let mut g = OccupancyGrid::new(GridConfig::default());
-        let eye = [0.0, 1.0];
+        let eye = [0.0, 1.0, 0.3];
         let away = ([-5.0, -5.0], 0.2);
         let p = [1.0, 1.0];
         g.integrate(eye, &[], [p], away);
@@ -606,7 +631,7 @@ mod tests {
         assert_eq!(g.occupied(g.cell_of(p)), Some(true));
         // A mapped obstacle hides what lies behind it: floor seen "through"
         // it clears neither it nor the cells beyond.
-        let (low_eye, wall, behind) = ([0.05, 0.05], [1.55, 0.05], [2.55, 0.05]);
+        let (low_eye, wall, behind) = ([0.05, 0.05, 0.3], [1.55, 0.05], [2.55, 0.05]);
         for _ in 0..4 {
             g.integrate(low_eye, &[], [wall], away);
         }
@@ -623,6 +648,56 @@ mod tests {
         // The robot stands on floor, whatever was believed there.
         g.integrate(eye, &[], [], ([1.0, 1.0], 0.18));
         assert_eq!(g.occupied(g.cell_of(p)), Some(false));
+    }
+
+    #[test]
+    fn floor_seen_far_past_an_opaque_cell_clears_it_floor_just_past_does_not() {
+        let cfg = GridConfig {
+            see_over_m: 0.15,
+            ..GridConfig::default()
+        };
+        let away = ([-5.0, -5.0], 0.2);
+        // Camera 0.3 m up; a cell read as an obstacle often enough to be opaque.
+        let (eye, post) = ([0.05, 0.05, 0.3], [1.05, 0.05]);
+        let opaque = || {
+            let mut g = OccupancyGrid::new(cfg);
+            for _ in 0..4 {
+                g.integrate(eye, &[], [post], away);
+            }
+            assert!(g.cells[g.rect.index(g.cell_of(post)).expect("mapped")].log_odds > cfg.opaque_above);
+            g
+        };
+        // Floor 0.2 m past it: the line of sight passes 0.05 m over it, the
+        // height of floor read up a wall's base. The cell stays, and hides
+        // what is behind it.
+        let mut g = opaque();
+        for _ in 0..20 {
+            g.integrate(eye, &[[1.25, 0.05]], [], away);
+        }
+        assert_eq!(g.occupied(g.cell_of(post)), Some(true));
+        assert_eq!(g.occupied(g.cell_of([1.15, 0.05])), None);
+        // Floor 2 m past it, seen through a doorway: the line of sight passes
+        // 0.2 m over it. Enough such frames clear the cell.
+        let mut g = opaque();
+        let far = [3.05, 0.05];
+        g.integrate(eye, &[far], [], away);
+        assert_eq!(g.occupied(g.cell_of(post)), Some(true), "one sighting is not enough");
+        assert_eq!(g.occupied(g.cell_of([2.05, 0.05])), Some(false), "seen past it");
+        for _ in 0..20 {
+            g.integrate(eye, &[far], [], away);
+        }
+        assert_eq!(g.occupied(g.cell_of(post)), Some(false));
+        // With `see_over_m` at the camera's height the same sightings leave
+        // it opaque.
+        let mut g = OccupancyGrid::new(GridConfig { see_over_m: 0.3, ..cfg });
+        for _ in 0..4 {
+            g.integrate(eye, &[], [post], away);
+        }
+        for _ in 0..20 {
+            g.integrate(eye, &[far], [], away);
+        }
+        assert_eq!(g.occupied(g.cell_of(post)), Some(true));
+        assert_eq!(g.occupied(g.cell_of([2.05, 0.05])), None);
     }
 
     #[test]

@@ -508,12 +508,10 @@ impl SweepBehavior {
             self.seen_floor.insert(k);
         }
         if self.cfg.path_planning {
-            let eye = input.odom_from_robot.transform_point([
-                f64::from(input.camera.robot_from_camera.translation.x),
-                f64::from(input.camera.robot_from_camera.translation.y),
-            ]);
+            let t = input.camera.robot_from_camera.translation;
+            let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
             self.grid.integrate(
-                eye,
+                [eye[0], eye[1], f64::from(t.z)],
                 input.free.floor_points(),
                 input.free.frame_obstacles_odom(),
                 ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),

@@ -505,6 +505,25 @@ impl Scenario {
                 if s.cruise_speed_mps <= 0.0 || s.approach_speed_mps <= 0.0 {
                     return Err(err("task.cruise_speed_mps", "speeds must be positive".into()));
                 }
+                let m = &s.map;
+                if !(m.cell_m > 0.0 && m.cell_m <= 1.0) {
+                    return Err(err(
+                        "task.map.cell_m",
+                        format!("must lie in (0, 1] m, got {}", m.cell_m),
+                    ));
+                }
+                if !(m.see_over_m >= 0.0 && m.see_over_m.is_finite()) {
+                    return Err(err(
+                        "task.map.see_over_m",
+                        format!("must be a height of 0 m or more, got {}", m.see_over_m),
+                    ));
+                }
+                if !(m.hit_log_odds > 0.0 && m.miss_log_odds > 0.0 && m.max_log_odds > 0.0) {
+                    return Err(err(
+                        "task.map.hit_log_odds",
+                        "hit, miss and max log-odds must be positive".into(),
+                    ));
+                }
                 Task::Sweep(SweepConfig {
                     seed: s.seed ^ raw.seed,
                     ..s
