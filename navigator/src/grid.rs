@@ -21,8 +21,8 @@
 //!   the cell lies; for floor read up a wall's base it is the height on the
 //!   wall the misread pixel shows, a few centimetres, so bleeding floor does
 //!   not clear walls, while a doorway's post read short, in the doorway, is
-//!   cleared by the floor of the next room seen through it. The cells under the robot's body are floor,
-//!   whatever the camera says. A cell is occupied above `occupied_above`; a
+//!   cleared by the floor of the next room seen through it. The cells under
+//!   the robot's body are floor, whatever the camera says. A cell is occupied above `occupied_above`; a
 //!   cell never touched is unknown. Monocular depth is least reliable far
 //!   away, and a wall placed too near puts phantom obstacles on floor the
 //!   camera sees past them: the range limit and the line-of-sight clearing
