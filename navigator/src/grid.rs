@@ -659,8 +659,8 @@ mod tests {
         let away = ([-5.0, -5.0], 0.2);
         // Camera 0.3 m up; a cell read as an obstacle often enough to be opaque.
         let (eye, post) = ([0.05, 0.05, 0.3], [1.05, 0.05]);
-        let opaque = || {
-            let mut g = OccupancyGrid::new(cfg);
+        let opaque = |see_over_m: f64| {
+            let mut g = OccupancyGrid::new(GridConfig { see_over_m, ..cfg });
             for _ in 0..4 {
                 g.integrate(eye, &[], [post], away);
             }
@@ -670,7 +670,7 @@ mod tests {
         // Floor 0.2 m past it: the line of sight passes 0.05 m over it, the
         // height of floor read up a wall's base. The cell stays, and hides
         // what is behind it.
-        let mut g = opaque();
+        let mut g = opaque(cfg.see_over_m);
         for _ in 0..20 {
             g.integrate(eye, &[[1.25, 0.05]], [], away);
         }
@@ -678,7 +678,7 @@ mod tests {
         assert_eq!(g.occupied(g.cell_of([1.15, 0.05])), None);
         // Floor 2 m past it, seen through a doorway: the line of sight passes
         // 0.2 m over it. Enough such frames clear the cell.
-        let mut g = opaque();
+        let mut g = opaque(cfg.see_over_m);
         let far = [3.05, 0.05];
         g.integrate(eye, &[far], [], away);
         assert_eq!(g.occupied(g.cell_of(post)), Some(true), "one sighting is not enough");
@@ -689,10 +689,7 @@ mod tests {
         assert_eq!(g.occupied(g.cell_of(post)), Some(false));
         // With `see_over_m` at the camera's height the same sightings leave
         // it opaque.
-        let mut g = OccupancyGrid::new(GridConfig { see_over_m: 0.3, ..cfg });
-        for _ in 0..4 {
-            g.integrate(eye, &[], [post], away);
-        }
+        let mut g = opaque(0.3);
         for _ in 0..20 {
             g.integrate(eye, &[far], [], away);
         }
