@@ -94,6 +94,25 @@ def dataset_spec(root):
         return json.load(f)
 
 
+def concat(first, others):
+    """One training split from several datasets' splits (frames in order: first's, then each other's).
+
+    The arrays are copied once; the inputs are left as they were.
+    """
+    if not others:
+        return first
+    parts = [first, *others]
+    out = Split.__new__(Split)
+    out.root = "+".join(p.root for p in parts)
+    out.split = first.split
+    out.ids = [f"{i}:{fid}" for i, p in enumerate(parts) for fid in p.ids]
+    for k in ("rgb", "prev", "depth", "seg"):
+        setattr(out, k, np.concatenate([getattr(p, k) for p in parts]))
+    out.litter = [b for p in parts for b in p.litter]
+    out.wall = [b for p in parts for b in p.wall]
+    return out
+
+
 def subset(split, n):
     """First n frames of a split (for quick debugging runs)."""
     if n is None or n >= len(split):

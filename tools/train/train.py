@@ -403,9 +403,17 @@ def train(args, task, train_split, val_split):
     best_path = os.path.join(ckdir, "best.pt")
     common.seed_all(args.seed)
     model = task.build()
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg["lr"], weight_decay=args.wd)
+    lr = args.lr or cfg["lr"]
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=args.wd)
     start_epoch, best, best_epoch, history, seconds, restarts = 0, -np.inf, -1, [], 0.0, []
-    if args.resume and os.path.exists(last_path):
+    init_val = None
+    resuming = args.resume and os.path.exists(last_path)
+    if args.init and not resuming:
+        # Fine-tuning: the weights of another run, a fresh optimiser and schedule.
+        model.load_state_dict(torch.load(args.init, weights_only=False)["model"])
+        init_val = task.evaluate_val(model, val_split)
+        print(f"initialised from {args.init}: " + " ".join(f"{k} {v:.4f}" for k, v in init_val.items()), flush=True)
+    if resuming:
         ck = torch.load(last_path, weights_only=False)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
@@ -413,6 +421,7 @@ def train(args, task, train_split, val_split):
         start_epoch, best, best_epoch = ck["epoch"], ck["best"], ck["best_epoch"]
         history, seconds = ck["history"], ck["seconds"]
         restarts = list(ck.get("restarts", []))
+        init_val = ck.get("init_val")
         total_before = ck.get("epochs_total")
         if args.epochs and total_before and args.epochs != total_before:
             # A warm restart: the cosine now spans the new total from where it stopped.
@@ -424,7 +433,7 @@ def train(args, task, train_split, val_split):
         print(f"--resume: no checkpoint at {last_path}, starting from scratch", flush=True)
     epochs = args.epochs or cfg["epochs"]
     bs = cfg["batch"]
-    print(f"{args.model}: {models.count_params(model)} params, {epochs} epochs, batch {bs}, lr {cfg['lr']}", flush=True)
+    print(f"{args.model}: {models.count_params(model)} params, {epochs} epochs, batch {bs}, lr {lr}", flush=True)
     for epoch in range(start_epoch, epochs):
         if args.patience and best_epoch >= 0 and epoch - 1 - best_epoch >= args.patience:
             print(f"early stop: no improvement of {task.metric_key} for {args.patience} epochs", flush=True)
@@ -451,7 +460,7 @@ def train(args, task, train_split, val_split):
                     print(f"  threads: 10 steps took {probe[1]:.2f}s with 1, {probe[2]:.2f}s with 2 -> {torch.get_num_threads()}", flush=True)
             ef = epoch + b / nb
             for g in opt.param_groups:
-                g["lr"] = common.lr_at(ef, epochs, cfg["lr"])
+                g["lr"] = common.lr_at(ef, epochs, lr)
             sl = slice(b * bs, (b + 1) * bs)
             loss, logs = task.step(model, train_split, idx[sl], flips[sl], rng)
             opt.zero_grad(set_to_none=True)
@@ -479,7 +488,7 @@ def train(args, task, train_split, val_split):
         common.atomic_save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch + 1,
                             "rng": common.rng_state(), "best": best, "best_epoch": best_epoch,
                             "history": history, "seconds": seconds, "epochs_total": epochs,
-                            "restarts": restarts}, last_path)
+                            "restarts": restarts, "init_val": init_val}, last_path)
         print(f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.4f}" for k, v in rec.items()
                                                        if k not in ("epoch",) and isinstance(v, float))
               + (" *best*" if improved else ""), flush=True)
@@ -539,8 +548,21 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     spec = data.dataset_spec(args.data)
     entry["dataset"] = {"spec": f"assets/datasets/{spec['name']}.toml", "seed": spec["spec"]["seed"],
                         "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(args.data)}
+    if args.extra_train:
+        extra = [data.dataset_spec(d) for d in args.extra_train]
+        entry["dataset"]["extra_train"] = [
+            {"spec": f"assets/datasets/{e['name']}.toml", "seed": e["spec"]["seed"],
+             "train_frames": e["frames_per_split"].get("train"), "path": os.path.abspath(d)}
+            for e, d in zip(extra, args.extra_train)]
+        entry["dataset"]["train_frames_total"] = entry["dataset"]["train_frames"] + sum(
+            e["frames_per_split"].get("train", 0) for e in extra)
     epochs_run = len(history)
     base = f"python3 tools/train/train.py {args.model} --data {args.data} --out {args.out}"
+    base += "".join(f" --extra-train {d}" for d in args.extra_train)
+    if args.init:
+        base += f" --init {args.init}"
+    if args.lr:
+        base += f" --lr {args.lr:g}"
     if restarts:
         # Reproduce the first schedule, then each warm restart in turn (exact
         # when the first schedule ran to its end before the restart).
@@ -550,12 +572,13 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     else:
         cmd = base + (f" --epochs {args.epochs}" if args.epochs else "")
     entry["training"] = {"command": cmd, "epochs": epochs_run, "best_epoch": best_epoch + 1, "seed": args.seed,
-                         "seconds": round(seconds, 1), "batch": cfg["batch"], "lr": cfg["lr"], "optimizer": "AdamW",
+                         "seconds": round(seconds, 1), "batch": cfg["batch"], "lr": args.lr or cfg["lr"], "optimizer": "AdamW",
                          "weight_decay": args.wd,
                          "schedule": "1 epoch warm-up, cosine" + "".join(
                              f"; warm restart after epoch {r['after_epoch']}: the cosine re-spans "
                              f"{r['epochs_total_after']} epochs instead of {r['epochs_total_before']}" for r in restarts),
                          "hardware": "2 CPU cores shared with cargo builds; torch threads " + str(args.threads) + " (auto: per epoch the faster of 1 and 2)",
+                         "init_val": lk.get("init_val"),
                          "final_val": {k: v for k, v in history[-1].items() if k.startswith("val_")} if history else {},
                          "best_val": {k: v for k, v in history[best_epoch].items() if k.startswith("val_")} if history else {}}
     entry["onnx"] = {"opset": 17, "bytes": chk["bytes"], "max_abs_diff_vs_torch": chk["max_abs_diff"], "ops": chk["ops"]}
@@ -606,6 +629,11 @@ def main():
     ap.add_argument("--ckpt", default="/work/data/ckpt")
     ap.add_argument("--epochs", type=int, default=None, help="total epochs (the LR schedule spans them)")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--extra-train", action="append", default=[], metavar="DIR",
+                    help="another dataset whose train split joins --data's (repeatable); val and test stay --data's")
+    ap.add_argument("--init", default=None, metavar="CKPT",
+                    help="start from this checkpoint's weights (fine-tuning; fresh optimiser and schedule)")
+    ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the model's)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")
     ap.add_argument("--patience", type=int, default=8, help="stop after this many epochs without val improvement (0: never)")
     ap.add_argument("--seed", type=int, default=0)
@@ -619,7 +647,8 @@ def main():
     val_split = data.subset(data.Split(args.data, "val"), args.limit)
     history, seconds, best_epoch = [], 0.0, -1
     if not args.export_only:
-        train_split = data.subset(data.Split(args.data, "train"), args.limit)
+        train_split = data.concat(data.subset(data.Split(args.data, "train"), args.limit),
+                                  [data.subset(data.Split(d, "train"), args.limit) for d in args.extra_train])
         _, history, seconds, best_epoch = train(args, task, train_split, val_split)
         del train_split
     finish(args, task, history, seconds, best_epoch, val_split)
