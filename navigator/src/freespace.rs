@@ -16,8 +16,7 @@
 //!   box's distance, not the wall's.
 //! - **Memory.** The camera cannot see the floor right in front of the
 //!   bumper, so obstacle points are kept in the odometry frame for a while and
-//!   cleared when the camera sees through their cell again, away from the
-//!   image's left and right borders (where monocular depth is least reliable).
+//!   cleared when the camera sees through their cell again.
 //! - **Score.** A superpixel scores `min(mean depth, corridor free distance
 //!   along its centroid bearing)`, times a novelty factor supplied by the
 //!   caller (exploration coverage); the best one gives the heading.
@@ -61,12 +60,6 @@ pub struct FreeSpaceConfig {
     /// no nearer than where the floor below it ends (see `update_with`):
     /// walls stand on the floor, and monocular depth reads them short.
     pub wall_base_bound: bool,
-    /// Remembered obstacle cells are cleared only by depth at least this
-    /// share of the image width from its left and right edges: monocular
-    /// depth is least reliable at the borders, and an obstacle seen edge-on
-    /// there (a doorway's post beside the robot) is read far, which would
-    /// erase it from memory just as the body passes it. 0 uses the whole width.
-    pub clear_border_frac: f32,
 }
 
 impl Default for FreeSpaceConfig {
@@ -83,7 +76,6 @@ impl Default for FreeSpaceConfig {
             detection_memory_secs: 10.0,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
-            clear_border_frac: 0.1,
         }
     }
 }
@@ -396,7 +388,6 @@ impl FreeSpacePlanner {
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        let border_px = cfg.clear_border_frac.clamp(0.0, 0.45) * k.width_px as f32;
         let detected_cells = &self.memory.detected;
         self.memory.cells.retain(|key, (c, last)| {
             if *last == stamp_secs {
@@ -431,7 +422,7 @@ impl FreeSpacePlanner {
                 let half_px = (k.fx_px * cell / cam_depth.max(0.05)).max(1.0);
                 let (u0, u1) = (px.x - half_px, px.x + half_px);
                 let (v0, v1) = (px.y - half_px, px.y + half_px);
-                if u0 < border_px || v0 < 0.0 || u1 >= k.width_px as f32 - border_px || v1 >= k.height_px as f32 {
+                if u0 < 0.0 || v0 < 0.0 || u1 >= k.width_px as f32 || v1 >= k.height_px as f32 {
                     continue;
                 }
                 let mut seen_through = true;

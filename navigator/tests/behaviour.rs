@@ -421,50 +421,6 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     assert!(free.corridor_free_distance(0.0) > 2.0);
 }
 
-#[test]
-fn depth_at_the_image_border_does_not_clear_a_remembered_obstacle() {
-    // A post 1 m straight ahead is seen and remembered. The robot then turns
-    // 0.38 rad right, so the post sits near the image's left border, where a
-    // monocular network reads it (like everything else) 4 m away. The memory
-    // keeps it unless the border is allowed to clear it; the same reading in
-    // the image's middle clears it either way.
-    let cam = turtlebot_camera();
-    let k = cam.intrinsics;
-    let post = Aabb {
-        lo: Vec3::new(0.95, -0.05, 0.0),
-        hi: Vec3::new(1.05, 0.05, 0.45),
-    };
-    let seen = depth_of(&cam, None, &[post]);
-    let far = DepthImage::filled(k.width_px, k.height_px, 4.0);
-    let remembered_after = |yaw_rad: f64, border: f32| {
-        let cfg = FreeSpaceConfig {
-            clear_border_frac: border,
-            ..FreeSpaceConfig::default()
-        };
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update(&seen, &cam, &Pose2::IDENTITY, 0.0);
-        let near_post = |f: &FreeSpacePlanner| {
-            f.memory()
-                .points_in_odom()
-                .filter(|p| (p[0] - 1.0).hypot(p[1]) < 0.15)
-                .count()
-        };
-        let before = near_post(&free);
-        free.update(&far, &cam, &Pose2::new(0.0, 0.0, yaw_rad), 0.1);
-        (before, near_post(&free))
-    };
-    let (before, kept) = remembered_after(-0.38, 0.1);
-    assert!(before > 0, "the post is remembered after the first frame");
-    assert_eq!(kept, before, "depth at the border leaves the post in memory");
-    let (_, whole_width) = remembered_after(-0.38, 0.0);
-    assert_eq!(
-        whole_width, 0,
-        "with the whole width clearing, the far reading erases it"
-    );
-    let (_, middle) = remembered_after(-0.1, 0.1);
-    assert_eq!(middle, 0, "the same reading in mid-image clears it");
-}
-
 /// Free distance straight ahead after one frame of `depth` under a
 /// wall/floor `mask`, with or without `free_space.wall_base_bound`.
 fn corridor_ahead(depth: &DepthImage, cam: &CameraModel, mask: &SegMask, wall_base_bound: bool) -> f32 {
