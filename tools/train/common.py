@@ -193,7 +193,7 @@ def update_manifest(out_dir, entry):
             man = json.load(f)
     models = [m for m in man.get("models", []) if m.get("name") != entry["name"]]
     models.append(entry)
-    order = ["wall_floor_fcn", "wall_floor_noskip", "litter_ssd", "wall_objects_ssd", "depth_rgb", "depth_rgbd"]
+    order = ["wall_floor_fcn", "wall_floor_noskip", "wall_floor_fcn_doorways", "litter_ssd", "wall_objects_ssd", "depth_rgb", "depth_rgbd"]
     models.sort(key=lambda m: order.index(m["name"]) if m["name"] in order else 99)
     man["models"] = models
     tmp = path + ".tmp"
