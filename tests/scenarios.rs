@@ -118,13 +118,13 @@ macro_rules! learned {
 }
 
 // The office and dim-room sweeps are not in this list: on the shipped
-// networks they do not yet meet their criteria (14 of 15 and 9 of 10 items;
-// see assets/models/README.md). The flat meets them on its own seed (23 of
+// networks they do not yet meet their criteria (13 of 15 and 9 of 10 items;
+// see assets/models/README.md). The flat meets them on its own seed (24 of
 // 24, no contact) since lines of sight see over opaque map cells
 // (`GridConfig::see_over_m`): before that the map closed the first doorway
 // and the robot never left the living room (17 of 24 on this seed, 10 on
-// three of five). On seeds 2 to 5 it collects 21 to 23 and seed 5 brushes a
-// doorway post. `learned_sweep_runs_are_deterministic` runs a sweep twice.
+// three of five). On seeds 2 to 5 it collects 20 to 23 and seeds 4 and 5
+// touch a doorway post. `learned_sweep_runs_are_deterministic` runs a sweep twice.
 learned! {
     flat_sweep_learned => "flat_sweep",
     wall_door_right_learned => "wall_door_right",
@@ -199,7 +199,7 @@ fn learned_office_sweep_touches_nothing() {
         "odometry drifted {} m",
         r.final_odometry_error_m
     );
-    // The map's walls stand where the walls are: 8 % of its occupied cells
+    // The map's walls stand where the walls are: 9 % of its occupied cells
     // lie on empty floor after 200 s; 20 % when opaque cells end every line
     // of sight (`[task.map] see_over_m` at the camera's height), so that phantoms in front of a
     // wall, once opaque, stay; 51 % on top of that when wall pixels take the
