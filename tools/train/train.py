@@ -497,6 +497,13 @@ def train(args, task, train_split, val_split):
     return model, history, seconds, best_epoch
 
 
+def dataset_entry(root):
+    """The manifest's record of a dataset folder: its spec file, seed, training frames and path."""
+    spec = data.dataset_spec(root)
+    return {"spec": f"assets/datasets/{spec['name']}.toml", "seed": spec["spec"]["seed"],
+            "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(root)}
+
+
 def finish(args, task, history, seconds, best_epoch, val_split):
     """Export the best weights, check with onnxruntime, evaluate test + unseen, update the manifest."""
     cfg = task.cfg
@@ -545,17 +552,12 @@ def finish(args, task, history, seconds, best_epoch, val_split):
                                  "ConvTranspose fusion, dw3x3+1x1 heads on strides " +
                                  "/".join(str(a["stride"]) for a in task.anchors))
     entry["params"] = models.count_params(model)
-    spec = data.dataset_spec(args.data)
-    entry["dataset"] = {"spec": f"assets/datasets/{spec['name']}.toml", "seed": spec["spec"]["seed"],
-                        "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(args.data)}
+    entry["dataset"] = dataset_entry(args.data)
     if args.extra_train:
-        extra = [data.dataset_spec(d) for d in args.extra_train]
-        entry["dataset"]["extra_train"] = [
-            {"spec": f"assets/datasets/{e['name']}.toml", "seed": e["spec"]["seed"],
-             "train_frames": e["frames_per_split"].get("train"), "path": os.path.abspath(d)}
-            for e, d in zip(extra, args.extra_train)]
+        extra = [dataset_entry(d) for d in args.extra_train]
+        entry["dataset"]["extra_train"] = extra
         entry["dataset"]["train_frames_total"] = entry["dataset"]["train_frames"] + sum(
-            e["frames_per_split"].get("train", 0) for e in extra)
+            e["train_frames"] or 0 for e in extra)
     epochs_run = len(history)
     base = f"python3 tools/train/train.py {args.model} --data {args.data} --out {args.out}"
     base += "".join(f" --extra-train {d}" for d in args.extra_train)
