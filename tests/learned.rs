@@ -318,7 +318,7 @@ impl Floors {
     }
 
     /// Set about 0.05-0.1 below what the shipped models score on the check
-    /// split (measured: litter mAP 0.756, wall-object mean F1 0.709, pixel
+    /// split (measured: litter mAP 0.703, wall-object mean F1 0.709, pixel
     /// accuracy 0.954, wall IoU 0.934, `wall_floor_fcn_doorways` 0.952 and
     /// 0.930, RGB-Delta AbsRel 0.336, RGB 0.355; see
     /// assets/models/README.md), so a retrained or broken model, or a
