@@ -139,6 +139,13 @@ def export_onnx(model, in_ch, path, output_names, sample):
     assert dims == [1, in_ch, 120, 160], dims
     assert [o.name for o in m.graph.output] == output_names
     os.replace(tmp, path)
+    # tract runs a ConvTranspose as a matmul plus a scatter (DeconvSum), about
+    # half a segmenter's time; the same function as Conv + DepthToSpace runs
+    # 10-18 % faster there (subpixel_deconv.py). The parity check below is on
+    # the rewritten file.
+    import subpixel_deconv
+    rewrite = subpixel_deconv.rewrite_file(path, path)
+    ops = sorted({n.op_type for n in onnx.load(path).graph.node})
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
     so.inter_op_num_threads = 1
@@ -163,7 +170,7 @@ def export_onnx(model, in_ch, path, output_names, sample):
         sess.run(None, {"image": x})
         ts.append(time.perf_counter() - t)
     out_shapes = [list(o.shape) for o in sess.run(None, {"image": x})]
-    return {"max_abs_diff": diffs, "ops": ops, "bytes": os.path.getsize(path),
+    return {"max_abs_diff": diffs, "ops": ops, "bytes": os.path.getsize(path), "rewrite": rewrite,
             "ort_ms_1thread": round(1000 * float(np.median(ts)), 3),
             "ort_ms_1thread_p90": round(1000 * float(np.percentile(ts, 90)), 3),
             "output_shapes": out_shapes}

@@ -583,7 +583,8 @@ def finish(args, task, history, seconds, best_epoch, val_split):
                          "init_val": lk.get("init_val"),
                          "final_val": {k: v for k, v in history[-1].items() if k.startswith("val_")} if history else {},
                          "best_val": {k: v for k, v in history[best_epoch].items() if k.startswith("val_")} if history else {}}
-    entry["onnx"] = {"opset": 17, "bytes": chk["bytes"], "max_abs_diff_vs_torch": chk["max_abs_diff"], "ops": chk["ops"]}
+    entry["onnx"] = {"opset": 17, "bytes": chk["bytes"], "max_abs_diff_vs_torch": chk["max_abs_diff"], "ops": chk["ops"],
+                     "rewrite": chk["rewrite"]}
     entry["ort_ms_1thread"] = chk["ort_ms_1thread"]
     entry["ort_ms_1thread_p90"] = chk["ort_ms_1thread_p90"]
     t0 = time.time()

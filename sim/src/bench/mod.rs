@@ -487,13 +487,45 @@ pub struct ModelRow {
     pub median_ms: f64,
     /// Sum of every output on the fixed input (to compare backends).
     pub output_checksum: f64,
+    /// With `--against DIR`: the same-named model of that folder, timed in
+    /// runs alternating with this one's (so the host's drifting speed hits
+    /// both alike), and the median of the per-pair time ratios `against / this`.
+    pub against: Option<AgainstRow>,
     pub error: Option<String>,
 }
 
+#[derive(Debug, Serialize)]
+pub struct AgainstRow {
+    pub dir: PathBuf,
+    pub median_ms: f64,
+    pub output_checksum: f64,
+    pub median_ratio: f64,
+}
+
+/// The fixed input of `bench models`: `x[i] = ((37 i) mod 101) / 100`.
+fn fixed_input(n: usize) -> Vec<f32> {
+    (0..n).map(|i| ((i * 37) % 101) as f32 / 100.0).collect()
+}
+
+fn checksum(out: &navigator::learned::Outputs) -> f64 {
+    out.tensors.iter().flat_map(|t| t.2.iter()).map(|v| f64::from(*v)).sum()
+}
+
+fn load_model(set: &crate::learned::ModelSet, name: &str, threads: usize) -> Result<navigator::learned::OnnxModel> {
+    let (spec, bytes, _) = set.bytes(name)?;
+    Ok(navigator::learned::OnnxModel::load(&spec, &bytes, threads)?)
+}
+
 /// Inference time per frame of every network in a model folder, on the
-/// process's backend, with a fixed input (`x[i] = ((37 i) mod 101) / 100`).
-pub fn models(out_dir: &Path, dir: &Path, threads: usize, quick: bool) -> Result<Vec<ModelRow>> {
+/// process's backend, with a fixed input (`x[i] = ((37 i) mod 101) / 100`);
+/// with `against`, each beside the same-named network of another folder
+/// (see [`ModelRow::against`]).
+pub fn models(out_dir: &Path, dir: &Path, against: Option<&Path>, threads: usize, quick: bool) -> Result<Vec<ModelRow>> {
     let set = crate::learned::ModelSet::open(dir, threads)?;
+    let other = against
+        .map(|d| crate::learned::ModelSet::open(d, threads))
+        .transpose()?;
+    let reps = if quick { 10 } else { 60 };
     let mut rows = Vec::new();
     for spec in &set.manifest.models {
         let mut row = ModelRow {
@@ -502,28 +534,54 @@ pub fn models(out_dir: &Path, dir: &Path, threads: usize, quick: bool) -> Result
             threads,
             median_ms: f64::NAN,
             output_checksum: f64::NAN,
+            against: None,
             error: None,
         };
-        let loaded = set
-            .bytes(&spec.name)
-            .map_err(anyhow::Error::from)
-            .and_then(|(spec, bytes, _)| {
-                navigator::learned::OnnxModel::load(&spec, &bytes, threads).map_err(anyhow::Error::from)
-            });
+        let loaded = load_model(&set, &spec.name, threads).and_then(|a| {
+            let b = other
+                .as_ref()
+                .map(|o| load_model(o, &spec.name, threads).context(format!("in {}", o.dir.display())))
+                .transpose()?;
+            Ok((a, b))
+        });
         match loaded {
             Err(e) => row.error = Some(format!("{e:#}")),
-            Ok(mut m) => {
-                let (c, h, w) = m.input_chw();
-                let input: Vec<f32> = (0..c * h * w).map(|i| ((i * 37) % 101) as f32 / 100.0).collect();
-                let out = m.run(&input)?;
-                row.output_checksum = out.tensors.iter().flat_map(|t| t.2.iter()).map(|v| f64::from(*v)).sum();
-                let mut times = Vec::new();
-                for _ in 0..if quick { 10 } else { 60 } {
+            Ok((mut a, mut b)) => {
+                let (c, h, w) = a.input_chw();
+                let input = fixed_input(c * h * w);
+                row.output_checksum = checksum(&a.run(&input)?);
+                let b_input = match &mut b {
+                    Some(m) => {
+                        let (c, h, w) = m.input_chw();
+                        let x = fixed_input(c * h * w);
+                        let sum = checksum(&m.run(&x)?);
+                        Some((x, sum))
+                    }
+                    None => None,
+                };
+                let (mut ta, mut tb, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+                for _ in 0..reps {
                     let t = Instant::now();
-                    m.run(&input)?;
-                    times.push(t.elapsed().as_secs_f64() * 1e3);
+                    a.run(&input)?;
+                    let da = t.elapsed().as_secs_f64() * 1e3;
+                    ta.push(da);
+                    if let (Some(m), Some((x, _))) = (&mut b, &b_input) {
+                        let t = Instant::now();
+                        m.run(x)?;
+                        let db = t.elapsed().as_secs_f64() * 1e3;
+                        tb.push(db);
+                        ratios.push(db / da);
+                    }
                 }
-                row.median_ms = median(&mut times);
+                row.median_ms = median(&mut ta);
+                if let (Some(o), Some((_, sum))) = (&other, b_input) {
+                    row.against = Some(AgainstRow {
+                        dir: o.dir.clone(),
+                        median_ms: median(&mut tb),
+                        output_checksum: sum,
+                        median_ratio: median(&mut ratios),
+                    });
+                }
             }
         }
         rows.push(row);
@@ -543,6 +601,130 @@ pub fn models(out_dir: &Path, dir: &Path, threads: usize, quick: bool) -> Result
     Ok(rows)
 }
 
+#[derive(Debug, Serialize)]
+pub struct OpShare {
+    /// tract's name for the operator (after optimisation: `OptMatMul`,
+    /// `DepthWiseConv`, `DeconvSum`, ...), or the node's name in `nodes`.
+    pub name: String,
+    pub ms_per_run: f64,
+    pub calls_per_run: usize,
+    pub share: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ModelProfile {
+    pub model: String,
+    /// Median of whole runs while profiling (each node timed separately, so
+    /// a little above an unprofiled run).
+    pub median_ms: f64,
+    pub ops: Vec<OpShare>,
+    /// The ten costliest nodes.
+    pub nodes: Vec<OpShare>,
+}
+
+/// Where tract spends a network's time: every node of the optimised plan
+/// timed over the runs, summed by operator and by node.
+pub fn models_per_op(out_dir: &Path, dir: &Path, quick: bool) -> Result<Vec<ModelProfile>> {
+    use std::collections::BTreeMap;
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::plan::{SimpleState, eval};
+
+    let set = crate::learned::ModelSet::open(dir, 1)?;
+    let runs = if quick { 10 } else { 60 };
+    let mut out = Vec::new();
+    for spec in &set.manifest.models {
+        let (spec, bytes, path) = set.bytes(&spec.name)?;
+        let plan = tract_onnx::onnx()
+            .model_for_read(&mut bytes.as_slice())
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| anyhow::anyhow!("{}: tract cannot load it: {e}", path.display()))?;
+        let shape = spec.input.shape.to_vec();
+        let input: Tensor = tract_ndarray::ArrayD::from_shape_vec(shape.clone(), fixed_input(shape.iter().product()))
+            .context("input shape")?
+            .into_tensor();
+        let mut state = SimpleState::new(&plan).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for _ in 0..3 {
+            state
+                .run(tvec!(input.clone().into()))
+                .map_err(|e| anyhow::anyhow!("{}: {e}", spec.name))?;
+        }
+        let mut by_op: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+        let mut by_node: BTreeMap<usize, (String, f64)> = BTreeMap::new();
+        let mut whole = Vec::new();
+        for _ in 0..runs {
+            let t0 = Instant::now();
+            state
+                .run_plan_with_eval(tvec!(input.clone().into()), |ctx, st, node, inputs| {
+                    let t = Instant::now();
+                    let r = eval(ctx, st, node, inputs);
+                    let ms = t.elapsed().as_secs_f64() * 1e3;
+                    let e = by_op.entry(node.op().name().to_string()).or_default();
+                    e.0 += ms;
+                    e.1 += 1;
+                    by_node
+                        .entry(node.id)
+                        .or_insert_with(|| (format!("{} ({})", node.name, node.op().name()), 0.0))
+                        .1 += ms;
+                    r
+                })
+                .map_err(|e| anyhow::anyhow!("{}: {e}", spec.name))?;
+            whole.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        let total: f64 = by_op.values().map(|v| v.0).sum::<f64>().max(1e-12);
+        let n = runs as f64;
+        let mut ops: Vec<OpShare> = by_op
+            .into_iter()
+            .map(|(name, (ms, calls))| OpShare {
+                name,
+                ms_per_run: ms / n,
+                calls_per_run: calls / runs,
+                share: ms / total,
+            })
+            .collect();
+        ops.sort_by(|a, b| b.ms_per_run.total_cmp(&a.ms_per_run));
+        let mut nodes: Vec<OpShare> = by_node
+            .into_values()
+            .map(|(name, ms)| OpShare {
+                name,
+                ms_per_run: ms / n,
+                calls_per_run: 1,
+                share: ms / total,
+            })
+            .collect();
+        nodes.sort_by(|a, b| b.ms_per_run.total_cmp(&a.ms_per_run));
+        nodes.truncate(10);
+        out.push(ModelProfile {
+            model: spec.name.clone(),
+            median_ms: median(&mut whole),
+            ops,
+            nodes,
+        });
+    }
+    write_json(out_dir, "models_profile_tract.json", &out)?;
+    Ok(out)
+}
+
+pub fn models_profile_table(rows: &[ModelProfile]) -> String {
+    let mut s = String::from("where tract spends each network's time (fixed 160x120 input; every node timed)\n");
+    for r in rows {
+        s += &format!("  {:<24} {:>7.3} ms per run\n", r.model, r.median_ms);
+        for o in r.ops.iter().filter(|o| o.share >= 0.01) {
+            s += &format!(
+                "      {:<28} {:>7.3} ms {:>5.1} %  ({} calls)\n",
+                o.name,
+                o.ms_per_run,
+                100.0 * o.share,
+                o.calls_per_run
+            );
+        }
+        if let Some(n) = r.nodes.first() {
+            s += &format!("      costliest node: {} {:.3} ms\n", n.name, n.ms_per_run);
+        }
+    }
+    s
+}
+
 pub fn models_table(rows: &[ModelRow]) -> String {
     let mut s = String::from("network inference per frame (fixed 160x120 input)\n");
     for r in rows {
@@ -550,9 +732,19 @@ pub fn models_table(rows: &[ModelRow]) -> String {
             Some(e) => s += &format!("  {:<20} error: {e}\n", r.model),
             None => {
                 s += &format!(
-                    "  {:<20} {:>7.3} ms  checksum {:>14.4}  [{} , {} thread(s)]\n",
+                    "  {:<24} {:>7.3} ms  checksum {:>14.4}  [{} , {} thread(s)]\n",
                     r.model, r.median_ms, r.output_checksum, r.backend, r.threads
-                )
+                );
+                if let Some(a) = &r.against {
+                    s += &format!(
+                        "  {:<24} {:>7.3} ms  checksum {:>14.4}  {} (paired: {:.3}x the time)\n",
+                        "",
+                        a.median_ms,
+                        a.output_checksum,
+                        a.dir.display(),
+                        a.median_ratio
+                    );
+                }
             }
         }
     }

@@ -138,6 +138,15 @@ struct BenchArgs {
     /// Model folder for `bench models` (default: assets/models).
     #[arg(long)]
     models: Option<PathBuf>,
+    /// `bench models`: also time the same-named networks of this model
+    /// folder, in runs alternating with the first folder's, and report the
+    /// median ratio (a rewritten or retrained network against the shipped one).
+    #[arg(long)]
+    against: Option<PathBuf>,
+    /// `bench models`: where tract spends each network's time, by operator
+    /// and by node (tract only).
+    #[arg(long)]
+    per_op: bool,
     /// Intra-op threads for `bench models` (ONNX Runtime; tract runs on one).
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -362,8 +371,13 @@ fn bench(args: &BenchArgs) -> Result<()> {
         BenchWhat::Navigator => println!("{}", sim::bench::navigator(&args.out, args.quick)?.table()),
         BenchWhat::Models => {
             let dir = args.models.clone().unwrap_or_else(sim::learned::default_models_dir);
-            let rows = sim::bench::models(&args.out, &dir, args.threads, args.quick)?;
-            println!("{}", sim::bench::models_table(&rows));
+            if args.per_op {
+                let rows = sim::bench::models_per_op(&args.out, &dir, args.quick)?;
+                println!("{}", sim::bench::models_profile_table(&rows));
+            } else {
+                let rows = sim::bench::models(&args.out, &dir, args.against.as_deref(), args.threads, args.quick)?;
+                println!("{}", sim::bench::models_table(&rows));
+            }
         }
         BenchWhat::Closed => {
             let rows = sim::bench::closed(
