@@ -237,12 +237,17 @@ fn shipped_models_load_and_match_recorded_outputs() {
 #[test]
 fn model_benches_pair_folders_and_profile_operators() {
     let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-runs/bench_models");
-    let rows = sim::bench::models(&out, &shipped_dir(), Some(&shipped_dir()), 1, true).unwrap_or_else(|e| panic!("{e:#}"));
+    let rows =
+        sim::bench::models(&out, &shipped_dir(), Some(&shipped_dir()), 1, true).unwrap_or_else(|e| panic!("{e:#}"));
     assert_eq!(rows.len(), set_names(&shipped_dir()).len());
     for r in &rows {
         assert!(r.error.is_none(), "{}: {:?}", r.model, r.error);
         let a = r.against.as_ref().unwrap_or_else(|| panic!("{}: not paired", r.model));
-        assert_eq!(a.output_checksum, r.output_checksum, "{}: same file, other outputs", r.model);
+        assert_eq!(
+            a.output_checksum, r.output_checksum,
+            "{}: same file, other outputs",
+            r.model
+        );
         assert!(r.median_ms > 0.0 && a.median_ms > 0.0, "{r:?}");
         // The same network twice: the paired ratio is 1 up to timing noise.
         assert!(a.median_ratio > 0.2 && a.median_ratio < 5.0, "{r:?}");
@@ -252,7 +257,12 @@ fn model_benches_pair_folders_and_profile_operators() {
     for p in &profiles {
         let share: f64 = p.ops.iter().map(|o| o.share).sum();
         assert!((share - 1.0).abs() < 1e-9, "{}: shares sum to {share}", p.model);
-        assert!(p.ops.iter().any(|o| o.name.contains("MatMul")), "{}: {:?}", p.model, p.ops);
+        assert!(
+            p.ops.iter().any(|o| o.name.contains("MatMul")),
+            "{}: {:?}",
+            p.model,
+            p.ops
+        );
         assert!(!p.nodes.is_empty() && p.nodes.len() <= 10, "{}", p.model);
         assert!(p.nodes.windows(2).all(|w| w[0].ms_per_run >= w[1].ms_per_run));
     }

@@ -141,10 +141,15 @@ def export_onnx(model, in_ch, path, output_names, sample):
     os.replace(tmp, path)
     # tract runs a ConvTranspose as a matmul plus a scatter (DeconvSum), about
     # half a segmenter's time; the same function as Conv + DepthToSpace runs
-    # 10-18 % faster there (subpixel_deconv.py). The parity check below is on
-    # the rewritten file.
+    # 10-18 % faster there (subpixel_deconv.py; ONNX Runtime 9-17 % slower).
+    # The parity check below is on the file as written. A failed rewrite
+    # keeps the exported graph: it must not cost a finished training run.
     import subpixel_deconv
-    rewrite = subpixel_deconv.rewrite_file(path, path)
+    try:
+        rewrite = subpixel_deconv.rewrite_file(path, path)
+    except Exception as e:  # noqa: BLE001 -- any failure leaves the exported file in place
+        print(f"warning: ConvTranspose rewrite skipped for {path}: {e}")
+        rewrite = {"tool": "tools/train/subpixel_deconv.py", "rewritten": 0, "error": str(e)}
     ops = sorted({n.op_type for n in onnx.load(path).graph.node})
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1

@@ -520,7 +520,13 @@ fn load_model(set: &crate::learned::ModelSet, name: &str, threads: usize) -> Res
 /// process's backend, with a fixed input (`x[i] = ((37 i) mod 101) / 100`);
 /// with `against`, each beside the same-named network of another folder
 /// (see [`ModelRow::against`]).
-pub fn models(out_dir: &Path, dir: &Path, against: Option<&Path>, threads: usize, quick: bool) -> Result<Vec<ModelRow>> {
+pub fn models(
+    out_dir: &Path,
+    dir: &Path,
+    against: Option<&Path>,
+    threads: usize,
+    quick: bool,
+) -> Result<Vec<ModelRow>> {
     let set = crate::learned::ModelSet::open(dir, threads)?;
     let other = against
         .map(|d| crate::learned::ModelSet::open(d, threads))
