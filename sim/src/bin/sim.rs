@@ -145,7 +145,7 @@ struct BenchArgs {
     against: Option<PathBuf>,
     /// `bench models`: where tract spends each network's time, by operator
     /// and by node (tract only).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "against")]
     per_op: bool,
     /// Intra-op threads for `bench models` (ONNX Runtime; tract runs on one).
     #[arg(long, default_value_t = 1)]
