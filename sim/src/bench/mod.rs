@@ -552,26 +552,26 @@ pub fn models(
         });
         match loaded {
             Err(e) => row.error = Some(format!("{e:#}")),
-            Ok((mut a, mut b)) => {
+            Ok((mut a, b)) => {
                 let (c, h, w) = a.input_chw();
                 let input = fixed_input(c * h * w);
                 row.output_checksum = checksum(&a.run(&input)?);
-                let b_input = match &mut b {
-                    Some(m) => {
+                // The other folder's network, with its own input and checksum.
+                let mut b = b
+                    .map(|mut m| -> Result<_> {
                         let (c, h, w) = m.input_chw();
                         let x = fixed_input(c * h * w);
                         let sum = checksum(&m.run(&x)?);
-                        Some((x, sum))
-                    }
-                    None => None,
-                };
+                        Ok((m, x, sum))
+                    })
+                    .transpose()?;
                 let (mut ta, mut tb, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
                 for _ in 0..reps {
                     let t = Instant::now();
                     a.run(&input)?;
                     let da = t.elapsed().as_secs_f64() * 1e3;
                     ta.push(da);
-                    if let (Some(m), Some((x, _))) = (&mut b, &b_input) {
+                    if let Some((m, x, _)) = &mut b {
                         let t = Instant::now();
                         m.run(x)?;
                         let db = t.elapsed().as_secs_f64() * 1e3;
@@ -580,7 +580,7 @@ pub fn models(
                     }
                 }
                 row.median_ms = median(&mut ta);
-                if let (Some(o), Some((_, sum))) = (&other, b_input) {
+                if let (Some(o), Some((_, _, sum))) = (&other, b) {
                     row.against = Some(AgainstRow {
                         dir: o.dir.clone(),
                         median_ms: median(&mut tb),
