@@ -17,7 +17,9 @@ pub struct LitterTrack {
     pub x_m: f64,
     pub y_m: f64,
     pub hits: u32,
-    pub misses: u32,
+    /// Misses since the last hit, each weighted by how surely the detector
+    /// should have found the item where it was (see [`TrackerConfig`]).
+    pub misses: f64,
     pub first_seen_secs: f64,
     pub last_seen_secs: f64,
     /// The robot gave up on reaching it; it is not targeted again before this time.
@@ -34,11 +36,22 @@ impl LitterTrack {
 pub struct TrackerConfig {
     pub min_score: f32,
     pub gate_m: f64,
-    /// Consecutive frames a track may be in view and undetected before it is dropped.
-    pub max_misses: u32,
+    /// Weighted misses (frames in view and undetected, none detected in
+    /// between) at which a track is dropped.
+    pub max_misses: f64,
     /// Tracks farther than this are not counted as "should be visible".
     pub visible_range_m: f64,
     pub forget_after_secs: f64,
+    /// Footprint of a typical item (metres) and the apparent size, in
+    /// pixels, from which a detector is expected to find it every frame: a
+    /// miss counts fully where the item would appear at least this large,
+    /// and in proportion to its apparent size below (no less than
+    /// `min_miss_weight`). A small item far away is detected only now and
+    /// then, so missing it there says little about whether it is there; the
+    /// weight follows the image, so the same tracker suits any resolution.
+    pub item_size_m: f64,
+    pub reliable_size_px: f64,
+    pub min_miss_weight: f64,
 }
 
 impl Default for TrackerConfig {
@@ -46,10 +59,24 @@ impl Default for TrackerConfig {
         Self {
             min_score: 0.5,
             gate_m: 0.3,
-            max_misses: 4,
+            max_misses: 4.0,
             visible_range_m: 3.5,
             forget_after_secs: 120.0,
+            item_size_m: 0.08,
+            reliable_size_px: 16.0,
+            min_miss_weight: 0.25,
         }
+    }
+}
+
+impl TrackerConfig {
+    /// What one miss counts for an item `range_m` from the camera, seen
+    /// through a lens of focal length `focal_px`: 1 where it would appear at
+    /// least `reliable_size_px` across, less in proportion below.
+    pub fn miss_weight(&self, focal_px: f32, range_m: f64) -> f64 {
+        let apparent_px = f64::from(focal_px) * self.item_size_m / range_m.max(1e-3);
+        let reliable_px = self.reliable_size_px.max(1e-6);
+        (apparent_px / reliable_px).clamp(self.min_miss_weight.clamp(0.0, 1.0), 1.0)
     }
 }
 
@@ -130,7 +157,7 @@ impl LitterTracker {
                     t.x_m = 0.4 * t.x_m + 0.6 * p[0];
                     t.y_m = 0.4 * t.y_m + 0.6 * p[1];
                     t.hits += 1;
-                    t.misses = 0;
+                    t.misses = 0.0;
                     t.last_seen_secs = stamp_secs;
                     t.class = d.class;
                     matched[i] = true;
@@ -144,7 +171,7 @@ impl LitterTracker {
                         x_m: p[0],
                         y_m: p[1],
                         hits: 1,
-                        misses: 0,
+                        misses: 0.0,
                         first_seen_secs: stamp_secs,
                         last_seen_secs: stamp_secs,
                         retry_after_secs: f64::NEG_INFINITY,
@@ -173,21 +200,21 @@ impl LitterTracker {
                         && p.y > margin_v
                         && p.y < k.height_px as f32 - margin_v
                 });
+                // The litter's spot in the camera frame.
+                let spot = camera
+                    .robot_from_camera
+                    .inverse()
+                    .transform_point3(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
                 // Occluded (something nearer than the litter's spot in front of it): not a miss.
                 let occluded = match (px, depth) {
                     (Some(p), Some(d)) => {
-                        let spot = camera.robot_from_camera.inverse().transform_point3(glam::Vec3::new(
-                            r[0] as f32,
-                            r[1] as f32,
-                            0.0,
-                        ));
                         let measured = d.get(p.x as u32, p.y as u32).copied().unwrap_or(0.0);
                         measured > 0.0 && measured < spot.z - 0.15
                     }
                     _ => false,
                 };
                 if in_view && !occluded && range < cfg.visible_range_m {
-                    t.misses += 1;
+                    t.misses += cfg.miss_weight(k.fx_px, f64::from(spot.length()));
                 }
             }
             if t.misses >= cfg.max_misses || stamp_secs - t.last_seen_secs > cfg.forget_after_secs {
@@ -217,5 +244,92 @@ impl LitterTracker {
             !inside
         });
         gone
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{CameraIntrinsics, robot_from_camera_pan_tilt};
+    use crate::perception::BoundingBox;
+
+    /// The TurtleBot2's camera at 320x240: 60 degrees across, 0.3 m up, tilted down.
+    fn camera() -> CameraModel {
+        CameraModel {
+            intrinsics: CameraIntrinsics::from_hfov(320, 240, 60f32.to_radians()),
+            robot_from_camera: robot_from_camera_pan_tilt(glam::Vec3::new(0.0, 0.0, 0.3), 0.0, -0.25),
+        }
+    }
+
+    /// A detection of an item on the floor `x_m` straight ahead.
+    fn detection_ahead(cam: &CameraModel, x_m: f32) -> Detection<LitterClass> {
+        let c = cam
+            .project_robot_point(glam::Vec3::new(x_m, 0.0, 0.0))
+            .expect("in front of the camera");
+        Detection {
+            bbox: BoundingBox {
+                x_min: c.x - 4.0,
+                y_min: c.y - 3.0,
+                x_max: c.x + 4.0,
+                y_max: c.y + 3.0,
+            },
+            class: LitterClass::Paper,
+            score: 0.9,
+        }
+    }
+
+    /// Frames in view without a detection until the track `x_m` ahead is dropped.
+    fn misses_until_dropped(x_m: f32) -> u32 {
+        let cam = camera();
+        let pose = Pose2::new(0.0, 0.0, 0.0);
+        let mut tracker = LitterTracker::new(TrackerConfig::default());
+        tracker.update(&[detection_ahead(&cam, x_m)], &cam, None, &pose, 0.0);
+        assert_eq!(tracker.tracks().len(), 1);
+        for n in 1..=100 {
+            let up = tracker.update(&[], &cam, None, &pose, 0.1 * f64::from(n));
+            if !up.dropped.is_empty() {
+                return n;
+            }
+        }
+        panic!("a track in plain view was never dropped");
+    }
+
+    #[test]
+    fn misses_count_less_where_the_item_looks_small() {
+        let cfg = TrackerConfig::default();
+        let f = camera().intrinsics.fx_px;
+        // 0.08 m at f = 277 px appears 16 px across at 1.39 m.
+        assert_eq!(cfg.miss_weight(f, 1.0), 1.0);
+        let w2 = cfg.miss_weight(f, 2.0);
+        assert!((w2 - 277.1 * 0.08 / 2.0 / 16.0).abs() < 0.01, "{w2}");
+        assert_eq!(cfg.miss_weight(f, 30.0), cfg.min_miss_weight);
+        // Half the resolution: the same item looks half as large.
+        assert!((cfg.miss_weight(0.5 * f, 1.0) - 0.5 * 277.1 * 0.08 / 16.0).abs() < 0.01);
+        // Near, four misses drop a track; far, it takes more.
+        assert_eq!(misses_until_dropped(1.0), 4);
+        let far = misses_until_dropped(2.5);
+        assert!((7..=9).contains(&far), "dropped after {far} misses at 2.5 m");
+    }
+
+    #[test]
+    fn a_hit_clears_the_misses_and_out_of_range_tracks_never_miss() {
+        let cam = camera();
+        let pose = Pose2::new(0.0, 0.0, 0.0);
+        let mut tracker = LitterTracker::new(TrackerConfig::default());
+        tracker.update(&[detection_ahead(&cam, 1.0)], &cam, None, &pose, 0.0);
+        for i in 1..=3 {
+            tracker.update(&[], &cam, None, &pose, f64::from(i) * 0.1);
+        }
+        assert_eq!(tracker.tracks()[0].misses, 3.0);
+        tracker.update(&[detection_ahead(&cam, 1.0)], &cam, None, &pose, 0.4);
+        assert_eq!(tracker.tracks()[0].misses, 0.0);
+        assert_eq!(tracker.tracks()[0].hits, 2);
+        // Behind the robot: not in view, no misses.
+        let turned = Pose2::new(0.0, 0.0, std::f64::consts::PI);
+        for i in 5..50 {
+            let up = tracker.update(&[], &cam, None, &turned, f64::from(i) * 0.1);
+            assert!(up.dropped.is_empty());
+        }
+        assert_eq!(tracker.tracks()[0].misses, 0.0);
     }
 }
