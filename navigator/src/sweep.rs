@@ -54,6 +54,14 @@ pub struct SweepConfig {
     /// that keeps steering exploration away from it means it is not reachable
     /// from here).
     pub max_reorients_per_frontier: u32,
+    /// Floor next to walls and furniture (coverage cells the robot cannot
+    /// stand in) is a frontier too until the camera has seen it from near
+    /// enough for the litter detector to find an item there (where an item
+    /// would look `reliable_size_px` across, see
+    /// [`crate::tracking::TrackerConfig`]). Without this, such floor is only
+    /// seen from wherever exploration happens to pass, and a detector that
+    /// misses small items from afar never finds litter by the walls.
+    pub inspect_near_obstacles: bool,
     /// Reach frontiers along shortest paths over the occupancy map
     /// ([`crate::grid`]) instead of heading straight for them: rank them by
     /// path cost, skip those the map cannot reach, and steer for a point
@@ -90,6 +98,7 @@ impl Default for SweepConfig {
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
             max_reorients_per_frontier: 1,
+            inspect_near_obstacles: true,
             path_planning: true,
             map: GridConfig::default(),
             replan_every_secs: 0.5,
@@ -194,6 +203,8 @@ pub struct SweepBehavior {
     tracker: LitterTracker,
     coverage: std::collections::BTreeMap<(i32, i32), u32>,
     seen_floor: std::collections::BTreeSet<(i32, i32)>,
+    /// Coverage cells whose floor the camera saw from near enough to find litter there.
+    inspected: std::collections::BTreeSet<(i32, i32)>,
     /// The frontier cell being headed for, and when it is given up.
     frontier: Option<((i32, i32), f64)>,
     /// Turns in place made towards the current frontier.
@@ -241,6 +252,7 @@ impl SweepBehavior {
             },
             coverage: Default::default(),
             seen_floor: Default::default(),
+            inspected: Default::default(),
             frontier: None,
             frontier_reorients: 0,
             grid: OccupancyGrid::new(cfg.map),
@@ -341,10 +353,22 @@ impl SweepBehavior {
         let half = 0.5 * self.cfg.coverage_cell_m;
         let reach =
             |field: &CostField, p: [f64; 2]| field.cheapest_in([p[0] - half, p[1] - half], [p[0] + half, p[1] + half]);
+        // Cells where the robot could not stand (an obstacle within 0.3 m of
+        // the centre, as far as the obstacle memory knows) are not frontiers,
+        // unless they are to be inspected and not yet seen from near.
+        let inv = pose.inverse();
+        let blocked = |p: [f64; 2]| {
+            let r = inv.transform_point(p);
+            let r = Vec2::new(r[0] as f32, r[1] as f32);
+            obstacles.iter().any(|o| o.distance_squared(r) < 0.09)
+        };
+        let inspect = self.cfg.inspect_near_obstacles;
         if let Some((c, deadline_secs)) = self.frontier {
             let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
-            let visited = self.coverage.contains_key(&c);
+            // Floor by an obstacle is done once seen from near.
+            let visited =
+                self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p));
             let timed_out = now_secs > deadline_secs;
             if timed_out {
                 self.abandon_frontier();
@@ -366,14 +390,6 @@ impl SweepBehavior {
             }
         }
         self.path.clear();
-        // Cells where the robot could not stand (an obstacle within 0.3 m of
-        // the centre, as far as the obstacle memory knows) are not frontiers.
-        let inv = pose.inverse();
-        let blocked = |p: [f64; 2]| {
-            let r = inv.transform_point(p);
-            let r = Vec2::new(r[0] as f32, r[1] as f32);
-            obstacles.iter().any(|o| o.distance_squared(r) < 0.09)
-        };
         let unswept = |c: &(i32, i32)| self.seen_floor.contains(c) && !self.coverage.contains_key(c);
         let r = self.cfg.frontier_gain_radius_cells.max(0);
         let window = f64::from((2 * r + 1) * (2 * r + 1));
@@ -395,7 +411,7 @@ impl SweepBehavior {
                 let p = self.cell_centre(*c);
                 (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
             })
-            .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
+            .filter(|(c, p, d)| *d >= 1.0 && (!blocked(*p) || inspect && !self.inspected.contains(c)))
             .map(|(c, p, d)| (c, p, d, reach(&self.field, p)))
             .collect();
         // On the map where it reaches any; by straight line where it does not
@@ -503,13 +519,17 @@ impl SweepBehavior {
         self.last_pose = Some(pose);
         let key = self.coverage_key([pose.x_m, pose.y_m]);
         *self.coverage.entry(key).or_insert(0) += 1;
+        let t = input.camera.robot_from_camera.translation;
+        let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
+        let near_m = self.tracker.cfg.reliable_range_m(input.camera.intrinsics.fx_px, f64::from(t.z));
         for p in input.free.floor_points() {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);
+            if (p[0] - eye[0]).hypot(p[1] - eye[1]) <= near_m {
+                self.inspected.insert(k);
+            }
         }
         if self.cfg.path_planning {
-            let t = input.camera.robot_from_camera.translation;
-            let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
             self.grid.integrate(
                 [eye[0], eye[1], f64::from(t.z)],
                 input.free.floor_points(),

@@ -78,6 +78,13 @@ impl TrackerConfig {
         let reliable_px = self.reliable_size_px.max(1e-6);
         (apparent_px / reliable_px).clamp(self.min_miss_weight.clamp(0.0, 1.0), 1.0)
     }
+
+    /// How far along the floor, from below a camera `height_m` up, an item
+    /// still looks `reliable_size_px` across.
+    pub fn reliable_range_m(&self, focal_px: f32, height_m: f64) -> f64 {
+        let range_m = f64::from(focal_px) * self.item_size_m / self.reliable_size_px.max(1e-6);
+        (range_m * range_m - height_m * height_m).max(0.0).sqrt()
+    }
 }
 
 /// What happened to tracks in one update.

@@ -219,6 +219,12 @@ pub struct PerceptionConfig {
     pub segmenter_model: Option<String>,
     /// Intra-op threads per network.
     pub threads: usize,
+    /// Fewest visible pixels of an item the oracle litter detector reports
+    /// (default [`crate::oracle::MIN_BOX_PIXELS`]). Raised, the oracle is a
+    /// near-sighted test double: like a learned detector it misses small
+    /// items far away, so exploration can be tested against that on true
+    /// depth.
+    pub oracle_litter_min_pixels: u32,
 }
 
 /// A task's segmenter network when the scenario names none.
@@ -239,6 +245,7 @@ impl Default for PerceptionConfig {
             models: None,
             segmenter_model: None,
             threads: 1,
+            oracle_litter_min_pixels: crate::oracle::MIN_BOX_PIXELS,
         }
     }
 }

@@ -101,7 +101,7 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
     let litter: Option<Box<dyn navigator::perception::LitterDetector>> = match p.litter {
         ModuleChoice::Oracle => Some(Box::new(oracle::OracleLitter {
             truth: truth.clone(),
-            min_pixels: oracle::MIN_BOX_PIXELS,
+            min_pixels: p.oracle_litter_min_pixels,
         })),
         ModuleChoice::Learned => Some(Box::new(set()?.litter()?)),
         ModuleChoice::None => None,
