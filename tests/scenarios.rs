@@ -233,6 +233,37 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     );
 }
 
+/// A near-sighted litter detector (the oracle reporting only items that
+/// cover 120 pixels or more, as a network misses small items far away)
+/// still finds the office's litter by the walls and furniture, because the
+/// sweep inspects the floor next to obstacles from near
+/// (`SweepConfig::inspect_near_obstacles`): all 15 items by 384 s, touching
+/// nothing. Without that it had 14 by 420 s (the last at 462 s), and it
+/// touched the rack at 395 s.
+#[test]
+fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
+    let path = root().join("scenarios/office_sweep.toml");
+    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    sc.perception.oracle_litter_min_pixels = 120;
+    sc.time_limit_secs = 420.0;
+    match &mut sc.task {
+        navigator::Task::Sweep(cfg) => {
+            cfg.inspect_near_obstacles = true;
+            cfg.far_miss_weight = 0.25;
+        }
+        other => panic!("the office is a sweep, not {other:?}"),
+    }
+    let r = run_scenario(&sc, &out_dir("office_sweep_near_sighted"));
+    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    let litter = r.litter.as_ref().expect("a sweep reports litter");
+    assert!(
+        litter.share_of_reachable >= 0.95,
+        "collected {} of {} reachable items in 420 s",
+        litter.collected_reachable,
+        litter.reachable
+    );
+}
+
 /// The whole learned dim-room sweep: no contact, and most of the litter
 /// (9 of 10 on the shipped networks with the map planner, 8 without). Before floor-segmented pixels stopped
 /// giving phantom obstacles and frontiers were ranked by the unswept floor

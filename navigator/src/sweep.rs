@@ -56,12 +56,25 @@ pub struct SweepConfig {
     pub max_reorients_per_frontier: u32,
     /// Floor next to walls and furniture (coverage cells the robot cannot
     /// stand in) is a frontier too until the camera has seen it from near
-    /// enough for the litter detector to find an item there (where an item
-    /// would look `reliable_size_px` across, see
-    /// [`crate::tracking::TrackerConfig`]). Without this, such floor is only
-    /// seen from wherever exploration happens to pass, and a detector that
-    /// misses small items from afar never finds litter by the walls.
+    /// enough for the litter detector to find an item there: from where an
+    /// item `inspect_item_size_m` across looks `inspect_item_px` across
+    /// (1.4 m at 320x240 for the defaults), so "near" follows the image.
+    /// Without this such floor is only seen from wherever exploration
+    /// happens to pass, and a detector that misses small items from afar
+    /// does not find litter by the walls. Off by default: on the shipped
+    /// networks it takes the robot close to chair legs that monocular depth
+    /// does not show (assets/models/README.md, "Inspecting the floor by the
+    /// walls").
     pub inspect_near_obstacles: bool,
+    pub inspect_item_size_m: f64,
+    pub inspect_item_px: f64,
+    /// The least a litter track's miss counts (a frame with the track in
+    /// view and no detection of it; four full misses drop it) where its
+    /// item looks smaller than `inspect_item_px`: below that size a miss
+    /// counts in proportion to the apparent size, since a detector finds
+    /// small items far away only now and then. 1 (the default) counts every
+    /// miss fully (see [`TrackerConfig`]).
+    pub far_miss_weight: f64,
     /// Reach frontiers along shortest paths over the occupancy map
     /// ([`crate::grid`]) instead of heading straight for them: rank them by
     /// path cost, skip those the map cannot reach, and steer for a point
@@ -98,7 +111,10 @@ impl Default for SweepConfig {
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
             max_reorients_per_frontier: 1,
-            inspect_near_obstacles: true,
+            inspect_near_obstacles: false,
+            inspect_item_size_m: 0.08,
+            inspect_item_px: 16.0,
+            far_miss_weight: 1.0,
             path_planning: true,
             map: GridConfig::default(),
             replan_every_secs: 0.5,
@@ -242,6 +258,9 @@ impl SweepBehavior {
         Self {
             tracker: LitterTracker::new(TrackerConfig {
                 min_score: cfg.min_detection_score,
+                item_size_m: cfg.inspect_item_size_m,
+                reliable_size_px: cfg.inspect_item_px,
+                min_miss_weight: cfg.far_miss_weight,
                 ..TrackerConfig::default()
             }),
             cfg,
@@ -318,6 +337,19 @@ impl SweepBehavior {
         (0.2 + 0.8 * acc / 4.0) as f32
     }
 
+    /// How far along the floor from the camera an item of
+    /// `inspect_item_size_m` still looks `inspect_item_px` across (0 with
+    /// inspection off).
+    fn inspect_range_m(&self, camera: &CameraModel) -> f64 {
+        if !self.cfg.inspect_near_obstacles {
+            return 0.0;
+        }
+        let f_px = f64::from(camera.intrinsics.fx_px);
+        let range_m = f_px * self.cfg.inspect_item_size_m / self.cfg.inspect_item_px.max(1e-6);
+        let h_m = f64::from(camera.height_m());
+        (range_m * range_m - h_m * h_m).max(0.0).sqrt()
+    }
+
     fn cell_centre(&self, c: (i32, i32)) -> [f64; 2] {
         [
             (f64::from(c.0) + 0.5) * self.cfg.coverage_cell_m,
@@ -367,8 +399,7 @@ impl SweepBehavior {
             let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
             // Floor by an obstacle is done once seen from near.
-            let visited =
-                self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p));
+            let visited = self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p));
             let timed_out = now_secs > deadline_secs;
             if timed_out {
                 self.abandon_frontier();
@@ -521,7 +552,7 @@ impl SweepBehavior {
         *self.coverage.entry(key).or_insert(0) += 1;
         let t = input.camera.robot_from_camera.translation;
         let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
-        let near_m = self.tracker.cfg.reliable_range_m(input.camera.intrinsics.fx_px, f64::from(t.z));
+        let near_m = self.inspect_range_m(&input.camera);
         for p in input.free.floor_points() {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);

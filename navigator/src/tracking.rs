@@ -45,10 +45,11 @@ pub struct TrackerConfig {
     /// Footprint of a typical item (metres) and the apparent size, in
     /// pixels, from which a detector is expected to find it every frame: a
     /// miss counts fully where the item would appear at least this large,
-    /// and in proportion to its apparent size below (no less than
-    /// `min_miss_weight`). A small item far away is detected only now and
+    /// and in proportion to its apparent size below, but no less than
+    /// `min_miss_weight`. A small item far away is detected only now and
     /// then, so missing it there says little about whether it is there; the
     /// weight follows the image, so the same tracker suits any resolution.
+    /// The default `min_miss_weight` of 1 counts every miss fully.
     pub item_size_m: f64,
     pub reliable_size_px: f64,
     pub min_miss_weight: f64,
@@ -64,7 +65,7 @@ impl Default for TrackerConfig {
             forget_after_secs: 120.0,
             item_size_m: 0.08,
             reliable_size_px: 16.0,
-            min_miss_weight: 0.25,
+            min_miss_weight: 1.0,
         }
     }
 }
@@ -77,13 +78,6 @@ impl TrackerConfig {
         let apparent_px = f64::from(focal_px) * self.item_size_m / range_m.max(1e-3);
         let reliable_px = self.reliable_size_px.max(1e-6);
         (apparent_px / reliable_px).clamp(self.min_miss_weight.clamp(0.0, 1.0), 1.0)
-    }
-
-    /// How far along the floor, from below a camera `height_m` up, an item
-    /// still looks `reliable_size_px` across.
-    pub fn reliable_range_m(&self, focal_px: f32, height_m: f64) -> f64 {
-        let range_m = f64::from(focal_px) * self.item_size_m / self.reliable_size_px.max(1e-6);
-        (range_m * range_m - height_m * height_m).max(0.0).sqrt()
     }
 }
 
@@ -208,10 +202,11 @@ impl LitterTracker {
                         && p.y < k.height_px as f32 - margin_v
                 });
                 // The litter's spot in the camera frame.
-                let spot = camera
-                    .robot_from_camera
-                    .inverse()
-                    .transform_point3(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
+                let spot =
+                    camera
+                        .robot_from_camera
+                        .inverse()
+                        .transform_point3(glam::Vec3::new(r[0] as f32, r[1] as f32, 0.0));
                 // Occluded (something nearer than the litter's spot in front of it): not a miss.
                 let occluded = match (px, depth) {
                     (Some(p), Some(d)) => {
@@ -286,10 +281,10 @@ mod tests {
     }
 
     /// Frames in view without a detection until the track `x_m` ahead is dropped.
-    fn misses_until_dropped(x_m: f32) -> u32 {
+    fn misses_until_dropped(cfg: TrackerConfig, x_m: f32) -> u32 {
         let cam = camera();
         let pose = Pose2::new(0.0, 0.0, 0.0);
-        let mut tracker = LitterTracker::new(TrackerConfig::default());
+        let mut tracker = LitterTracker::new(cfg);
         tracker.update(&[detection_ahead(&cam, x_m)], &cam, None, &pose, 0.0);
         assert_eq!(tracker.tracks().len(), 1);
         for n in 1..=100 {
@@ -303,7 +298,10 @@ mod tests {
 
     #[test]
     fn misses_count_less_where_the_item_looks_small() {
-        let cfg = TrackerConfig::default();
+        let cfg = TrackerConfig {
+            min_miss_weight: 0.25,
+            ..TrackerConfig::default()
+        };
         let f = camera().intrinsics.fx_px;
         // 0.08 m at f = 277 px appears 16 px across at 1.39 m.
         assert_eq!(cfg.miss_weight(f, 1.0), 1.0);
@@ -313,9 +311,13 @@ mod tests {
         // Half the resolution: the same item looks half as large.
         assert!((cfg.miss_weight(0.5 * f, 1.0) - 0.5 * 277.1 * 0.08 / 16.0).abs() < 0.01);
         // Near, four misses drop a track; far, it takes more.
-        assert_eq!(misses_until_dropped(1.0), 4);
-        let far = misses_until_dropped(2.5);
+        assert_eq!(misses_until_dropped(cfg, 1.0), 4);
+        let far = misses_until_dropped(cfg, 2.5);
         assert!((7..=9).contains(&far), "dropped after {far} misses at 2.5 m");
+        // By default every miss counts fully, near or far.
+        let plain = TrackerConfig::default();
+        assert_eq!(plain.miss_weight(f, 3.0), 1.0);
+        assert_eq!(misses_until_dropped(plain, 2.5), 4);
     }
 
     #[test]

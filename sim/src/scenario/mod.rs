@@ -512,6 +512,24 @@ impl Scenario {
                 if s.cruise_speed_mps <= 0.0 || s.approach_speed_mps <= 0.0 {
                     return Err(err("task.cruise_speed_mps", "speeds must be positive".into()));
                 }
+                if !(s.inspect_item_size_m > 0.0 && s.inspect_item_size_m < 1.0) {
+                    return Err(err(
+                        "task.inspect_item_size_m",
+                        format!("must be an item size in 0..1 m, got {}", s.inspect_item_size_m),
+                    ));
+                }
+                if !(s.far_miss_weight > 0.0 && s.far_miss_weight <= 1.0) {
+                    return Err(err(
+                        "task.far_miss_weight",
+                        format!("must lie in (0, 1], got {}", s.far_miss_weight),
+                    ));
+                }
+                if !(s.inspect_item_px >= 1.0 && s.inspect_item_px.is_finite()) {
+                    return Err(err(
+                        "task.inspect_item_px",
+                        format!("must be an apparent size of 1 pixel or more, got {}", s.inspect_item_px),
+                    ));
+                }
                 let m = &s.map;
                 if !(m.cell_m > 0.0 && m.cell_m <= 1.0) {
                     return Err(err(
