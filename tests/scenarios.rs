@@ -235,11 +235,13 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
 
 /// A near-sighted litter detector (the oracle reporting only items that
 /// cover 120 pixels or more, as a network misses small items far away)
-/// still finds the office's litter by the walls and furniture, because the
-/// sweep inspects the floor next to obstacles from near
-/// (`SweepConfig::inspect_near_obstacles`): all 15 items by 384 s, touching
-/// nothing. Without that it had 14 by 420 s (the last at 462 s), and it
-/// touched the rack at 395 s.
+/// still finds the office's litter by the walls and furniture with the two
+/// settings for such a detector on: the floor next to obstacles is
+/// inspected from near (`inspect_near_obstacles`) and far misses count less
+/// (`far_miss_weight`). All 15 items by 384 s, touching nothing. With
+/// neither, 14 by 420 s (the 15th at 473 s) and 2 contacts; with only the
+/// miss weighting, 14 by 420 s (462 s) and 4 contacts with the rack; with
+/// only the inspection, 14 in all.
 #[test]
 fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
     let path = root().join("scenarios/office_sweep.toml");

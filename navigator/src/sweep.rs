@@ -58,7 +58,9 @@ pub struct SweepConfig {
     /// stand in) is a frontier too until the camera has seen it from near
     /// enough for the litter detector to find an item there: from where an
     /// item `inspect_item_size_m` across looks `inspect_item_px` across
-    /// (1.4 m at 320x240 for the defaults), so "near" follows the image.
+    /// (1.35 m along the floor at 320x240 for the defaults), so "near"
+    /// follows the image. One floor point seen that near marks its whole
+    /// coverage cell as inspected.
     /// Without this such floor is only seen from wherever exploration
     /// happens to pass, and a detector that misses small items from afar
     /// does not find litter by the walls. Off by default: on the shipped
@@ -66,7 +68,12 @@ pub struct SweepConfig {
     /// does not show (assets/models/README.md, "Inspecting the floor by the
     /// walls").
     pub inspect_near_obstacles: bool,
+    /// Footprint of a typical litter item: with `inspect_item_px`, where a
+    /// detector is taken to find it every frame. Used by the inspection and
+    /// by the miss weighting (`far_miss_weight`).
     pub inspect_item_size_m: f64,
+    /// Apparent size (pixels across) from which a detector is taken to find
+    /// an item of `inspect_item_size_m` every frame.
     pub inspect_item_px: f64,
     /// The least a litter track's miss counts (a frame with the track in
     /// view and no detection of it; four full misses drop it) where its
@@ -556,7 +563,7 @@ impl SweepBehavior {
         for p in input.free.floor_points() {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);
-            if (p[0] - eye[0]).hypot(p[1] - eye[1]) <= near_m {
+            if near_m > 0.0 && (p[0] - eye[0]).hypot(p[1] - eye[1]) <= near_m {
                 self.inspected.insert(k);
             }
         }

@@ -77,7 +77,13 @@ impl TrackerConfig {
     pub fn miss_weight(&self, focal_px: f32, range_m: f64) -> f64 {
         let apparent_px = f64::from(focal_px) * self.item_size_m / range_m.max(1e-3);
         let reliable_px = self.reliable_size_px.max(1e-6);
-        (apparent_px / reliable_px).clamp(self.min_miss_weight.clamp(0.0, 1.0), 1.0)
+        // NaN counts fully (`f64::clamp` would panic on a NaN bound).
+        let least = if self.min_miss_weight.is_nan() {
+            1.0
+        } else {
+            self.min_miss_weight.clamp(0.0, 1.0)
+        };
+        (apparent_px / reliable_px).clamp(least, 1.0)
     }
 }
 
@@ -321,7 +327,7 @@ mod tests {
     }
 
     #[test]
-    fn a_hit_clears_the_misses_and_out_of_range_tracks_never_miss() {
+    fn a_hit_clears_the_misses_and_out_of_view_tracks_never_miss() {
         let cam = camera();
         let pose = Pose2::new(0.0, 0.0, 0.0);
         let mut tracker = LitterTracker::new(TrackerConfig::default());

@@ -483,6 +483,12 @@ impl Scenario {
         if let Some(m) = &p.models {
             p.models = Some(base.join(m));
         }
+        if !(1..=1_000_000).contains(&p.oracle_litter_min_pixels) {
+            return Err(err(
+                "perception.oracle_litter_min_pixels",
+                format!("must lie in 1..=1000000 pixels, got {}", p.oracle_litter_min_pixels),
+            ));
+        }
         if !(1..=16).contains(&p.threads) {
             return Err(err(
                 "perception.threads",
