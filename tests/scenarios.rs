@@ -224,13 +224,7 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     let map = r.map.expect("a sweep reports its map");
     assert!(map.occupied_cells > 100 && map.known_cells > 2000, "{map:?}");
     assert!(map.phantom_share < 0.02, "phantom obstacles on the map: {map:?}");
-    let litter = r.litter.as_ref().expect("a sweep reports litter");
-    assert!(
-        litter.share_of_reachable >= 0.95,
-        "collected {} of {} reachable items in 300 s",
-        litter.collected_reachable,
-        litter.reachable
-    );
+    assert_collected(&r, 0.95);
 }
 
 /// A near-sighted litter detector (the oracle reporting only items that
@@ -257,13 +251,7 @@ fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
     }
     let r = run_scenario(&sc, &out_dir("office_sweep_near_sighted"));
     assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
-    let litter = r.litter.as_ref().expect("a sweep reports litter");
-    assert!(
-        litter.share_of_reachable >= 0.95,
-        "collected {} of {} reachable items in 420 s",
-        litter.collected_reachable,
-        litter.reachable
-    );
+    assert_collected(&r, 0.95);
 }
 
 /// The whole learned dim-room sweep: no contact, and most of the litter
@@ -278,12 +266,18 @@ fn learned_dim_room_sweep_collects_most_litter_without_contact() {
         .unwrap_or_else(|e| panic!("{e}"));
     let r = run_scenario(&sc, &out_dir("dim_room_sweep_learned"));
     assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
+    assert_collected(&r, 0.7);
+}
+
+/// A sweep's report collected at least `min_share` of its reachable litter.
+fn assert_collected(r: &Report, min_share: f64) {
     let litter = r.litter.as_ref().expect("a sweep reports litter");
     assert!(
-        litter.share_of_reachable >= 0.7,
-        "collected {} of {} reachable items",
+        litter.share_of_reachable >= min_share,
+        "collected {} of {} reachable items in {} s",
         litter.collected_reachable,
-        litter.reachable
+        litter.reachable,
+        r.sim_time_secs
     );
 }
 
