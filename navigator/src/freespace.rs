@@ -466,9 +466,18 @@ impl FreeSpacePlanner {
     /// Along-track distance to the first obstacle in the corridor the body
     /// sweeps along `heading_rad` (robot frame), capped at the sensing range.
     pub fn corridor_free_distance(&self, heading_rad: f32) -> f32 {
+        self.corridor_blocker(heading_rad)
+            .map_or(self.cfg.max_range_m, |(free, _)| free)
+    }
+
+    /// What ends the corridor along `heading_rad`: its free distance (as
+    /// [`Self::corridor_free_distance`]) and the obstacle point, robot frame,
+    /// that bounds it; `None` when no point does within the sensing range.
+    pub fn corridor_blocker(&self, heading_rad: f32) -> Option<(f32, Vec2)> {
         let dir = Vec2::from_angle(heading_rad);
         let half = self.body_radius_m + self.cfg.clearance_margin_m;
         let mut best = self.cfg.max_range_m;
+        let mut blocker = None;
         for p in &self.points {
             let along = p.dot(dir);
             if along <= 0.0 {
@@ -478,10 +487,14 @@ impl FreeSpacePlanner {
             if cross < half {
                 // Distance the centre can travel before the disc touches the point.
                 let free = along - (half * half - cross * cross).sqrt();
-                best = best.min(free.max(0.0));
+                let free = free.max(0.0);
+                if free < best {
+                    best = free;
+                    blocker = Some(*p);
+                }
             }
         }
-        best
+        blocker.map(|p| (best, p))
     }
 
     /// Smallest distance from the body's edge to any obstacle point.

@@ -181,12 +181,34 @@ impl SweepState {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum SweepEvent {
-    LitterSeen { track: u32, class: LitterClass },
-    TargetChosen { track: u32 },
-    LitterCollected { track: u32 },
-    TargetLost { track: u32 },
-    TargetUnreachable { track: u32 },
-    PathBlocked,
+    LitterSeen {
+        track: u32,
+        class: LitterClass,
+    },
+    TargetChosen {
+        track: u32,
+    },
+    LitterCollected {
+        track: u32,
+    },
+    TargetLost {
+        track: u32,
+    },
+    TargetUnreachable {
+        track: u32,
+    },
+    /// The way ahead is not free enough: towards the litter target `track`
+    /// (the corridor must be free for `needed_m` to bring it into the
+    /// intake), or, exploring, along every candidate direction (`track`
+    /// `None`; the best direction's corridor must be free for `needed_m`).
+    /// `obstacle_odom` is the remembered or seen obstacle point, odometry
+    /// frame, that ends the corridor after `free_m`.
+    PathBlocked {
+        track: Option<u32>,
+        free_m: f64,
+        needed_m: f64,
+        obstacle_odom: Option<[f64; 2]>,
+    },
 }
 
 /// Inputs of one sweep step.
@@ -250,6 +272,16 @@ pub struct SweepBehavior {
 
 /// Detections within this of a spot where targets vanished count as there.
 const LOST_SPOT_RADIUS_M: f64 = 0.4;
+/// Exploring, a direction is taken only where the corridor along it is free
+/// for this long.
+const EXPLORE_MIN_FREE_M: f64 = 0.35;
+
+/// The obstacle point (odometry frame) that ends the corridor along
+/// `heading_rad` (robot frame), for [`SweepEvent::PathBlocked`].
+fn blocker_odom(free: &FreeSpacePlanner, odom_from_robot: &Pose2, heading_rad: f32) -> Option<[f64; 2]> {
+    free.corridor_blocker(heading_rad)
+        .map(|(_, p)| odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]))
+}
 
 fn xorshift(state: &mut u64) -> f64 {
     *state ^= *state << 13;
@@ -745,7 +777,12 @@ impl SweepBehavior {
                     let free = f64::from(input.free.corridor_free_distance(bearing as f32));
                     let reach = dist - f64::from(input.intake_max.x);
                     if free + 0.05 < reach && input.free.in_view(bearing as f32) {
-                        self.events.push(SweepEvent::PathBlocked);
+                        self.events.push(SweepEvent::PathBlocked {
+                            track: Some(track),
+                            free_m: free,
+                            needed_m: reach - 0.05,
+                            obstacle_odom: blocker_odom(input.free, &pose, bearing as f32),
+                        });
                         let toward = |b: f32| 1.0 / (1.0 + 2.0 * (b - bearing as f32).abs());
                         let fd = input.free.choose(input.superpixels, &input.camera, &toward);
                         decision.free_direction = fd;
@@ -859,7 +896,7 @@ impl SweepBehavior {
                         decision.v_mps = v;
                         decision.w_radps = w;
                     }
-                    Some(f) if f.free_distance_m > 0.35 => {
+                    Some(f) if f64::from(f.free_distance_m) > EXPLORE_MIN_FREE_M => {
                         let heading = pose.yaw_rad + f64::from(f.bearing_rad);
                         self.state = SweepState::Exploration {
                             heading_odom_rad: heading,
@@ -870,7 +907,13 @@ impl SweepBehavior {
                         decision.w_radps = w;
                     }
                     _ => {
-                        self.events.push(SweepEvent::PathBlocked);
+                        let bearing = fd.map_or(0.0, |f| f.bearing_rad);
+                        self.events.push(SweepEvent::PathBlocked {
+                            track: None,
+                            free_m: f64::from(input.free.corridor_free_distance(bearing)),
+                            needed_m: EXPLORE_MIN_FREE_M,
+                            obstacle_odom: blocker_odom(input.free, &pose, bearing),
+                        });
                         let profile = input.free.profile();
                         let (l, r): (f32, f32) =
                             profile

@@ -103,6 +103,29 @@ fn free_direction_avoids_a_box_ahead() {
 }
 
 #[test]
+fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
+    let cam = turtlebot_camera();
+    let b = Aabb {
+        lo: Vec3::new(1.0, -0.3, 0.0),
+        hi: Vec3::new(1.4, 0.3, 0.35),
+    };
+    let depth = depth_of(&cam, Some(4.0), &[b]);
+    let (free, _) = plan(&cam, &depth);
+    let (free_m, p) = free.corridor_blocker(0.0).expect("the box ends the corridor");
+    assert_eq!(free_m, free.corridor_free_distance(0.0));
+    // On the box's near face, inside the body's corridor.
+    assert!((p.x - 1.0).abs() < 0.05 && p.y.abs() < 0.176 + 0.04, "{p:?}");
+    // The body stops where its disc touches that point.
+    let half = 0.176 + 0.04;
+    assert!((free_m - (p.x - (half * half - p.y * p.y).sqrt())).abs() < 1e-5);
+    // Nothing in the corridor: no blocker, the free distance is the sensing range.
+    let open = depth_of(&cam, None, &[]);
+    let (free, _) = plan(&cam, &open);
+    assert_eq!(free.corridor_blocker(0.0), None);
+    assert_eq!(free.corridor_free_distance(0.0), free.config().max_range_m);
+}
+
+#[test]
 fn far_wall_seen_above_a_low_obstacle_is_not_free() {
     // A long low bench across the whole view, a wall far behind it.
     let cam = turtlebot_camera();

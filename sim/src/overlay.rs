@@ -6,6 +6,7 @@ use navigator::Frame;
 use navigator::image::RgbImage;
 use navigator::navigator::DebugRecord;
 use navigator::perception::SegClass;
+use navigator::sweep::SweepEvent;
 
 use crate::draw::{self, Canvas};
 use crate::render::RenderedFrame;
@@ -84,6 +85,35 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
                 // Direction only: an arrow from the bottom centre.
                 let u = cam.intrinsics.cx_px - cam.intrinsics.fx_px * fd.bearing_rad.tan();
                 c.line(0.5 * w as f32, h as f32 - 2.0, u, 0.6 * h as f32, draw::CYAN, 3.0);
+            }
+        }
+        // What ended the corridor when the way was judged blocked this frame:
+        // a cross on its floor point, kept inside the image when the point
+        // lies outside the view (below it, near the bumper).
+        let robot_from_odom = dbg.odometry.odom_from_robot.inverse();
+        for e in &dbg.sweep_events {
+            if let SweepEvent::PathBlocked {
+                obstacle_odom: Some(q),
+                free_m,
+                ..
+            } = e
+            {
+                let r = robot_from_odom.transform_point(*q);
+                if let Some(p) = cam.project_robot_point(Vec3::new(r[0] as f32, r[1] as f32, 0.0)) {
+                    let s = 6.0;
+                    let x = p.x.clamp(s, w as f32 - s);
+                    let y = p.y.clamp(s, h as f32 - s);
+                    c.line(x - s, y - s, x + s, y + s, draw::RED, 2.5);
+                    c.line(x - s, y + s, x + s, y - s, draw::RED, 2.5);
+                    let text = format!("blocked {free_m:.2} m");
+                    c.label(
+                        (x + s).min(w as f32 - 6.0 * font),
+                        (y - 2.5 * s).max(0.0),
+                        font * 0.8,
+                        draw::RED,
+                        &text,
+                    );
+                }
             }
         }
         if let Some(f) = &dbg.follow {
