@@ -7,8 +7,10 @@
 //!   mount into the robot frame: points on the floor are free, points between
 //!   the floor tolerance and the robot's height (plus a margin) are
 //!   obstacles, points above the robot are ignored (a table top the robot
-//!   fits under, the ceiling). Litter lies below the floor tolerance, so the
-//!   robot drives over it.
+//!   fits under, the ceiling). Flat litter lies below the floor tolerance,
+//!   so the robot drives over it; litter that stands taller (a crumpled
+//!   paper ball) does too where the litter detector has boxed it and
+//!   `litter_max_height_m` is set.
 //! - **The robot's width.** A direction is only as free as the corridor the
 //!   body sweeps along it: the free distance of heading `theta` is the
 //!   along-track distance to the first obstacle point within the body radius
@@ -28,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{CameraModel, Pose2};
 use crate::image::DepthImage;
-use crate::perception::{SegClass, SegMask};
+use crate::perception::{BoundingBox, SegClass, SegMask};
 use crate::slic::Superpixels;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -60,6 +62,15 @@ pub struct FreeSpaceConfig {
     /// no nearer than where the floor below it ends (see `update_with`):
     /// walls stand on the floor, and monocular depth reads them short.
     pub wall_base_bound: bool,
+    /// Depth inside a detected litter item's box (see
+    /// [`FreeSpacePlanner::set_litter_boxes`]) lower than this above the
+    /// floor is the litter, not an obstacle: a crumpled paper ball stands
+    /// 6.4 cm tall, above `floor_tolerance_m`, and would otherwise block
+    /// the way to itself and to litter behind it. A remembered cell whose
+    /// view lands on such litter counts as seen through. 0 treats litter
+    /// like anything else. What stands taller inside a litter box (a chair
+    /// leg taken for litter) still blocks above this height.
+    pub litter_max_height_m: f32,
 }
 
 impl Default for FreeSpaceConfig {
@@ -76,6 +87,7 @@ impl Default for FreeSpaceConfig {
             detection_memory_secs: 10.0,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
+            litter_max_height_m: 0.12,
         }
     }
 }
@@ -104,6 +116,15 @@ pub(crate) fn floor_run_top(px: &[SegClass], w: u32, h: u32, u: u32) -> u32 {
         v -= 1;
     }
     top as u32
+}
+
+/// Whether pixel coordinates `(u, v)` lie inside any of `boxes` or within
+/// 2 px of one (a box hugs its item; depth at its rim is the item's too).
+fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
+    const RIM_PX: f32 = 2.0;
+    boxes
+        .iter()
+        .any(|b| u >= b.x_min - RIM_PX && u <= b.x_max + RIM_PX && v >= b.y_min - RIM_PX && v <= b.y_max + RIM_PX)
 }
 
 /// Obstacle cells in the odometry frame: for each, the exact obstacle point
@@ -176,6 +197,8 @@ pub struct FreeSpacePlanner {
     wall_base_m: Vec<f32>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
+    /// Detected litter boxes of the frame the next update sees (pixels).
+    litter_boxes: Vec<BoundingBox>,
 }
 
 impl FreeSpacePlanner {
@@ -192,7 +215,15 @@ impl FreeSpacePlanner {
             wall_base_m: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
+            litter_boxes: Vec::new(),
         }
+    }
+
+    /// The litter detector's boxes on the frame the next update sees (see
+    /// `FreeSpaceConfig::litter_max_height_m`); they stay until set again.
+    pub fn set_litter_boxes(&mut self, boxes: impl IntoIterator<Item = BoundingBox>) {
+        self.litter_boxes.clear();
+        self.litter_boxes.extend(boxes);
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -328,6 +359,12 @@ impl FreeSpacePlanner {
                 }
                 let label = floor_px.map(|px| px[(v * w + u) as usize]);
                 let mut p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
+                if cfg.litter_max_height_m > 0.0
+                    && p.z < cfg.litter_max_height_m
+                    && in_boxes(&self.litter_boxes, u as f32 + 0.5, v as f32 + 0.5)
+                {
+                    continue;
+                }
                 if cfg.wall_base_bound && label == Some(SegClass::Wall) {
                     // Out along the ray from the eye to the wall's base.
                     let base_m = self.wall_base_m.get((u / step) as usize).copied().unwrap_or(0.0);
@@ -389,6 +426,11 @@ impl FreeSpacePlanner {
         let camera_from_robot = camera.robot_from_camera.inverse();
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
         let detected_cells = &self.memory.detected;
+        let litter_boxes: &[BoundingBox] = if cfg.litter_max_height_m > 0.0 {
+            &self.litter_boxes
+        } else {
+            &[]
+        };
         self.memory.cells.retain(|key, (c, last)| {
             if *last == stamp_secs {
                 return true;
@@ -431,7 +473,7 @@ impl FreeSpacePlanner {
                         let u = u0 + (u1 - u0) * a as f32 / 4.0;
                         let v = v0 + (v1 - v0) * b as f32 / 4.0;
                         let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
-                        if measured <= cam_depth + 0.15 {
+                        if measured <= cam_depth + 0.15 && !in_boxes(litter_boxes, u, v) {
                             seen_through = false;
                             break 'samples;
                         }

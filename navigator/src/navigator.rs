@@ -376,6 +376,7 @@ impl Navigator {
         if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
             floor_edge_points(seg, &litter, &camera, &mut self.edge_obstacles);
         }
+        self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
         self.free.update_with(
             &self.debug.depth,
             &camera,

@@ -125,6 +125,77 @@ fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     assert_eq!(free.corridor_free_distance(0.0), free.config().max_range_m);
 }
 
+/// The pixel box of an `Aabb`'s projection.
+fn image_box(cam: &CameraModel, b: &Aabb) -> BoundingBox {
+    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+    for i in 0..8 {
+        let c = Vec3::new(
+            if i & 1 == 0 { b.lo.x } else { b.hi.x },
+            if i & 2 == 0 { b.lo.y } else { b.hi.y },
+            if i & 4 == 0 { b.lo.z } else { b.hi.z },
+        );
+        let p = cam.project_robot_point(c).expect("in front of the camera");
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    BoundingBox {
+        x_min: lo.x,
+        y_min: lo.y,
+        x_max: hi.x,
+        y_max: hi.y,
+    }
+}
+
+#[test]
+fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
+    let cam = turtlebot_camera();
+    // A crumpled paper ball 1 m ahead, 6.4 cm tall.
+    let ball = Aabb {
+        lo: Vec3::new(0.96, -0.04, 0.0),
+        hi: Vec3::new(1.04, 0.04, 0.064),
+    };
+    let depth = depth_of(&cam, Some(4.0), &[ball]);
+    let straight = |litter_max_height_m: f32, boxes: &[BoundingBox]| {
+        let cfg = FreeSpaceConfig {
+            litter_max_height_m,
+            ..FreeSpaceConfig::default()
+        };
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.set_litter_boxes(boxes.iter().copied());
+        free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
+        free.corridor_free_distance(0.0)
+    };
+    let detected = [image_box(&cam, &ball)];
+    // With the setting at 0 the ball is an obstacle, detected or not.
+    assert_eq!(FreeSpaceConfig::default().litter_max_height_m, 0.12);
+    assert!(straight(0.0, &detected) < 0.9);
+    assert!(straight(0.12, &[]) < 0.9);
+    // Detected, and below `litter_max_height_m`, it is litter: the way is
+    // free to the wall 4 m ahead.
+    assert!(straight(0.12, &detected) > 3.0, "{}", straight(0.12, &detected));
+    // Something taller inside a litter box (a chair leg taken for litter)
+    // still blocks the way above that height.
+    let leg = Aabb {
+        lo: Vec3::new(0.98, -0.02, 0.0),
+        hi: Vec3::new(1.02, 0.02, 0.45),
+    };
+    let depth = depth_of(&cam, Some(4.0), &[leg]);
+    let mut free = FreeSpacePlanner::new(
+        FreeSpaceConfig {
+            litter_max_height_m: 0.12,
+            ..FreeSpaceConfig::default()
+        },
+        0.176,
+    );
+    let low_part = Aabb {
+        hi: Vec3::new(1.02, 0.02, 0.064),
+        ..leg
+    };
+    free.set_litter_boxes([image_box(&cam, &low_part)]);
+    free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
+    assert!(free.corridor_free_distance(0.0) < 0.9);
+}
+
 #[test]
 fn far_wall_seen_above_a_low_obstacle_is_not_free() {
     // A long low bench across the whole view, a wall far behind it.
