@@ -9,8 +9,8 @@
 //!   obstacles, points above the robot are ignored (a table top the robot
 //!   fits under, the ceiling). Flat litter lies below the floor tolerance,
 //!   so the robot drives over it; litter that stands taller (a crumpled
-//!   paper ball) does too where the litter detector has boxed it and
-//!   `litter_max_height_m` is set.
+//!   paper ball) does too where the litter detector has boxed it, when
+//!   `litter_max_height_m` is set (opt-in).
 //! - **The robot's width.** A direction is only as free as the corridor the
 //!   body sweeps along it: the free distance of heading `theta` is the
 //!   along-track distance to the first obstacle point within the body radius
@@ -67,9 +67,12 @@ pub struct FreeSpaceConfig {
     /// floor is the litter, not an obstacle: a crumpled paper ball stands
     /// 6.4 cm tall, above `floor_tolerance_m`, and would otherwise block
     /// the way to itself and to litter behind it. A remembered cell whose
-    /// view lands on such litter counts as seen through. 0 treats litter
-    /// like anything else. What stands taller inside a litter box (a chair
-    /// leg taken for litter) still blocks above this height.
+    /// view lands on such litter counts as seen through. What stands taller
+    /// inside a litter box (a chair leg taken for litter) still blocks above
+    /// this height. 0 (the default) treats litter like anything else: 0.12
+    /// sweeps the flat's oracle run in 537 s instead of 957 s, but the
+    /// near-sighted office test double collects its last item later
+    /// (assets/models/README.md, "Driving over the litter it has found").
     pub litter_max_height_m: f32,
 }
 
@@ -87,7 +90,7 @@ impl Default for FreeSpaceConfig {
             detection_memory_secs: 10.0,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
-            litter_max_height_m: 0.12,
+            litter_max_height_m: 0.0,
         }
     }
 }

@@ -166,9 +166,8 @@ fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
         free.corridor_free_distance(0.0)
     };
     let detected = [image_box(&cam, &ball)];
-    // With the setting at 0 the ball is an obstacle, detected or not.
-    assert_eq!(FreeSpaceConfig::default().litter_max_height_m, 0.12);
-    assert!(straight(0.0, &detected) < 0.9);
+    // With the setting at 0 (the default) the ball is an obstacle, detected or not.
+    assert!(straight(FreeSpaceConfig::default().litter_max_height_m, &detected) < 0.9);
     assert!(straight(0.12, &[]) < 0.9);
     // Detected, and below `litter_max_height_m`, it is litter: the way is
     // free to the wall 4 m ahead.
