@@ -69,9 +69,10 @@ pub struct FreeSpaceConfig {
     /// the way to itself and to litter behind it. A remembered cell whose
     /// view lands on such litter counts as seen through. What stands taller
     /// inside a litter box (a chair leg taken for litter) still blocks above
-    /// this height. 0 (the default) treats litter like anything else: 0.12
-    /// sweeps the flat's oracle run in 537 s instead of 957 s, but the
-    /// near-sighted office test double collects its last item later
+    /// this height. Set it no higher than what the robot can drive over. 0
+    /// (the default) treats litter like anything else: at 0.12 the flat's
+    /// oracle run collects its last item at 537 s instead of 957 s, but the
+    /// near-sighted office test double its last at 572 s instead of 384 s
     /// (assets/models/README.md, "Driving over the litter it has found").
     pub litter_max_height_m: f32,
 }
@@ -222,8 +223,9 @@ impl FreeSpacePlanner {
         }
     }
 
-    /// The litter detector's boxes on the frame the next update sees (see
-    /// `FreeSpaceConfig::litter_max_height_m`); they stay until set again.
+    /// The litter detector's boxes, in the depth image's pixels, on the
+    /// frame the next update sees (see `FreeSpaceConfig::litter_max_height_m`).
+    /// That update uses them and forgets them.
     pub fn set_litter_boxes(&mut self, boxes: impl IntoIterator<Item = BoundingBox>) {
         self.litter_boxes.clear();
         self.litter_boxes.extend(boxes);
@@ -363,6 +365,7 @@ impl FreeSpacePlanner {
                 let label = floor_px.map(|px| px[(v * w + u) as usize]);
                 let mut p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
                 if cfg.litter_max_height_m > 0.0
+                    && p.z > cfg.floor_tolerance_m
                     && p.z < cfg.litter_max_height_m
                     && in_boxes(&self.litter_boxes, u as f32 + 0.5, v as f32 + 0.5)
                 {
@@ -476,7 +479,14 @@ impl FreeSpacePlanner {
                         let u = u0 + (u1 - u0) * a as f32 / 4.0;
                         let v = v0 + (v1 - v0) * b as f32 / 4.0;
                         let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
-                        if measured <= cam_depth + 0.15 && !in_boxes(litter_boxes, u, v) {
+                        // Depth that lands on boxed litter (valid, and lower than
+                        // `litter_max_height_m`) does not keep the cell.
+                        let on_litter = || {
+                            measured > 0.0
+                                && in_boxes(litter_boxes, u, v)
+                                && camera.point_in_robot(u, v, measured).z < cfg.litter_max_height_m
+                        };
+                        if measured <= cam_depth + 0.15 && !on_litter() {
                             seen_through = false;
                             break 'samples;
                         }
@@ -506,6 +516,7 @@ impl FreeSpacePlanner {
             self.profile.headings_rad.push(a);
             self.profile.free_m.push(self.corridor_free_distance(a));
         }
+        self.litter_boxes.clear();
     }
 
     /// Along-track distance to the first obstacle in the corridor the body

@@ -200,7 +200,8 @@ pub enum SweepEvent {
     /// The way ahead is not free enough: towards the litter target `track`
     /// (the corridor must be free for `needed_m` to bring it into the
     /// intake), or, exploring, along every candidate direction (`track`
-    /// `None`; the best direction's corridor must be free for `needed_m`).
+    /// `None`; the best direction's corridor must be free for `needed_m`;
+    /// with no candidate at all, `free_m` is 0 and `obstacle_odom` `None`).
     /// `obstacle_odom` is the remembered or seen obstacle point, odometry
     /// frame, that ends the corridor after `free_m`.
     PathBlocked {
@@ -907,12 +908,11 @@ impl SweepBehavior {
                         decision.w_radps = w;
                     }
                     _ => {
-                        let bearing = fd.map_or(0.0, |f| f.bearing_rad);
                         self.events.push(SweepEvent::PathBlocked {
                             track: None,
-                            free_m: f64::from(input.free.corridor_free_distance(bearing)),
+                            free_m: fd.map_or(0.0, |f| f64::from(f.free_distance_m)),
                             needed_m: EXPLORE_MIN_FREE_M,
-                            obstacle_odom: blocker_odom(input.free, &pose, bearing),
+                            obstacle_odom: fd.and_then(|f| blocker_odom(input.free, &pose, f.bearing_rad)),
                         });
                         let profile = input.free.profile();
                         let (l, r): (f32, f32) =

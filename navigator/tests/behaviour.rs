@@ -113,10 +113,18 @@ fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     let (free, _) = plan(&cam, &depth);
     let (free_m, p) = free.corridor_blocker(0.0).expect("the box ends the corridor");
     assert_eq!(free_m, free.corridor_free_distance(0.0));
+    // The free distance is the least over every obstacle point in the corridor.
+    let half = 0.176 + 0.04;
+    let least = free
+        .obstacle_points()
+        .iter()
+        .filter(|q| q.x > 0.0 && q.y.abs() < half)
+        .map(|q| (q.x - (half * half - q.y * q.y).sqrt()).max(0.0))
+        .fold(free.config().max_range_m, f32::min);
+    assert_eq!(free_m, least);
     // On the box's near face, inside the body's corridor.
     assert!((p.x - 1.0).abs() < 0.05 && p.y.abs() < 0.176 + 0.04, "{p:?}");
     // The body stops where its disc touches that point.
-    let half = 0.176 + 0.04;
     assert!((free_m - (p.x - (half * half - p.y * p.y).sqrt())).abs() < 1e-5);
     // Nothing in the corridor: no blocker, the free distance is the sensing range.
     let open = depth_of(&cam, None, &[]);
@@ -172,27 +180,28 @@ fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
     // Detected, and below `litter_max_height_m`, it is litter: the way is
     // free to the wall 4 m ahead.
     assert!(straight(0.12, &detected) > 3.0, "{}", straight(0.12, &detected));
-    // Something taller inside a litter box (a chair leg taken for litter)
-    // still blocks the way above that height.
+    // Something taller inside a litter box (a chair leg taken for litter,
+    // boxed whole) still blocks the way above that height...
     let leg = Aabb {
         lo: Vec3::new(0.98, -0.02, 0.0),
         hi: Vec3::new(1.02, 0.02, 0.45),
     };
     let depth = depth_of(&cam, Some(4.0), &[leg]);
-    let mut free = FreeSpacePlanner::new(
-        FreeSpaceConfig {
-            litter_max_height_m: 0.12,
-            ..FreeSpaceConfig::default()
-        },
-        0.176,
-    );
-    let low_part = Aabb {
-        hi: Vec3::new(1.02, 0.02, 0.064),
-        ..leg
+    let leg_ahead = |litter_max_height_m: f32| {
+        let mut free = FreeSpacePlanner::new(
+            FreeSpaceConfig {
+                litter_max_height_m,
+                ..FreeSpaceConfig::default()
+            },
+            0.176,
+        );
+        free.set_litter_boxes([image_box(&cam, &leg)]);
+        free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
+        free.corridor_free_distance(0.0)
     };
-    free.set_litter_boxes([image_box(&cam, &low_part)]);
-    free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
-    assert!(free.corridor_free_distance(0.0) < 0.9);
+    assert!(leg_ahead(0.12) < 0.9);
+    // ...and is driven over only when the threshold is above all of it.
+    assert!(leg_ahead(0.5) > 3.0, "{}", leg_ahead(0.5));
 }
 
 #[test]

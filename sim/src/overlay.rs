@@ -101,8 +101,9 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
                 let r = robot_from_odom.transform_point(*q);
                 if let Some(p) = cam.project_robot_point(Vec3::new(r[0] as f32, r[1] as f32, 0.0)) {
                     let s = 6.0;
-                    let x = p.x.clamp(s, w as f32 - s);
-                    let y = p.y.clamp(s, h as f32 - s);
+                    // `max` then `min`, not `clamp`: no panic on a tiny image.
+                    let x = p.x.max(s).min(w as f32 - s);
+                    let y = p.y.max(s).min(h as f32 - s);
                     c.line(x - s, y - s, x + s, y + s, draw::RED, 2.5);
                     c.line(x - s, y + s, x + s, y - s, draw::RED, 2.5);
                     let text = format!("blocked {free_m:.2} m");
