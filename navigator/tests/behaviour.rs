@@ -75,14 +75,16 @@ fn plan(camera: &CameraModel, depth: &DepthImage) -> (FreeSpacePlanner, Superpix
     (free, sp)
 }
 
+/// A 0.6 m wide, 0.35 m tall box 1 m ahead.
+const BOX_AHEAD: Aabb = Aabb {
+    lo: Vec3::new(1.0, -0.3, 0.0),
+    hi: Vec3::new(1.4, 0.3, 0.35),
+};
+
 #[test]
 fn free_direction_avoids_a_box_ahead() {
     let cam = turtlebot_camera();
-    let b = Aabb {
-        lo: Vec3::new(1.0, -0.3, 0.0),
-        hi: Vec3::new(1.4, 0.3, 0.35),
-    };
-    let depth = depth_of(&cam, Some(4.0), &[b]);
+    let depth = depth_of(&cam, Some(4.0), &[BOX_AHEAD]);
     let (free, sp) = plan(&cam, &depth);
     let straight = free.corridor_free_distance(0.0);
     assert!(
@@ -105,11 +107,7 @@ fn free_direction_avoids_a_box_ahead() {
 #[test]
 fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     let cam = turtlebot_camera();
-    let b = Aabb {
-        lo: Vec3::new(1.0, -0.3, 0.0),
-        hi: Vec3::new(1.4, 0.3, 0.35),
-    };
-    let depth = depth_of(&cam, Some(4.0), &[b]);
+    let depth = depth_of(&cam, Some(4.0), &[BOX_AHEAD]);
     let (free, _) = plan(&cam, &depth);
     let (free_m, p) = free.corridor_blocker(0.0).expect("the box ends the corridor");
     assert_eq!(free_m, free.corridor_free_distance(0.0));
@@ -154,6 +152,24 @@ fn image_box(cam: &CameraModel, b: &Aabb) -> BoundingBox {
     }
 }
 
+/// Free distance straight ahead after one frame of `depth` with these litter
+/// boxes and `free_space.litter_max_height_m`.
+fn free_ahead_with_litter(
+    cam: &CameraModel,
+    depth: &DepthImage,
+    litter_max_height_m: f32,
+    boxes: &[BoundingBox],
+) -> f32 {
+    let cfg = FreeSpaceConfig {
+        litter_max_height_m,
+        ..FreeSpaceConfig::default()
+    };
+    let mut free = FreeSpacePlanner::new(cfg, 0.176);
+    free.set_litter_boxes(boxes.iter().copied());
+    free.update(depth, cam, &Pose2::IDENTITY, 0.0);
+    free.corridor_free_distance(0.0)
+}
+
 #[test]
 fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
     let cam = turtlebot_camera();
@@ -163,16 +179,7 @@ fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
         hi: Vec3::new(1.04, 0.04, 0.064),
     };
     let depth = depth_of(&cam, Some(4.0), &[ball]);
-    let straight = |litter_max_height_m: f32, boxes: &[BoundingBox]| {
-        let cfg = FreeSpaceConfig {
-            litter_max_height_m,
-            ..FreeSpaceConfig::default()
-        };
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.set_litter_boxes(boxes.iter().copied());
-        free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
-        free.corridor_free_distance(0.0)
-    };
+    let straight = |h: f32, boxes: &[BoundingBox]| free_ahead_with_litter(&cam, &depth, h, boxes);
     let detected = [image_box(&cam, &ball)];
     // With the setting at 0 (the default) the ball is an obstacle, detected or not.
     assert!(straight(FreeSpaceConfig::default().litter_max_height_m, &detected) < 0.9);
@@ -187,18 +194,7 @@ fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
         hi: Vec3::new(1.02, 0.02, 0.45),
     };
     let depth = depth_of(&cam, Some(4.0), &[leg]);
-    let leg_ahead = |litter_max_height_m: f32| {
-        let mut free = FreeSpacePlanner::new(
-            FreeSpaceConfig {
-                litter_max_height_m,
-                ..FreeSpaceConfig::default()
-            },
-            0.176,
-        );
-        free.set_litter_boxes([image_box(&cam, &leg)]);
-        free.update(&depth, &cam, &Pose2::IDENTITY, 0.0);
-        free.corridor_free_distance(0.0)
-    };
+    let leg_ahead = |h: f32| free_ahead_with_litter(&cam, &depth, h, &[image_box(&cam, &leg)]);
     assert!(leg_ahead(0.12) < 0.9);
     // ...and is driven over only when the threshold is above all of it.
     assert!(leg_ahead(0.5) > 3.0, "{}", leg_ahead(0.5));
