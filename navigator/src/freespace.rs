@@ -56,6 +56,18 @@ pub struct FreeSpaceConfig {
     /// monocular depth misses thin chair legs, so it must not erase what the
     /// detector found. 0 treats detections like depth points.
     pub detection_memory_secs: f64,
+    /// A remembered detected foot gives way to a nearer view of the same
+    /// object: it is forgotten when this frame's detection puts the object's
+    /// foot on the same bearing more than a cell farther, seen from nearer
+    /// than the old foot was, and the segmentation sees floor where the old
+    /// foot stood. A box's bottom edge lies on the object's nearest point
+    /// only roughly (a round base rises towards the box's sides, a learned
+    /// box's edge sits a few pixels low), and the error in metres grows with
+    /// the square of the range: a foot placed 10 cm in front of a plant pot
+    /// from a metre away would otherwise close the gap to litter beside it
+    /// for `detection_memory_secs`. Needs the segmentation; false keeps every
+    /// foot for its whole memory.
+    pub nearer_view_replaces_feet: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
     /// With a wall/floor segmentation, a pixel segmented as wall is placed
@@ -89,6 +101,7 @@ impl Default for FreeSpaceConfig {
             memory_secs: 30.0,
             memory_radius_m: 3.0,
             detection_memory_secs: 10.0,
+            nearer_view_replaces_feet: true,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,
@@ -136,8 +149,9 @@ fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), ([f64; 2], f64)>,
-    /// When a detected obstacle last fell in a cell.
-    detected: BTreeMap<(i32, i32), f64>,
+    /// When a detected obstacle last fell in a cell, and its horizontal
+    /// range from the camera then.
+    detected: BTreeMap<(i32, i32), (f64, f32)>,
 }
 
 impl ObstacleMemory {
@@ -203,6 +217,10 @@ pub struct FreeSpacePlanner {
     mount_yaw_rad: f32,
     /// Detected litter boxes of the frame the next update sees (pixels).
     litter_boxes: Vec<BoundingBox>,
+    /// This frame's detected feet as (bearing, horizontal range) from the
+    /// camera, and the remembered feet they replace.
+    feet_polar: Vec<(f32, f32)>,
+    replaced: Vec<(i32, i32)>,
 }
 
 impl FreeSpacePlanner {
@@ -220,6 +238,8 @@ impl FreeSpacePlanner {
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
             litter_boxes: Vec::new(),
+            feet_polar: Vec::new(),
+            replaced: Vec::new(),
         }
     }
 
@@ -405,16 +425,18 @@ impl FreeSpacePlanner {
             }
         }
         let remember_detections = cfg.detection_memory_secs > 0.0;
+        let eye_xy = Vec2::new(eye.x, eye.y);
         for (i, p) in extra_obstacles.iter().chain(detected).enumerate() {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
             if remember_detections && i >= extra_obstacles.len() {
-                self.memory.detected.insert(key(q), stamp_secs);
+                let range_m = (*p - eye_xy).length();
+                self.memory.detected.insert(key(q), (stamp_secs, range_m));
             }
         }
         self.memory
             .detected
-            .retain(|_, t| stamp_secs - *t <= cfg.detection_memory_secs);
+            .retain(|_, (t, _)| stamp_secs - *t <= cfg.detection_memory_secs);
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
             a.0.cmp(&b.0)
@@ -426,6 +448,13 @@ impl FreeSpacePlanner {
         for &(k, _, q) in &self.scratch {
             // Keep the point nearest to the robot within a cell: it bounds the free space.
             self.memory.cells.insert(k, (q, stamp_secs));
+        }
+        if cfg.nearer_view_replaces_feet
+            && remember_detections
+            && !detected.is_empty()
+            && let Some(px) = floor_px
+        {
+            self.replace_feet_seen_nearer(detected, camera, &to_robot, stamp_secs, px);
         }
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;
@@ -517,6 +546,79 @@ impl FreeSpacePlanner {
             self.profile.free_m.push(self.corridor_free_distance(a));
         }
         self.litter_boxes.clear();
+    }
+
+    /// Forgets remembered detected feet that this frame's detected feet
+    /// (`detected`, robot frame) show too near (see
+    /// `FreeSpaceConfig::nearer_view_replaces_feet`); `floor_px` is this
+    /// frame's segmentation, of the camera's size.
+    fn replace_feet_seen_nearer(
+        &mut self,
+        detected: &[Vec2],
+        camera: &CameraModel,
+        to_robot: &crate::geometry::PointMap2,
+        stamp_secs: f64,
+        floor_px: &[SegClass],
+    ) {
+        let cell = self.cfg.cell_m;
+        let k = camera.intrinsics;
+        let (w, h) = (k.width_px, k.height_px);
+        let eye = camera.robot_from_camera.translation;
+        let eye_xy = Vec2::new(eye.x, eye.y);
+        self.feet_polar.clear();
+        self.feet_polar.extend(detected.iter().map(|p| {
+            let d = *p - eye_xy;
+            (d.y.atan2(d.x), d.length())
+        }));
+        // A few rows above the old foot's pixel, and a pixel either side, must
+        // all be floor: the camera sees the floor where it stood.
+        let rise = i64::from((h / 30).max(2));
+        let floor_at = |u: f32, v: f32| {
+            let (u, v) = (u as i64, v as i64);
+            if u < 1 || u + 1 >= i64::from(w) || v < rise || v >= i64::from(h) {
+                return false;
+            }
+            ((v - rise)..=v)
+                .all(|y| ((u - 1)..=(u + 1)).all(|x| floor_px[(y * i64::from(w) + x) as usize] == SegClass::Floor))
+        };
+        self.replaced.clear();
+        for (key, &(seen_secs, seen_m)) in &self.memory.detected {
+            if seen_secs == stamp_secs {
+                continue;
+            }
+            let Some(&(c, last)) = self.memory.cells.get(key) else {
+                continue;
+            };
+            if last == stamp_secs {
+                // Something in this frame fell in the cell.
+                continue;
+            }
+            let r = to_robot.apply(c);
+            let old = Vec2::new(r[0] as f32, r[1] as f32);
+            let d = old - eye_xy;
+            let (bearing, range_m) = (d.y.atan2(d.x), d.length());
+            if range_m < cell {
+                continue;
+            }
+            let half_width_rad = 0.5 * cell / range_m;
+            let behind = self.feet_polar.iter().any(|&(b, foot_m)| {
+                crate::geometry::wrap_angle(f64::from(b - bearing)).abs() <= f64::from(half_width_rad)
+                    && foot_m > range_m + cell
+                    && foot_m < seen_m
+            });
+            if !behind {
+                continue;
+            }
+            if let Some(p) = camera.project_robot_point(glam::Vec3::new(old.x, old.y, 0.0))
+                && floor_at(p.x, p.y)
+            {
+                self.replaced.push(*key);
+            }
+        }
+        for key in &self.replaced {
+            self.memory.detected.remove(key);
+            self.memory.cells.remove(key);
+        }
     }
 
     /// Along-track distance to the first obstacle in the corridor the body

@@ -620,3 +620,106 @@ fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
     let other = SegMask::filled(k.width_px / 2, k.height_px / 2, SegClass::Floor);
     assert!(update(&short, Some(&other)).corridor_free_distance(0.0) < 1.0);
 }
+
+/// Depth of `boxes` (odometry frame) seen from `odom_from_robot`, and a
+/// segmentation that calls floor every pixel whose depth lands on the floor.
+fn view_of(cam: &CameraModel, odom_from_robot: &Pose2, boxes: &[Aabb]) -> (DepthImage, SegMask) {
+    let robot_from_odom = odom_from_robot.inverse();
+    let in_robot: Vec<Aabb> = boxes
+        .iter()
+        .map(|b| {
+            // Translation only: the tests below drive straight along x.
+            let lo = robot_from_odom.transform_point([f64::from(b.lo.x), f64::from(b.lo.y)]);
+            let hi = robot_from_odom.transform_point([f64::from(b.hi.x), f64::from(b.hi.y)]);
+            Aabb {
+                lo: Vec3::new(lo[0] as f32, lo[1] as f32, b.lo.z),
+                hi: Vec3::new(hi[0] as f32, hi[1] as f32, b.hi.z),
+            }
+        })
+        .collect();
+    let depth = depth_of(cam, None, &in_robot);
+    let k = cam.intrinsics;
+    let mut mask = SegMask::filled(k.width_px, k.height_px, SegClass::Other);
+    for v in 0..k.height_px {
+        for u in 0..k.width_px {
+            let d = depth.pixels()[(v * k.width_px + u) as usize];
+            if d > 0.0 && cam.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d).z < 0.01 {
+                mask.pixels_mut()[(v * k.width_px + u) as usize] = SegClass::Floor;
+            }
+        }
+    }
+    (depth, mask)
+}
+
+/// A detector's feet across a pot-sized object's near face at `x_m`
+/// (odometry frame), given in the robot frame at `odom_from_robot`.
+fn feet_at(x_m: f64, odom_from_robot: &Pose2) -> Vec<Vec2> {
+    let robot_from_odom = odom_from_robot.inverse();
+    (-3..=3)
+        .map(|i| {
+            let p = robot_from_odom.transform_point([x_m, 0.04 * f64::from(i) + 0.01]);
+            Vec2::new(p[0] as f32, p[1] as f32)
+        })
+        .collect()
+}
+
+#[test]
+fn a_nearer_view_of_a_detected_object_replaces_its_feet_seen_from_afar() {
+    // A pot-sized object whose near face stands at x = 1.2 m. Seen from the
+    // origin, the detector's box puts its feet 9 cm short (x = 1.11 m); seen
+    // from 0.8 m nearer, 1 cm short. Depth sees the face.
+    let cam = turtlebot_camera();
+    let pot = Aabb {
+        lo: Vec3::new(1.2, -0.15, 0.0),
+        hi: Vec3::new(1.5, 0.15, 0.35),
+    };
+    let far = Pose2::IDENTITY;
+    let near = Pose2::new(0.4, 0.0, 0.0);
+    let run = |cfg: FreeSpaceConfig, first: (&Pose2, f64), then: (&Pose2, f64), floor_seen: bool| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        let (depth, mask) = view_of(&cam, first.0, &[pot]);
+        free.update_with(&depth, &cam, first.0, 0.0, &[], &feet_at(first.1, first.0), Some(&mask));
+        let (depth, mut mask) = view_of(&cam, then.0, &[pot]);
+        if !floor_seen {
+            // Something the segmentation does not call floor stands where
+            // the first feet were: the whole lower half of the image.
+            let k = cam.intrinsics;
+            let half = (k.width_px * k.height_px / 2) as usize;
+            mask.pixels_mut()[half..].fill(SegClass::Other);
+        }
+        free.update_with(&depth, &cam, then.0, 0.1, &[], &feet_at(then.1, then.0), Some(&mask));
+        free.corridor_free_distance(0.0)
+    };
+    let on = FreeSpaceConfig::default();
+    assert!(on.nearer_view_replaces_feet, "on by default");
+    let off = FreeSpaceConfig {
+        nearer_view_replaces_feet: false,
+        ..on
+    };
+    // From nearer, the far view's feet (0.71 m ahead) give way to the near
+    // view's (0.79 m ahead): the object still blocks, where it stands.
+    let kept = run(off, (&far, 1.11), (&near, 1.19), true);
+    let replaced = run(on, (&far, 1.11), (&near, 1.19), true);
+    assert!(replaced > kept + 0.06, "replaced {replaced} m, kept {kept} m");
+    assert!(replaced < 0.8, "the object still blocks the corridor: {replaced} m");
+    // A view from farther away replaces nothing (the near view's feet, seen
+    // first, are the better ones)...
+    let a = run(on, (&near, 1.19), (&far, 1.26), true);
+    let b = run(off, (&near, 1.19), (&far, 1.26), true);
+    assert_eq!(a, b);
+    // ...nor a nearer one where the old feet's floor is not seen as floor.
+    assert_eq!(
+        run(on, (&far, 1.11), (&near, 1.19), false),
+        run(off, (&far, 1.11), (&near, 1.19), false)
+    );
+    // Without a segmentation the rule has nothing to check against.
+    let blind = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        let (depth, _) = view_of(&cam, &far, &[pot]);
+        free.update_with(&depth, &cam, &far, 0.0, &[], &feet_at(1.11, &far), None);
+        let (depth, _) = view_of(&cam, &near, &[pot]);
+        free.update_with(&depth, &cam, &near, 0.1, &[], &feet_at(1.19, &near), None);
+        free.corridor_free_distance(0.0)
+    };
+    assert_eq!(blind(on), blind(off));
+}
