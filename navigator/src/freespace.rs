@@ -56,17 +56,22 @@ pub struct FreeSpaceConfig {
     /// monocular depth misses thin chair legs, so it must not erase what the
     /// detector found. 0 treats detections like depth points.
     pub detection_memory_secs: f64,
-    /// A remembered detected foot gives way to a nearer view of the same
-    /// object: it is forgotten when this frame's detection puts the object's
-    /// foot on the same bearing more than a cell farther, seen from nearer
-    /// than the old foot was, and the segmentation sees floor where the old
-    /// foot stood. A box's bottom edge lies on the object's nearest point
-    /// only roughly (a round base rises towards the box's sides, a learned
-    /// box's edge sits a few pixels low), and the error in metres grows with
-    /// the square of the range: a foot placed 10 cm in front of a plant pot
-    /// from a metre away would otherwise close the gap to litter beside it
-    /// for `detection_memory_secs`. Needs the segmentation; false keeps every
-    /// foot for its whole memory.
+    /// A remembered foot of a solid-based object (see
+    /// [`FreeSpacePlanner::set_solid_feet`]: a dustbin, a plant pot) gives
+    /// way to a nearer view of it: it is forgotten when this frame's solid
+    /// feet put the object's foot on the same bearing more than a cell
+    /// farther, seen from nearer than the old foot was, and the segmentation
+    /// sees floor where the old foot stood. A box's bottom edge lies on the
+    /// object's nearest point only roughly (a learned box's edge sits a few
+    /// pixels low, a round base rises towards the box's sides), and the
+    /// error in metres grows with the square of the range: a foot placed
+    /// 10 cm in front of a plant pot from a metre away would otherwise close
+    /// the gap to litter beside it for `detection_memory_secs`. Feet of
+    /// furniture are never replaced: a chair's box seen from nearby may lose
+    /// its legs (they leave the image, or the box shrinks to the seat) and
+    /// put its feet behind them, and the segmentation does not see thin legs
+    /// to object. Needs the segmentation; false keeps every foot for its
+    /// whole memory.
     pub nearer_view_replaces_feet: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
@@ -149,9 +154,9 @@ fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), ([f64; 2], f64)>,
-    /// When a detected obstacle last fell in a cell, and its horizontal
-    /// range from the camera then.
-    detected: BTreeMap<(i32, i32), (f64, f32)>,
+    /// When a detected obstacle last fell in a cell, its horizontal range
+    /// from the camera then, and whether it was a solid-based object's foot.
+    detected: BTreeMap<(i32, i32), (f64, f32, bool)>,
 }
 
 impl ObstacleMemory {
@@ -217,7 +222,10 @@ pub struct FreeSpacePlanner {
     mount_yaw_rad: f32,
     /// Detected litter boxes of the frame the next update sees (pixels).
     litter_boxes: Vec<BoundingBox>,
-    /// This frame's detected feet as (bearing, horizontal range) from the
+    /// Detected feet of solid-based objects on the frame the next update
+    /// sees (robot frame).
+    solid_feet: Vec<Vec2>,
+    /// This frame's solid feet as (bearing, horizontal range) from the
     /// camera, and the remembered feet they replace.
     feet_polar: Vec<(f32, f32)>,
     replaced: Vec<(i32, i32)>,
@@ -238,6 +246,7 @@ impl FreeSpacePlanner {
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
             litter_boxes: Vec::new(),
+            solid_feet: Vec::new(),
             feet_polar: Vec::new(),
             replaced: Vec::new(),
         }
@@ -249,6 +258,16 @@ impl FreeSpacePlanner {
     pub fn set_litter_boxes(&mut self, boxes: impl IntoIterator<Item = BoundingBox>) {
         self.litter_boxes.clear();
         self.litter_boxes.extend(boxes);
+    }
+
+    /// Detected feet (robot frame) of objects that stand on a solid base
+    /// the camera sees (dustbins, plant pots), on the frame the next update
+    /// sees: that update treats them like its `detected` feet and, with
+    /// `FreeSpaceConfig::nearer_view_replaces_feet`, lets them replace the
+    /// same object's feet remembered from farther away. Then it forgets them.
+    pub fn set_solid_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
+        self.solid_feet.clear();
+        self.solid_feet.extend(feet);
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -426,17 +445,20 @@ impl FreeSpacePlanner {
         }
         let remember_detections = cfg.detection_memory_secs > 0.0;
         let eye_xy = Vec2::new(eye.x, eye.y);
-        for (i, p) in extra_obstacles.iter().chain(detected).enumerate() {
+        let solid_feet = std::mem::take(&mut self.solid_feet);
+        let first_solid = extra_obstacles.len() + detected.len();
+        for (i, p) in extra_obstacles.iter().chain(detected).chain(&solid_feet).enumerate() {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
             if remember_detections && i >= extra_obstacles.len() {
                 let range_m = (*p - eye_xy).length();
-                self.memory.detected.insert(key(q), (stamp_secs, range_m));
+                let solid = i >= first_solid;
+                self.memory.detected.insert(key(q), (stamp_secs, range_m, solid));
             }
         }
         self.memory
             .detected
-            .retain(|_, (t, _)| stamp_secs - *t <= cfg.detection_memory_secs);
+            .retain(|_, (t, _, _)| stamp_secs - *t <= cfg.detection_memory_secs);
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
             a.0.cmp(&b.0)
@@ -451,11 +473,14 @@ impl FreeSpacePlanner {
         }
         if cfg.nearer_view_replaces_feet
             && remember_detections
-            && !detected.is_empty()
+            && !solid_feet.is_empty()
             && let Some(px) = floor_px
         {
-            self.replace_feet_seen_nearer(detected, camera, &to_robot, stamp_secs, px);
+            self.replace_feet_seen_nearer(&solid_feet, camera, &to_robot, stamp_secs, px);
         }
+        // The buffer goes back for the next frame's feet, emptied.
+        self.solid_feet = solid_feet;
+        self.solid_feet.clear();
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
@@ -548,7 +573,7 @@ impl FreeSpacePlanner {
         self.litter_boxes.clear();
     }
 
-    /// Forgets remembered detected feet that this frame's detected feet
+    /// Forgets remembered solid feet that this frame's solid feet
     /// (`detected`, robot frame) show too near (see
     /// `FreeSpaceConfig::nearer_view_replaces_feet`); `floor_px` is this
     /// frame's segmentation, of the camera's size.
@@ -582,8 +607,8 @@ impl FreeSpacePlanner {
                 .all(|y| ((u - 1)..=(u + 1)).all(|x| floor_px[(y * i64::from(w) + x) as usize] == SegClass::Floor))
         };
         self.replaced.clear();
-        for (key, &(seen_secs, seen_m)) in &self.memory.detected {
-            if seen_secs == stamp_secs {
+        for (key, &(seen_secs, seen_m, solid)) in &self.memory.detected {
+            if !solid || seen_secs == stamp_secs {
                 continue;
             }
             let Some(&(c, last)) = self.memory.cells.get(key) else {

@@ -169,6 +169,8 @@ pub struct Navigator {
     small_rgb: crate::image::RgbImage,
     /// This frame's floor-obstacle feet from detector boxes (robot frame).
     box_obstacles: Vec<Vec2>,
+    /// The same for dustbins and plant pots, whose base the camera sees.
+    solid_feet: Vec<Vec2>,
     edge_obstacles: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
@@ -226,6 +228,7 @@ impl Navigator {
             small_depth: DepthImage::default(),
             small_rgb: Default::default(),
             box_obstacles: Vec::new(),
+            solid_feet: Vec::new(),
             edge_obstacles: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
@@ -367,9 +370,17 @@ impl Navigator {
             depth_repair::fill_holes(&mut self.debug.depth, p);
         }
         self.box_obstacles.clear();
+        self.solid_feet.clear();
         let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
         if let Some(objects) = objects {
-            obstacle_feet(&objects, &camera, w, floor, &mut self.box_obstacles);
+            // Dustbins and plant pots stand on a solid base the camera sees;
+            // furniture may stand on thin legs (see `nearer_view_replaces_feet`).
+            let (solid, legged): (Vec<_>, Vec<_>) = objects
+                .iter()
+                .copied()
+                .partition(|o| o.class == WallObjectClass::DustbinPlantPot);
+            obstacle_feet(&legged, &camera, w, floor, &mut self.box_obstacles);
+            obstacle_feet(&solid, &camera, w, floor, &mut self.solid_feet);
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -377,6 +388,7 @@ impl Navigator {
             floor_edge_points(seg, &litter, &camera, &mut self.edge_obstacles);
         }
         self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
+        self.free.set_solid_feet(self.solid_feet.iter().copied());
         self.free.update_with(
             &self.debug.depth,
             &camera,

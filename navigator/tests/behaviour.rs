@@ -664,7 +664,7 @@ fn feet_at(x_m: f64, odom_from_robot: &Pose2) -> Vec<Vec2> {
 }
 
 #[test]
-fn a_nearer_view_of_a_detected_object_replaces_its_feet_seen_from_afar() {
+fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
     // A pot-sized object whose near face stands at x = 1.2 m. Seen from the
     // origin, the detector's box puts its feet 9 cm short (x = 1.11 m); seen
     // from 0.8 m nearer, 1 cm short. Depth sees the face.
@@ -675,10 +675,17 @@ fn a_nearer_view_of_a_detected_object_replaces_its_feet_seen_from_afar() {
     };
     let far = Pose2::IDENTITY;
     let near = Pose2::new(0.4, 0.0, 0.0);
-    let run = |cfg: FreeSpaceConfig, first: (&Pose2, f64), then: (&Pose2, f64), floor_seen: bool| {
+    // Two frames, each with its feet: a solid-based object's (a pot's), or
+    // furniture's (`update_with`'s `detected`).
+    let frames = |cfg: FreeSpaceConfig, first: (&Pose2, f64), then: (&Pose2, f64), floor_seen: bool, solid: bool| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
         let (depth, mask) = view_of(&cam, first.0, &[pot]);
-        free.update_with(&depth, &cam, first.0, 0.0, &[], &feet_at(first.1, first.0), Some(&mask));
+        if solid {
+            free.set_solid_feet(feet_at(first.1, first.0));
+            free.update_with(&depth, &cam, first.0, 0.0, &[], &[], Some(&mask));
+        } else {
+            free.update_with(&depth, &cam, first.0, 0.0, &[], &feet_at(first.1, first.0), Some(&mask));
+        }
         let (depth, mut mask) = view_of(&cam, then.0, &[pot]);
         if !floor_seen {
             // Something the segmentation does not call floor stands where
@@ -687,9 +694,15 @@ fn a_nearer_view_of_a_detected_object_replaces_its_feet_seen_from_afar() {
             let half = (k.width_px * k.height_px / 2) as usize;
             mask.pixels_mut()[half..].fill(SegClass::Other);
         }
-        free.update_with(&depth, &cam, then.0, 0.1, &[], &feet_at(then.1, then.0), Some(&mask));
+        if solid {
+            free.set_solid_feet(feet_at(then.1, then.0));
+            free.update_with(&depth, &cam, then.0, 0.1, &[], &[], Some(&mask));
+        } else {
+            free.update_with(&depth, &cam, then.0, 0.1, &[], &feet_at(then.1, then.0), Some(&mask));
+        }
         free.corridor_free_distance(0.0)
     };
+    let run = |cfg, first, then, floor_seen| frames(cfg, first, then, floor_seen, true);
     let on = FreeSpaceConfig::default();
     assert!(on.nearer_view_replaces_feet, "on by default");
     let off = FreeSpaceConfig {
@@ -712,13 +725,21 @@ fn a_nearer_view_of_a_detected_object_replaces_its_feet_seen_from_afar() {
         run(on, (&far, 1.11), (&near, 1.19), false),
         run(off, (&far, 1.11), (&near, 1.19), false)
     );
+    // Furniture's feet stay: a chair's box seen from nearby may have lost
+    // the legs that its feet seen from afar stood on.
+    assert_eq!(
+        frames(on, (&far, 1.11), (&near, 1.19), true, false),
+        frames(off, (&far, 1.11), (&near, 1.19), true, false)
+    );
     // Without a segmentation the rule has nothing to check against.
     let blind = |cfg: FreeSpaceConfig| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
         let (depth, _) = view_of(&cam, &far, &[pot]);
-        free.update_with(&depth, &cam, &far, 0.0, &[], &feet_at(1.11, &far), None);
+        free.set_solid_feet(feet_at(1.11, &far));
+        free.update_with(&depth, &cam, &far, 0.0, &[], &[], None);
         let (depth, _) = view_of(&cam, &near, &[pot]);
-        free.update_with(&depth, &cam, &near, 0.1, &[], &feet_at(1.19, &near), None);
+        free.set_solid_feet(feet_at(1.19, &near));
+        free.update_with(&depth, &cam, &near, 0.1, &[], &[], None);
         free.corridor_free_distance(0.0)
     };
     assert_eq!(blind(on), blind(off));
