@@ -70,8 +70,12 @@ pub struct FreeSpaceConfig {
     /// furniture are never replaced: a chair's box seen from nearby may lose
     /// its legs (they leave the image, or the box shrinks to the seat) and
     /// put its feet behind them, and the segmentation does not see thin legs
-    /// to object. Needs the segmentation; false keeps every foot for its
-    /// whole memory.
+    /// to object. Needs the segmentation; false (the default) keeps every
+    /// foot for its whole memory. Opt-in: on the learned dim room it
+    /// collects the item by the plant pot (10 of 10 on seeds 1 to 4, 9 on
+    /// two of them without), but the changed courses touch a box (dim room
+    /// seed 1) and a chair (office seed 2), see assets/models/README.md,
+    /// "A nearer view of a plant pot".
     pub nearer_view_replaces_feet: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
@@ -106,7 +110,7 @@ impl Default for FreeSpaceConfig {
             memory_secs: 30.0,
             memory_radius_m: 3.0,
             detection_memory_secs: 10.0,
-            nearer_view_replaces_feet: true,
+            nearer_view_replaces_feet: false,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,

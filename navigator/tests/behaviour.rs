@@ -703,11 +703,11 @@ fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
         free.corridor_free_distance(0.0)
     };
     let run = |cfg, first, then, floor_seen| frames(cfg, first, then, floor_seen, true);
-    let on = FreeSpaceConfig::default();
-    assert!(on.nearer_view_replaces_feet, "on by default");
-    let off = FreeSpaceConfig {
-        nearer_view_replaces_feet: false,
-        ..on
+    let off = FreeSpaceConfig::default();
+    assert!(!off.nearer_view_replaces_feet, "opt-in");
+    let on = FreeSpaceConfig {
+        nearer_view_replaces_feet: true,
+        ..off
     };
     // From nearer, the far view's feet (0.71 m ahead) give way to the near
     // view's (0.79 m ahead): the object still blocks, where it stands.
