@@ -82,6 +82,17 @@ pub struct SweepConfig {
     /// small items far away only now and then. 1 (the default) counts every
     /// miss fully (see [`TrackerConfig`]).
     pub far_miss_weight: f64,
+    /// A target dropped by the tracker while the robot stood farther from
+    /// it than where an item of `inspect_item_size_m` looks
+    /// `inspect_item_px` across is looked at again from nearer: its spot
+    /// becomes the next exploration goal (ahead of frontiers) until the
+    /// camera has seen it within that range, a track is found there again,
+    /// or the goal times out like a frontier. A detector that misses small
+    /// items far away drops such a target as it turns to it, and nothing
+    /// would bring the robot back. Each spot is revisited once. Off by
+    /// default (assets/models/README.md, "Looking again at a target lost
+    /// from afar").
+    pub revisit_lost_targets: bool,
     /// Reach frontiers along shortest paths over the occupancy map
     /// ([`crate::grid`]) instead of heading straight for them: rank them by
     /// path cost, skip those the map cannot reach, and steer for a point
@@ -122,6 +133,7 @@ impl Default for SweepConfig {
             inspect_item_size_m: 0.08,
             inspect_item_px: 16.0,
             far_miss_weight: 1.0,
+            revisit_lost_targets: false,
             path_planning: true,
             map: GridConfig::default(),
             replan_every_secs: 0.5,
@@ -265,6 +277,13 @@ pub struct SweepBehavior {
     /// new track, and vanishes again whenever the robot turns to it is not
     /// chased for `retry_after_secs`.
     lost_spots: Vec<([f64; 2], f64, u32)>,
+    /// Spots of targets lost from afar still to be looked at from nearer
+    /// (`revisit_lost_targets`; odometry frame, and the range to see them
+    /// within), and those already revisited.
+    revisits: Vec<([f64; 2], f64)>,
+    revisited: Vec<[f64; 2]>,
+    /// The spot the current frontier goal looks at again, when it does.
+    revisit_goal: Option<[f64; 2]>,
     rng: u64,
     last_pose: Option<Pose2>,
     events: Vec<SweepEvent>,
@@ -273,9 +292,19 @@ pub struct SweepBehavior {
 
 /// Detections within this of a spot where targets vanished count as there.
 const LOST_SPOT_RADIUS_M: f64 = 0.4;
+/// A spot to look at again (`revisit_lost_targets`) is looked at from
+/// within this share of the range its target was lost from.
+const REVISIT_RANGE_SHARE: f64 = 0.7;
 /// Exploring, a direction is taken only where the corridor along it is free
 /// for this long.
 const EXPLORE_MIN_FREE_M: f64 = 0.35;
+
+/// Length of a polyline (metres).
+fn path_length_m(path: &[[f64; 2]]) -> f64 {
+    path.windows(2)
+        .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
+        .sum()
+}
 
 /// The obstacle point (odometry frame) that ends the corridor along
 /// `heading_rad` (robot frame), for [`SweepEvent::PathBlocked`].
@@ -319,6 +348,9 @@ impl SweepBehavior {
             planned_at_secs: None,
             path: Vec::new(),
             lost_spots: Vec::new(),
+            revisits: Vec::new(),
+            revisited: Vec::new(),
+            revisit_goal: None,
             rng,
             last_pose: None,
             events: Vec::new(),
@@ -345,7 +377,8 @@ impl SweepBehavior {
 
     /// The frontier being explored towards (odometry frame).
     pub fn frontier(&self) -> Option<[f64; 2]> {
-        self.frontier.map(|(c, _)| self.cell_centre(c))
+        self.frontier
+            .map(|(c, _)| self.revisit_goal.unwrap_or_else(|| self.cell_centre(c)))
     }
 
     /// The map path to the current frontier (odometry frame).
@@ -384,6 +417,12 @@ impl SweepBehavior {
         if !self.cfg.inspect_near_obstacles {
             return 0.0;
         }
+        self.reliable_range_m(camera)
+    }
+
+    /// How far along the floor from the camera an item of
+    /// `inspect_item_size_m` still looks `inspect_item_px` across.
+    fn reliable_range_m(&self, camera: &CameraModel) -> f64 {
         let f_px = f64::from(camera.intrinsics.fx_px);
         let range_m = f_px * self.cfg.inspect_item_size_m / self.cfg.inspect_item_px.max(1e-6);
         let h_m = f64::from(camera.height_m());
@@ -436,22 +475,28 @@ impl SweepBehavior {
         };
         let inspect = self.cfg.inspect_near_obstacles;
         if let Some((c, deadline_secs)) = self.frontier {
-            let p = self.cell_centre(c);
+            let p = self.revisit_goal.unwrap_or_else(|| self.cell_centre(c));
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
-            // Floor by an obstacle is done once seen from near.
-            let visited = self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p));
+            // Floor by an obstacle is done once seen from near; a spot to
+            // look at again, once it is no longer among the revisits.
+            let visited = match self.revisit_goal {
+                Some(g) => !self.revisits.iter().any(|(q, _)| *q == g),
+                None => self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p)),
+            };
             let timed_out = now_secs > deadline_secs;
             if timed_out {
                 self.abandon_frontier();
             } else if visited || d < 0.5 {
                 self.coverage.entry(c).or_insert(1);
                 self.frontier = None;
+                self.end_revisit();
             } else {
                 let goal = if replanned { reach(&self.field, p) } else { None };
                 if replanned && goal.is_none() && !self.path.is_empty() {
                     // The map no longer reaches it (what looked like a way there is closed).
                     self.coverage.entry(c).or_insert(1);
                     self.frontier = None;
+                    self.end_revisit();
                 } else {
                     if replanned {
                         self.path = goal.map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
@@ -461,6 +506,23 @@ impl SweepBehavior {
             }
         }
         self.path.clear();
+        // A spot to look at again comes before any frontier: the nearest one.
+        if let Some(g) = self.revisits.iter().map(|(q, _)| *q).min_by(|a, b| {
+            (a[0] - pose.x_m)
+                .hypot(a[1] - pose.y_m)
+                .total_cmp(&(b[0] - pose.x_m).hypot(b[1] - pose.y_m))
+        }) {
+            self.frontier_reorients = 0;
+            self.path = reach(&self.field, g).map_or_else(Vec::new, |(cell, _)| self.field.path_to(cell));
+            let travel_secs = 2.0 * path_length_m(&self.path).max((g[0] - pose.x_m).hypot(g[1] - pose.y_m))
+                / self.cfg.cruise_speed_mps.max(0.05);
+            self.frontier = Some((
+                self.coverage_key(g),
+                now_secs + self.cfg.frontier_timeout_secs + travel_secs,
+            ));
+            self.revisit_goal = Some(g);
+            return Some((g, self.steering_point(pose, g)));
+        }
         let unswept = |c: &(i32, i32)| self.seen_floor.contains(c) && !self.coverage.contains_key(c);
         let r = self.cfg.frontier_gain_radius_cells.max(0);
         let window = f64::from((2 * r + 1) * (2 * r + 1));
@@ -508,12 +570,7 @@ impl SweepBehavior {
             .find(|k| k.0 == c)
             .and_then(|k| k.3)
             .map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
-        let path_m: f64 = self
-            .path
-            .windows(2)
-            .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
-            .sum();
-        let travel_secs = 2.0 * path_m / self.cfg.cruise_speed_mps.max(0.05);
+        let travel_secs = 2.0 * path_length_m(&self.path) / self.cfg.cruise_speed_mps.max(0.05);
         self.frontier = Some((c, now_secs + self.cfg.frontier_timeout_secs + travel_secs));
         Some((p, self.steering_point(pose, p)))
     }
@@ -538,6 +595,12 @@ impl SweepBehavior {
     /// tell, and so is the floor next to it.
     fn abandon_frontier(&mut self) {
         self.path.clear();
+        if self.revisit_goal.is_some() {
+            // A spot that could not be reached: no floor around it is given up.
+            self.frontier = None;
+            self.end_revisit();
+            return;
+        }
         if let Some((c, _)) = self.frontier.take() {
             for dx in -1..=1 {
                 for dy in -1..=1 {
@@ -545,6 +608,40 @@ impl SweepBehavior {
                 }
             }
         }
+    }
+
+    /// The current frontier goal no longer looks at a spot again; that spot
+    /// is done.
+    fn end_revisit(&mut self) {
+        if let Some(g) = self.revisit_goal.take() {
+            self.revisits.retain(|(q, _)| *q != g);
+        }
+    }
+
+    /// Forgets the spots to look at again that the camera now sees from
+    /// within their range (see `revisit_lost_targets`), or where a track
+    /// stands again.
+    fn prune_revisits(&mut self, pose: &Pose2, camera: &CameraModel, fov_half_rad: f64) {
+        if self.revisits.is_empty() {
+            return;
+        }
+        let eye = camera.robot_from_camera.translation;
+        let inv = pose.inverse();
+        let tracks = self.tracker.tracks();
+        let mut done = Vec::new();
+        for (g, range_m) in &self.revisits {
+            let r = inv.transform_point(*g);
+            let (dx, dy) = (r[0] - f64::from(eye.x), r[1] - f64::from(eye.y));
+            let seen = dx > 0.0 && dx.hypot(dy) <= *range_m && dy.atan2(dx).abs() <= fov_half_rad;
+            let tracked = tracks.iter().any(|t| {
+                let p = t.position();
+                (p[0] - g[0]).hypot(p[1] - g[1]) < LOST_SPOT_RADIUS_M
+            });
+            if seen || tracked {
+                done.push(*g);
+            }
+        }
+        self.revisits.retain(|(g, _)| !done.contains(g));
     }
 
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
@@ -655,6 +752,21 @@ impl SweepBehavior {
                         }
                         None => self.lost_spots.push((p, now, 1)),
                     }
+                    // Lost from farther than the detector reliably sees: look again from nearer, once.
+                    let lost_from_m = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
+                    let reliable_m = self.reliable_range_m(&input.camera);
+                    let near = |q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < LOST_SPOT_RADIUS_M;
+                    if self.cfg.revisit_lost_targets
+                        && lost_from_m > reliable_m
+                        && !self.revisits.iter().any(|(q, _)| near(q))
+                        && !self.revisited.iter().any(near)
+                    {
+                        // Seen again from under REVISIT_RANGE_SHARE of where it was lost (and within
+                        // the reliable range), the item looks twice the area or more.
+                        self.revisits
+                            .push((p, reliable_m.min(REVISIT_RANGE_SHARE * lost_from_m)));
+                        self.revisited.push(p);
+                    }
                 }
             }
             // A short look around: the litter was collected or is hidden nearby.
@@ -704,6 +816,7 @@ impl SweepBehavior {
             };
         }
 
+        self.prune_revisits(&pose, &input.camera, f64::from(input.free.fov_half_rad()));
         let frontier = self.update_frontier(
             &pose,
             input.stamp_secs,

@@ -744,3 +744,73 @@ fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
     };
     assert_eq!(blind(on), blind(off));
 }
+
+#[test]
+fn a_target_lost_from_afar_is_looked_at_again_from_nearer() {
+    // A near-sighted detector: it reports an item 2 m ahead on the first
+    // frames (a lucky glimpse), then only from within 1 m of the camera.
+    // Turning to it, the robot misses it every frame and drops the target
+    // at about 1.9 m, farther than where an 8 cm item looks 16 px across
+    // (1.35 m at 320x240).
+    let cam = CameraModel {
+        intrinsics: CameraIntrinsics::from_hfov(320, 240, std::f32::consts::FRAC_PI_3),
+        robot_from_camera: robot_from_camera_pan_tilt(Vec3::new(0.1, 0.0, 0.3), 0.0, -0.21),
+    };
+    let sp = open_ahead(&cam);
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update(&DepthImage::filled(320, 240, 0.0), &cam, &Pose2::IDENTITY, 0.0);
+    let item = [2.0, 0.0];
+    let run = |revisit: bool| {
+        let mut b = SweepBehavior::new(SweepConfig {
+            revisit_lost_targets: revisit,
+            ..SweepConfig::default()
+        });
+        let mut pose = Pose2::IDENTITY;
+        let dt = 0.1;
+        let (mut lost_at, mut goal_at) = (None, None);
+        for frame in 0..900 {
+            let eye = pose.transform_point([0.1, 0.0]);
+            let near = (item[0] - eye[0]).hypot(item[1] - eye[1]) < 1.0;
+            let dets: Vec<_> = if b.collected() == 0 && (frame < 3 || near) {
+                detection_at(&cam, &pose, item).into_iter().collect()
+            } else {
+                Vec::new()
+            };
+            let d = b.step(&SweepInput {
+                stamp_secs: f64::from(frame) * dt,
+                odom_from_robot: pose,
+                camera: cam,
+                detections: &dets,
+                depth: None,
+                superpixels: &sp,
+                free: &free,
+                intake_min: Vec2::new(-0.1, -0.13),
+                intake_max: Vec2::new(0.14, 0.13),
+            });
+            if lost_at.is_none() && b.events().iter().any(|e| matches!(e, SweepEvent::TargetLost { .. })) {
+                lost_at = Some((item[0] - pose.x_m).hypot(item[1] - pose.y_m));
+            }
+            // The spot is the track's estimate of where the item lies.
+            if goal_at.is_none()
+                && b.frontier()
+                    .is_some_and(|f| (f[0] - item[0]).hypot(f[1] - item[1]) < 0.1)
+            {
+                goal_at = Some(frame);
+            }
+            pose = pose.compose(&Pose2::new(d.v_mps * dt, 0.0, d.w_radps * dt));
+            if b.collected() > 0 {
+                break;
+            }
+        }
+        (lost_at, goal_at, b.collected())
+    };
+    let (lost_at, goal_at, collected) = run(true);
+    let lost_m = lost_at.expect("the target is dropped");
+    assert!(lost_m > 1.35, "dropped from {lost_m} m");
+    assert!(goal_at.is_some(), "its spot becomes the exploration goal");
+    assert_eq!(collected, 1, "seen again from nearer, it is collected");
+    // Off (the default), the spot is never a goal, and the item stays.
+    let (lost_at, goal_at, collected) = run(false);
+    assert!(lost_at.is_some());
+    assert_eq!((goal_at, collected), (None, 0));
+}
