@@ -86,8 +86,9 @@ pub struct SweepConfig {
     /// it than where an item of `inspect_item_size_m` looks
     /// `inspect_item_px` across is looked at again from nearer: its spot
     /// becomes the next exploration goal (ahead of frontiers) until the
-    /// camera has seen it within that range, a track is found there again,
-    /// or the goal times out like a frontier. A detector that misses small
+    /// camera has it in view from within that range and within 0.7 of the
+    /// range it was lost from, a track is found there again, or the goal
+    /// times out like a frontier. A detector that misses small
     /// items far away drops such a target as it turns to it, and nothing
     /// would bring the robot back. Each spot is revisited once. Off by
     /// default (assets/models/README.md, "Looking again at a target lost
