@@ -375,12 +375,15 @@ impl Navigator {
         if let Some(objects) = objects {
             // Dustbins and plant pots stand on a solid base the camera sees;
             // furniture may stand on thin legs (see `nearer_view_replaces_feet`).
-            let (solid, legged): (Vec<_>, Vec<_>) = objects
-                .iter()
-                .copied()
-                .partition(|o| o.class == WallObjectClass::DustbinPlantPot);
-            obstacle_feet(&legged, &camera, w, floor, &mut self.box_obstacles);
-            obstacle_feet(&solid, &camera, w, floor, &mut self.solid_feet);
+            let solid = |o: &&Detection<WallObjectClass>| o.class == WallObjectClass::DustbinPlantPot;
+            obstacle_feet(
+                objects.iter().filter(|o| !solid(o)),
+                &camera,
+                w,
+                floor,
+                &mut self.box_obstacles,
+            );
+            obstacle_feet(objects.iter().filter(solid), &camera, w, floor, &mut self.solid_feet);
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -602,8 +605,8 @@ fn downsample_rgb(src: &crate::image::RgbImage, f: u32, out: &mut crate::image::
 /// than floor stands at the box's bottom edge (within half a step either
 /// side and a few rows up): a box whose bottom edge is all floor (a doorway
 /// the detector took for furniture) stands on nothing there.
-fn obstacle_feet(
-    objects: &[Detection<WallObjectClass>],
+fn obstacle_feet<'a>(
+    objects: impl IntoIterator<Item = &'a Detection<WallObjectClass>>,
     camera: &crate::geometry::CameraModel,
     width_px: u32,
     floor: Option<&SegMask>,

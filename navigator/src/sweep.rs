@@ -629,8 +629,7 @@ impl SweepBehavior {
         let eye = camera.robot_from_camera.translation;
         let inv = pose.inverse();
         let tracks = self.tracker.tracks();
-        let mut done = Vec::new();
-        for (g, range_m) in &self.revisits {
+        self.revisits.retain(|(g, range_m)| {
             let r = inv.transform_point(*g);
             let (dx, dy) = (r[0] - f64::from(eye.x), r[1] - f64::from(eye.y));
             let seen = dx > 0.0 && dx.hypot(dy) <= *range_m && dy.atan2(dx).abs() <= fov_half_rad;
@@ -638,11 +637,8 @@ impl SweepBehavior {
                 let p = t.position();
                 (p[0] - g[0]).hypot(p[1] - g[1]) < LOST_SPOT_RADIUS_M
             });
-            if seen || tracked {
-                done.push(*g);
-            }
-        }
-        self.revisits.retain(|(g, _)| !done.contains(g));
+            !(seen || tracked)
+        });
     }
 
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {

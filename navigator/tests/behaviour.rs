@@ -677,16 +677,26 @@ fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
     let near = Pose2::new(0.4, 0.0, 0.0);
     // Two frames, each with its feet: a solid-based object's (a pot's), or
     // furniture's (`update_with`'s `detected`).
+    let feed = |free: &mut FreeSpacePlanner,
+                (pose, feet_x): (&Pose2, f64),
+                stamp_secs: f64,
+                mask: Option<&SegMask>,
+                solid: bool| {
+        let (depth, _) = view_of(&cam, pose, &[pot]);
+        let feet = feet_at(feet_x, pose);
+        let detected: &[Vec2] = if solid {
+            free.set_solid_feet(feet.iter().copied());
+            &[]
+        } else {
+            &feet
+        };
+        free.update_with(&depth, &cam, pose, stamp_secs, &[], detected, mask);
+    };
     let frames = |cfg: FreeSpaceConfig, first: (&Pose2, f64), then: (&Pose2, f64), floor_seen: bool, solid: bool| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        let (depth, mask) = view_of(&cam, first.0, &[pot]);
-        if solid {
-            free.set_solid_feet(feet_at(first.1, first.0));
-            free.update_with(&depth, &cam, first.0, 0.0, &[], &[], Some(&mask));
-        } else {
-            free.update_with(&depth, &cam, first.0, 0.0, &[], &feet_at(first.1, first.0), Some(&mask));
-        }
-        let (depth, mut mask) = view_of(&cam, then.0, &[pot]);
+        let (_, mask) = view_of(&cam, first.0, &[pot]);
+        feed(&mut free, first, 0.0, Some(&mask), solid);
+        let (_, mut mask) = view_of(&cam, then.0, &[pot]);
         if !floor_seen {
             // Something the segmentation does not call floor stands where
             // the first feet were: the whole lower half of the image.
@@ -694,12 +704,7 @@ fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
             let half = (k.width_px * k.height_px / 2) as usize;
             mask.pixels_mut()[half..].fill(SegClass::Other);
         }
-        if solid {
-            free.set_solid_feet(feet_at(then.1, then.0));
-            free.update_with(&depth, &cam, then.0, 0.1, &[], &[], Some(&mask));
-        } else {
-            free.update_with(&depth, &cam, then.0, 0.1, &[], &feet_at(then.1, then.0), Some(&mask));
-        }
+        feed(&mut free, then, 0.1, Some(&mask), solid);
         free.corridor_free_distance(0.0)
     };
     let run = |cfg, first, then, floor_seen| frames(cfg, first, then, floor_seen, true);
@@ -734,12 +739,8 @@ fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
     // Without a segmentation the rule has nothing to check against.
     let blind = |cfg: FreeSpaceConfig| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        let (depth, _) = view_of(&cam, &far, &[pot]);
-        free.set_solid_feet(feet_at(1.11, &far));
-        free.update_with(&depth, &cam, &far, 0.0, &[], &[], None);
-        let (depth, _) = view_of(&cam, &near, &[pot]);
-        free.set_solid_feet(feet_at(1.19, &near));
-        free.update_with(&depth, &cam, &near, 0.1, &[], &[], None);
+        feed(&mut free, (&far, 1.11), 0.0, None, true);
+        feed(&mut free, (&near, 1.19), 0.1, None, true);
         free.corridor_free_distance(0.0)
     };
     assert_eq!(blind(on), blind(off));
