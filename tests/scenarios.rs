@@ -24,6 +24,7 @@ fn run_scenario(sc: &Scenario, out: &Path) -> Report {
     let opts = RunOptions {
         out_dir: out.to_path_buf(),
         frames: FramePolicy::None,
+        raw_frames: false,
         progress: false,
     };
     run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
@@ -391,6 +392,7 @@ fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
         let opts = RunOptions {
             out_dir: dir.clone(),
             frames: FramePolicy::Every(10),
+            raw_frames: false,
             progress: false,
         };
         let report = run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
@@ -415,4 +417,46 @@ fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
     // And dumping frames does not change the run.
     let plain = run_scenario(&sc, &out_dir("dumps_none"));
     assert_eq!(without_timing(&plain), without_timing(&flat_report));
+}
+
+/// `--raw-frames`: beside each annotated dump, the camera image as the
+/// navigator got it and the frame's ground-truth boxes, without changing the run.
+#[test]
+fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
+    let path = root().join("scenarios/wall_door_right.toml");
+    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    sc.time_limit_secs = 1.0;
+    sc.camera.shading = CameraShading::Textured;
+    let dir = out_dir("dumps_raw");
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = RunOptions {
+        out_dir: dir.clone(),
+        frames: FramePolicy::Every(5),
+        raw_frames: true,
+        progress: false,
+    };
+    let report = run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
+    let camera = sim::dump::load_rgb(&dir.join("frames/frame_000005_camera.png")).expect("camera dump");
+    assert_eq!(
+        (camera.width(), camera.height()),
+        (sc.camera.width_px, sc.camera.height_px)
+    );
+    let annotated = sim::dump::load_rgb(&dir.join("frames/frame_000005.png")).expect("annotated dump");
+    assert_ne!(camera.pixels(), annotated.pixels(), "the camera dump is annotated");
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("frames/frame_000005_truth.json")).expect("truth dump"))
+            .expect("truth JSON");
+    let boxes = truth.as_array().expect("a list of boxes");
+    assert!(!boxes.is_empty(), "the wall and floor are in view");
+    assert!(
+        boxes
+            .iter()
+            .all(|b| b.get("x_min").is_some() && b.get("class").is_some())
+    );
+    assert!(
+        !dir.join("frames/frame_000004_camera.png").exists(),
+        "only dumped frames"
+    );
+    let plain = run_scenario(&sc, &out_dir("dumps_raw_none"));
+    assert_eq!(without_timing(&plain), without_timing(&report));
 }

@@ -297,6 +297,7 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
                     if learned { "_learned" } else { "" }
                 )),
                 frames: FramePolicy::None,
+                raw_frames: false,
                 progress: false,
             };
             // The host is shared: repeat and keep the run of median speed.

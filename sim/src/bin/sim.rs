@@ -106,6 +106,11 @@ struct RunArgs {
     /// Annotated frame dumps: `none`, `events`, `every:N` or `window:T0-T1` (seconds).
     #[arg(long, default_value = "events")]
     frames: String,
+    /// With each dumped frame, also write the camera image as the navigator
+    /// got it (`frame_N_camera.png`) and the ground-truth boxes
+    /// (`frame_N_truth.json`), for rerunning networks offline.
+    #[arg(long)]
+    raw_frames: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -303,6 +308,7 @@ fn run(args: &RunArgs) -> Result<u8> {
     let opts = RunOptions {
         out_dir: out_dir.clone(),
         frames,
+        raw_frames: args.raw_frames,
         progress: !args.quiet && std::io::stderr().is_terminal(),
     };
     eprintln!(

@@ -67,6 +67,11 @@ impl std::str::FromStr for FramePolicy {
 pub struct RunOptions {
     pub out_dir: PathBuf,
     pub frames: FramePolicy,
+    /// With each annotated frame, also write the camera image exactly as the
+    /// navigator got it (`frame_{seq}_camera.png`) and the frame's
+    /// ground-truth boxes (`frame_{seq}_truth.json`), to rerun networks on
+    /// them offline.
+    pub raw_frames: bool,
     pub progress: bool,
 }
 
@@ -656,6 +661,11 @@ fn run_loop(
                         reason: e.to_string(),
                     })?;
                     frames_dir_made = true;
+                }
+                if opts.raw_frames {
+                    dump::save_rgb(&dir.join(format!("frame_{seq:06}_camera.png")), &frame.rgb)?;
+                    let boxes = serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).unwrap_or_default();
+                    dump::write_atomic(&dir.join(format!("frame_{seq:06}_truth.json")), &boxes)?;
                 }
                 let img = if shading == Shading::Textured {
                     crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t)
