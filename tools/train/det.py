@@ -6,8 +6,12 @@ detections); the evaluation follows sim/src/metrics/detection.rs (continuous
 IoU, a hit needs IoU > 0.5, VOC all-point AP, P/R/F1 at a score threshold).
 """
 import numpy as np
-import torch
-import torch.nn.functional as F
+
+try:
+    import torch
+    import torch.nn.functional as F
+except ImportError:  # decoding, NMS and evaluation (numpy) run without torch: frame_scores.py
+    torch = F = None
 
 VAR_XY, VAR_WH = 0.1, 0.2
 NMS_IOU = 0.45
