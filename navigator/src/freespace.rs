@@ -77,6 +77,23 @@ pub struct FreeSpaceConfig {
     /// seed 1) and a chair (office seed 2), see assets/models/README.md,
     /// "A nearer view of a plant pot".
     pub nearer_view_replaces_feet: bool,
+    /// A floor obstacle's box (furniture, a dustbin, a plant pot) that
+    /// reaches the image's bottom edge hides where the object stands: it
+    /// stands somewhere between the nearest floor the camera sees and the
+    /// body, in the band below the view. Its feet then run along each
+    /// sampled column's ground ray from that nearest floor point back to
+    /// the body (a point every half cell, the last one a cell outside it)
+    /// instead of lying only at the bottom row's floor. Without it the
+    /// object is believed as far as the nearest visible floor (9 cm beyond
+    /// the TurtleBot2's bumper), and a box corner left in that band as the
+    /// robot turns away is driven into. Those band points (see
+    /// [`FreeSpacePlanner::set_hidden_feet`]) are kept only in cells where
+    /// the segmentation has not labelled floor within `memory_secs`: the
+    /// world holds still, so floor seen there from farther back (the way to
+    /// litter beside the object) stays open; without a segmentation every
+    /// band point is kept. False by default (see
+    /// assets/models/README.md, "Boxes cut off by the image's bottom edge").
+    pub cut_off_feet_reach_the_body: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
     /// With a wall/floor segmentation, a pixel segmented as wall is placed
@@ -111,6 +128,7 @@ impl Default for FreeSpaceConfig {
             memory_radius_m: 3.0,
             detection_memory_secs: 10.0,
             nearer_view_replaces_feet: false,
+            cut_off_feet_reach_the_body: false,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,
@@ -229,6 +247,12 @@ pub struct FreeSpacePlanner {
     /// Detected feet of solid-based objects on the frame the next update
     /// sees (robot frame).
     solid_feet: Vec<Vec2>,
+    /// Where an object cut off by the image's bottom edge may stand unseen,
+    /// on the frame the next update sees (robot frame).
+    hidden_feet: Vec<Vec2>,
+    /// With `cut_off_feet_reach_the_body`: when floor was last seen in each
+    /// memory cell (odometry frame).
+    floor_seen: BTreeMap<(i32, i32), f64>,
     /// This frame's solid feet as (bearing, horizontal range) from the
     /// camera, and the remembered feet they replace.
     feet_polar: Vec<(f32, f32)>,
@@ -251,6 +275,8 @@ impl FreeSpacePlanner {
             mount_yaw_rad: 0.0,
             litter_boxes: Vec::new(),
             solid_feet: Vec::new(),
+            hidden_feet: Vec::new(),
+            floor_seen: BTreeMap::new(),
             feet_polar: Vec::new(),
             replaced: Vec::new(),
         }
@@ -272,6 +298,16 @@ impl FreeSpacePlanner {
     pub fn set_solid_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
         self.solid_feet.clear();
         self.solid_feet.extend(feet);
+    }
+
+    /// Points (robot frame) where an object whose box the image's bottom
+    /// edge cuts off may stand, below the view, on the frame the next update
+    /// sees. With `FreeSpaceConfig::cut_off_feet_reach_the_body` that update
+    /// treats those in cells where no floor was seen within `memory_secs`
+    /// as detected feet; without it, it ignores them. Then it forgets them.
+    pub fn set_hidden_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
+        self.hidden_feet.clear();
+        self.hidden_feet.extend(feet);
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -397,7 +433,14 @@ impl FreeSpacePlanner {
                         && let Some(p) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
                         && p.length_squared() < 16.0
                     {
-                        self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
+                        let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
+                        self.floor.push(q);
+                        if cfg.cut_off_feet_reach_the_body {
+                            // Only floor the segmentation labels: where monocular
+                            // depth puts an object's pixel at floor height, that
+                            // is no sign of free floor behind its face.
+                            self.floor_seen.insert(key(q), stamp_secs);
+                        }
                     }
                     continue;
                 }
@@ -450,8 +493,22 @@ impl FreeSpacePlanner {
         let remember_detections = cfg.detection_memory_secs > 0.0;
         let eye_xy = Vec2::new(eye.x, eye.y);
         let solid_feet = std::mem::take(&mut self.solid_feet);
-        let first_solid = extra_obstacles.len() + detected.len();
-        for (i, p) in extra_obstacles.iter().chain(detected).chain(&solid_feet).enumerate() {
+        let mut hidden_feet = std::mem::take(&mut self.hidden_feet);
+        if cfg.cut_off_feet_reach_the_body {
+            self.floor_seen.retain(|_, t| stamp_secs - *t <= cfg.memory_secs);
+            let floor_seen = &self.floor_seen;
+            hidden_feet.retain(|p| !floor_seen.contains_key(&key(to_odom.apply([f64::from(p.x), f64::from(p.y)]))));
+        } else {
+            hidden_feet.clear();
+        }
+        let first_solid = extra_obstacles.len() + detected.len() + hidden_feet.len();
+        for (i, p) in extra_obstacles
+            .iter()
+            .chain(detected)
+            .chain(&hidden_feet)
+            .chain(&solid_feet)
+            .enumerate()
+        {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((key(q), p.length_squared(), q));
             if remember_detections && i >= extra_obstacles.len() {
@@ -482,9 +539,11 @@ impl FreeSpacePlanner {
         {
             self.replace_feet_seen_nearer(&solid_feet, camera, &to_robot, stamp_secs, px);
         }
-        // The buffer goes back for the next frame's feet, emptied.
+        // The buffers go back for the next frame's feet, emptied.
         self.solid_feet = solid_feet;
         self.solid_feet.clear();
+        self.hidden_feet = hidden_feet;
+        self.hidden_feet.clear();
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();

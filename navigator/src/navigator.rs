@@ -171,6 +171,8 @@ pub struct Navigator {
     box_obstacles: Vec<Vec2>,
     /// The same for dustbins and plant pots, whose base the camera sees.
     solid_feet: Vec<Vec2>,
+    /// Where objects cut off by the image's bottom edge may stand unseen (robot frame).
+    hidden_feet: Vec<Vec2>,
     edge_obstacles: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
@@ -229,6 +231,7 @@ impl Navigator {
             small_rgb: Default::default(),
             box_obstacles: Vec::new(),
             solid_feet: Vec::new(),
+            hidden_feet: Vec::new(),
             edge_obstacles: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
@@ -371,19 +374,31 @@ impl Navigator {
         }
         self.box_obstacles.clear();
         self.solid_feet.clear();
+        self.hidden_feet.clear();
         let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
         if let Some(objects) = objects {
             // Dustbins and plant pots stand on a solid base the camera sees;
             // furniture may stand on thin legs (see `nearer_view_replaces_feet`).
             let solid = |o: &&Detection<WallObjectClass>| o.class == WallObjectClass::DustbinPlantPot;
+            // With `cut_off_feet_reach_the_body`, where a cut-off box's object may stand unseen.
+            let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
+            let reach = self.cfg.free_space.cut_off_feet_reach_the_body;
             obstacle_feet(
                 objects.iter().filter(|o| !solid(o)),
                 &camera,
                 w,
                 floor,
                 &mut self.box_obstacles,
+                reach.then_some((body_m, &mut self.hidden_feet)),
             );
-            obstacle_feet(objects.iter().filter(solid), &camera, w, floor, &mut self.solid_feet);
+            obstacle_feet(
+                objects.iter().filter(solid),
+                &camera,
+                w,
+                floor,
+                &mut self.solid_feet,
+                reach.then_some((body_m, &mut self.hidden_feet)),
+            );
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -392,6 +407,7 @@ impl Navigator {
         }
         self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
         self.free.set_solid_feet(self.solid_feet.iter().copied());
+        self.free.set_hidden_feet(self.hidden_feet.iter().copied());
         self.free.update_with(
             &self.debug.depth,
             &camera,
@@ -611,8 +627,15 @@ fn obstacle_feet<'a>(
     width_px: u32,
     floor: Option<&SegMask>,
     out: &mut Vec<Vec2>,
+    mut hidden: Option<(f32, &mut Vec<Vec2>)>,
 ) {
     let step = (width_px / 50).max(1);
+    let height_px = camera.intrinsics.height_px as f32;
+    // A box whose bottom edge lies within a sixtieth of the height of the
+    // image's bottom is cut off by it.
+    let cut_off_from_px = height_px - (height_px / 60.0).max(1.0);
+    let eye = camera.robot_from_camera.translation;
+    let eye_xy = Vec2::new(eye.x, eye.y);
     let floor = floor.filter(|m| m.dimensions() == (camera.intrinsics.width_px, camera.intrinsics.height_px));
     let stands = |u: f32, v: f32| {
         let Some(m) = floor else {
@@ -633,7 +656,8 @@ fn obstacle_feet<'a>(
             continue;
         }
         let b = o.bbox;
-        let v = b.y_max.min(camera.intrinsics.height_px as f32 - 0.5);
+        let v = b.y_max.min(height_px - 0.5);
+        let cut_off = b.y_max >= cut_off_from_px;
         let mut u = b.x_min.max(0.0);
         while u <= b.x_max {
             if stands(u, v)
@@ -641,6 +665,20 @@ fn obstacle_feet<'a>(
                 && p.length_squared() < 16.0
             {
                 out.push(p);
+                if cut_off && let Some((body_m, band)) = hidden.as_mut() {
+                    // Along the ground ray towards the camera, half a cell at a
+                    // time, until a cell outside the body (or the camera's foot).
+                    let ray = eye_xy - p;
+                    let len = ray.length();
+                    let n = (len / 0.025).floor() as usize;
+                    for i in 1..=n {
+                        let q = p + ray * (0.025 * i as f32 / len);
+                        if q.length() < *body_m {
+                            break;
+                        }
+                        band.push(q);
+                    }
+                }
             }
             u += step as f32;
         }
@@ -835,7 +873,7 @@ mod tests {
             },
         ];
         let mut out = Vec::new();
-        obstacle_feet(&objects, &cam, 160, None, &mut out);
+        obstacle_feet(&objects, &cam, 160, None, &mut out, None);
         assert!(!out.is_empty());
         let foot = cam.floor_point(80.0, 90.0).expect("floor");
         for p in &out {
@@ -863,7 +901,7 @@ mod tests {
         // doorway taken for furniture), so it stands on nothing.
         let mut mask = wall_at_row(40);
         let mut out = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None);
         assert!(out.is_empty(), "{out:?}");
         // One leg, two pixels wide at columns 80-81, reaching the edge: feet
         // only beside it.
@@ -872,7 +910,7 @@ mod tests {
                 mask.pixels_mut()[y * 160 + x] = SegClass::Other;
             }
         }
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None);
         assert!(!out.is_empty());
         let (left, right) = (
             cam.floor_point(77.0, 90.0).expect("floor"),
@@ -883,7 +921,7 @@ mod tests {
         }
         // Without a mask (or one of another size) every column counts.
         let mut all = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, None, &mut all);
+        obstacle_feet(&doorway, &cam, 160, None, &mut all, None);
         let mut other_size = Vec::new();
         obstacle_feet(
             &doorway,
@@ -891,8 +929,68 @@ mod tests {
             160,
             Some(&SegMask::filled(80, 60, SegClass::Floor)),
             &mut other_size,
+            None,
         );
         assert_eq!(all.len(), 21);
         assert_eq!(other_size, all);
+    }
+
+    #[test]
+    fn a_box_cut_off_by_the_bottom_edge_may_stand_anywhere_back_to_the_body() {
+        let cam = camera();
+        let body_m = 0.177 + 0.05;
+        let detection = |y_max: f32| Detection {
+            bbox: BoundingBox {
+                x_min: 60.0,
+                y_min: 30.0,
+                x_max: 100.0,
+                y_max,
+            },
+            class: WallObjectClass::Furniture,
+            score: 0.8,
+        };
+        let bottom = cam.floor_point(80.0, 119.5).expect("floor").length();
+        assert!(
+            bottom > body_m + 0.1,
+            "the test needs a band below the view: {bottom} m"
+        );
+        let feet = |y_max: f32| {
+            let (mut out, mut band) = (Vec::new(), Vec::new());
+            obstacle_feet(
+                &[detection(y_max)],
+                &cam,
+                160,
+                None,
+                &mut out,
+                Some((body_m, &mut band)),
+            );
+            let mut without = Vec::new();
+            obstacle_feet(&[detection(y_max)], &cam, 160, None, &mut without, None);
+            assert_eq!(out, without, "the feet do not depend on the band");
+            (out, band)
+        };
+        // Cut off: the bottom row's floor, then each column's ray back to
+        // the body, the nearest within a step of its edge and none inside it.
+        let (plain, band) = feet(120.0);
+        assert_eq!(plain.len(), 14);
+        assert!(plain.iter().all(|p| p.length() > bottom - 0.02), "{plain:?}");
+        assert!(band.len() > 2 * plain.len(), "{} band points", band.len());
+        assert!(band.iter().all(|p| p.length() < bottom), "{band:?}");
+        let nearest = band.iter().map(|p| p.length()).fold(f32::INFINITY, f32::min);
+        assert!(nearest >= body_m && nearest < body_m + 0.03, "nearest {nearest} m");
+        for p in &band {
+            // On a ray from the camera's foot through a bottom-row foot.
+            let on_a_ray = plain.iter().any(|f| {
+                let (a, b) = (
+                    (*f - Vec2::new(0.1, 0.0)).normalize(),
+                    (*p - Vec2::new(0.1, 0.0)).normalize(),
+                );
+                a.dot(b) > 0.9999
+            });
+            assert!(on_a_ray, "{p:?} off every column's ray");
+        }
+        // A box whose foot the camera sees (above the bottom edge) has no band.
+        let (seen, band) = feet(110.0);
+        assert!(!seen.is_empty() && band.is_empty(), "{band:?}");
     }
 }

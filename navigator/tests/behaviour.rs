@@ -815,3 +815,58 @@ fn a_target_lost_from_afar_is_looked_at_again_from_nearer() {
     assert!(lost_at.is_some());
     assert_eq!((goal_at, collected), (None, 0));
 }
+
+#[test]
+fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
+    // The robot drives 0.5 m along open floor. Then a box cut off by the
+    // image's bottom edge puts one of the points where its object may stand
+    // 0.24 m ahead, in the band below the view.
+    let cam = turtlebot_camera();
+    let start = Pose2::IDENTITY;
+    let there = Pose2::new(0.5, 0.0, 0.0);
+    let hidden = [Vec2::new(0.24, 0.0)];
+    let nearest_seen_m = cam.floor_point(
+        cam.intrinsics.width_px as f32 / 2.0,
+        cam.intrinsics.height_px as f32 - 0.5,
+    );
+    assert!(
+        nearest_seen_m.is_some_and(|p| p.x > 0.26),
+        "the test needs a band below the view: {nearest_seen_m:?}"
+    );
+    let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        if let Some(t) = earlier {
+            // From the start, that floor (0.74 m ahead) was in view.
+            let (depth, mask) = view_of(&cam, &start, &[]);
+            free.update_with(&depth, &cam, &start, t, &[], &[], Some(&mask));
+        }
+        let (depth, mask) = view_of(&cam, &there, &[]);
+        free.set_hidden_feet(hidden);
+        free.update_with(&depth, &cam, &there, now_secs, &[], &[], Some(&mask));
+        free.corridor_free_distance(0.0)
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.cut_off_feet_reach_the_body, "opt-in");
+    let on = FreeSpaceConfig {
+        cut_off_feet_reach_the_body: true,
+        ..off
+    };
+    // Off: the points are ignored.
+    let open = corridor(off, None, 0.5);
+    assert!(open > 1.0, "open floor ahead: {open} m");
+    // On, floor never seen there: the object may stand there, the way is shut.
+    let shut = corridor(on, None, 0.5);
+    assert!(shut < 0.1, "{shut} m");
+    // On, that floor seen from the start 0.5 s ago: nothing stands there.
+    assert_eq!(corridor(on, Some(0.0), 0.5), open);
+    // On, that floor seen longer ago than the memory lasts: shut again.
+    let stale = corridor(on, Some(0.0), on.memory_secs + 1.0);
+    assert!(stale < 0.1, "{stale} m");
+    // What was shut stays in the memory like a detected foot.
+    let mut free = FreeSpacePlanner::new(on, 0.176);
+    let (depth, mask) = view_of(&cam, &there, &[]);
+    free.set_hidden_feet(hidden);
+    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
+    free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
+    assert!(free.corridor_free_distance(0.0) < 0.1, "forgotten on the next frame");
+}

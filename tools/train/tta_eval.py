@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""Test-time augmentation for the litter detector, measured offline (not used by the navigator).
+"""Test-time augmentation for a detector, measured offline (not used by the navigator).
 
     python3 tools/train/tta_eval.py --data /work/data/train_v3 [--split test] [--n N] [--tiles]
+                                    [--model litter_ssd|wall_objects_ssd]
 
-Scores the shipped litter detector (ONNX Runtime, no PyTorch) on a dataset
+Scores a shipped detector (the litter detector by default) (ONNX Runtime, no PyTorch) on a dataset
 split three or four ways, with the evaluation of det.evaluate (VOC all-point
 mAP@0.5 at candidates of score >= 0.01, mean F1 at the manifest's threshold):
 
@@ -77,11 +78,12 @@ def main():
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="test")
     ap.add_argument("--models", default=os.path.join(REPO, "assets", "models"))
+    ap.add_argument("--model", default="litter_ssd", choices=["litter_ssd", "wall_objects_ssd"])
     ap.add_argument("--n", type=int, default=0, help="only the first N frames")
     ap.add_argument("--tiles", action="store_true", help="also the 2x tiled variant (ten passes per frame)")
     args = ap.parse_args()
     man = json.load(open(os.path.join(args.models, "manifest.json")))
-    spec = next(m for m in man["models"] if m["name"] == "litter_ssd")
+    spec = next(m for m in man["models"] if m["name"] == args.model)
     thr = spec["score_threshold"]
     _, _, h, w = spec["input"]["shape"]
     anchors = anchor_boxes(spec["anchors"])
@@ -117,13 +119,15 @@ def main():
                     if np.sqrt((b[2] - b[0]) * (b[3] - b[1])) <= 12:
                         extra.append((*b, s, c))
             variants["tiles"].append(suppress(one + extra, k))
-    gts = split.litter[:n]
-    print(f"litter_ssd on {args.data} {args.split} ({n} frames), score threshold {thr:g}\n")
+    litter = args.model == "litter_ssd"
+    gts = (split.litter if litter else split.wall)[:n]
+    classes = data.LITTER_CLASSES if litter else data.WALL_CLASSES
+    print(f"{args.model} on {args.data} {args.split} ({n} frames), score threshold {thr:g}\n")
     print("| variant | passes | mAP@0.5 | mean F1@thr | mAP, items under 8 px |")
     print("|---|---|---|---|---|")
     for name, dets in variants.items():
-        r = det.evaluate(dets, gts, data.LITTER_CLASSES, (thr,))
-        small = det.evaluate(dets, gts, data.LITTER_CLASSES, (thr,), size_range=(0, 8))
+        r = det.evaluate(dets, gts, classes, (thr,))
+        small = det.evaluate(dets, gts, classes, (thr,), size_range=(0, 8))
         passes = {"single": 1, "tiles": 10}.get(name, 2)
         print(f"| {name} | {passes} | {r['map_voc']:.4f} | {r['at_threshold'][f'{thr:g}']['mean_f1']:.4f} | "
               f"{small['map_voc']:.4f} |")
