@@ -82,7 +82,7 @@ pub struct FreeSpaceConfig {
     /// stands somewhere between the nearest floor the camera sees and the
     /// body, in the band below the view. Its feet then run along each
     /// sampled column's ground ray from that nearest floor point back to
-    /// the body (a point every half cell, the last one a cell outside it)
+    /// the body (a point every 2.5 cm, the last one a cell outside it)
     /// instead of lying only at the bottom row's floor. Without it the
     /// object is believed as far as the nearest visible floor (9 cm beyond
     /// the TurtleBot2's bumper), and a box corner left in that band as the

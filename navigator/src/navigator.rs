@@ -666,8 +666,8 @@ fn obstacle_feet<'a>(
             {
                 out.push(p);
                 if cut_off && let Some((body_m, band)) = hidden.as_mut() {
-                    // Along the ground ray towards the camera, half a cell at a
-                    // time, until a cell outside the body (or the camera's foot).
+                    // Along the ground ray towards the camera, 2.5 cm at a time,
+                    // down to a cell outside the body (or the camera's foot).
                     let ray = eye_xy - p;
                     let len = ray.length();
                     let n = (len / 0.025).floor() as usize;
