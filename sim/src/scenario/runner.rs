@@ -664,8 +664,13 @@ fn run_loop(
                 }
                 if opts.raw_frames {
                     dump::save_rgb(&dir.join(format!("frame_{seq:06}_camera.png")), &frame.rgb)?;
-                    let boxes = serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).unwrap_or_default();
-                    dump::write_atomic(&dir.join(format!("frame_{seq:06}_truth.json")), &boxes)?;
+                    let path = dir.join(format!("frame_{seq:06}_truth.json"));
+                    let boxes =
+                        serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).map_err(|e| DumpError {
+                            path: path.display().to_string(),
+                            reason: e.to_string(),
+                        })?;
+                    dump::write_atomic(&path, &boxes)?;
                 }
                 let img = if shading == Shading::Textured {
                     crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t)
