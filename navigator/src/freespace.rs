@@ -94,6 +94,33 @@ pub struct FreeSpaceConfig {
     /// band point is kept. False by default (see
     /// assets/models/README.md, "Boxes cut off by the image's bottom edge").
     pub cut_off_feet_reach_the_body: bool,
+    /// A remembered cell where the segmented floor ended inside a detected
+    /// floor obstacle's box (see [`FreeSpacePlanner::set_boxed_bases`]: a
+    /// chair leg's foot, seen by both the segmentation and the detector) is
+    /// cleared only when the segmentation sees floor throughout the cell's
+    /// projection just above the floor, or after `memory_secs`, not when the
+    /// depth map sees past it. Monocular depth misses thin chair legs that
+    /// the segmentation sees, and a leg whose cell the depth map has cleared
+    /// is driven into once it is in the band below the view (the
+    /// TurtleBot2's camera sees the floor from 0.52 m). False by default.
+    pub boxed_bases_clear_only_on_floor: bool,
+    /// A floor obstacle's box (furniture, a dustbin, a plant pot) whose
+    /// bottom edge the segmentation sees as floor in every column, which
+    /// otherwise gives no feet (a doorway taken for furniture stands on
+    /// nothing), gives its bottom edge's feet as plain obstacle points:
+    /// they block while the box is detected and are cleared like depth
+    /// points once it is not. Light metal chair legs on a light floor are
+    /// seen by neither the segmentation nor monocular depth, only by the
+    /// detector; on the shipped worlds' frames (`unseen_worlds`) every such
+    /// box at the detector's threshold overlaps a real floor obstacle, on
+    /// `train_v3`'s test split 84 % (87 % of the boxes that stand on
+    /// something). Needs the segmentation. False by default.
+    pub baseless_boxes_block: bool,
+    /// A remembered cell is not seen through where the segmentation calls a
+    /// pixel of its projection neither floor nor wall (something standing
+    /// there, a chair leg the depth map misses), whatever the depth map says.
+    /// False by default.
+    pub segmented_objects_keep_cells: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
     /// With a wall/floor segmentation, a pixel segmented as wall is placed
@@ -129,6 +156,9 @@ impl Default for FreeSpaceConfig {
             detection_memory_secs: 10.0,
             nearer_view_replaces_feet: false,
             cut_off_feet_reach_the_body: false,
+            boxed_bases_clear_only_on_floor: false,
+            baseless_boxes_block: false,
+            segmented_objects_keep_cells: false,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,
@@ -172,10 +202,11 @@ fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
 }
 
 /// Obstacle cells in the odometry frame: for each, the exact obstacle point
-/// last seen in it (so corridor checks carry no quantisation error) and when.
+/// last seen in it (so corridor checks carry no quantisation error), when,
+/// and whether that frame's segmentation saw an object's base in it.
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
-    cells: BTreeMap<(i32, i32), ([f64; 2], f64)>,
+    cells: BTreeMap<(i32, i32), ([f64; 2], f64, bool)>,
     /// When a detected obstacle last fell in a cell, its horizontal range
     /// from the camera then, and whether it was a solid-based object's foot.
     detected: BTreeMap<(i32, i32), (f64, f32, bool)>,
@@ -197,9 +228,13 @@ impl ObstacleMemory {
 
     /// Remembered obstacle points in the odometry frame.
     pub fn points_in_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
-        self.cells.values().map(|(p, _)| *p)
+        self.cells.values().map(|(p, _, _)| *p)
     }
 }
+
+/// One obstacle point of a frame: its memory cell, squared range from the
+/// robot, odometry position, and whether it is a boxed base.
+type FramePoint = ((i32, i32), f32, [f64; 2], bool);
 
 /// A chosen heading.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -230,8 +265,9 @@ pub struct FreeSpacePlanner {
     /// Obstacle points of this frame and memory, in the robot frame.
     points: Vec<Vec2>,
     profile: CorridorProfile,
-    /// Per-frame obstacle points: (cell, squared range, odometry position).
-    scratch: Vec<((i32, i32), f32, [f64; 2])>,
+    /// Per-frame obstacle points: (cell, squared range, odometry position,
+    /// a boxed base).
+    scratch: Vec<FramePoint>,
     /// Floor seen in this frame within 4 m, odometry frame.
     floor: Vec<[f64; 2]>,
     /// Per sampled column, the top row of the floor run from the image bottom.
@@ -250,6 +286,9 @@ pub struct FreeSpacePlanner {
     /// Where an object cut off by the image's bottom edge may stand unseen,
     /// on the frame the next update sees (robot frame).
     hidden_feet: Vec<Vec2>,
+    /// Where the segmented floor ends inside a detected floor obstacle's box,
+    /// on the frame the next update sees (robot frame).
+    boxed_bases: Vec<Vec2>,
     /// With `cut_off_feet_reach_the_body`: when floor was last seen in each
     /// memory cell (odometry frame).
     floor_seen: BTreeMap<(i32, i32), f64>,
@@ -276,6 +315,7 @@ impl FreeSpacePlanner {
             litter_boxes: Vec::new(),
             solid_feet: Vec::new(),
             hidden_feet: Vec::new(),
+            boxed_bases: Vec::new(),
             floor_seen: BTreeMap::new(),
             feet_polar: Vec::new(),
             replaced: Vec::new(),
@@ -308,6 +348,18 @@ impl FreeSpacePlanner {
     pub fn set_hidden_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
         self.hidden_feet.clear();
         self.hidden_feet.extend(feet);
+    }
+
+    /// Points (robot frame) where the segmented floor ends below something
+    /// standing on it inside a detected floor obstacle's box (a chair leg's
+    /// foot), on the frame the next update sees. With
+    /// `FreeSpaceConfig::boxed_bases_clear_only_on_floor` and a segmentation,
+    /// that update keeps their cells until the segmentation sees floor
+    /// there; otherwise it treats them like its `extra_obstacles`. Then it
+    /// forgets them.
+    pub fn set_boxed_bases(&mut self, points: impl IntoIterator<Item = Vec2>) {
+        self.boxed_bases.clear();
+        self.boxed_bases.extend(points);
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -471,7 +523,7 @@ impl FreeSpacePlanner {
                 }
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-                    self.scratch.push((key(q), p.x * p.x + p.y * p.y, q));
+                    self.scratch.push((key(q), p.x * p.x + p.y * p.y, q, false));
                 } else if label == Some(SegClass::Other) && p.z <= cfg.floor_tolerance_m {
                     // A pixel the segmentation calls neither wall nor floor is
                     // furniture, or floor it did not recognise (another room's,
@@ -501,17 +553,24 @@ impl FreeSpacePlanner {
         } else {
             hidden_feet.clear();
         }
-        let first_solid = extra_obstacles.len() + detected.len() + hidden_feet.len();
+        let boxed_bases = std::mem::take(&mut self.boxed_bases);
+        // Without the setting (or a segmentation to clear them) boxed bases
+        // are plain extra obstacles.
+        let bases = cfg.boxed_bases_clear_only_on_floor && floor_px.is_some();
+        let plain = extra_obstacles.len() + boxed_bases.len();
+        let first_solid = plain + detected.len() + hidden_feet.len();
         for (i, p) in extra_obstacles
             .iter()
+            .chain(&boxed_bases)
             .chain(detected)
             .chain(&hidden_feet)
             .chain(&solid_feet)
             .enumerate()
         {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-            self.scratch.push((key(q), p.length_squared(), q));
-            if remember_detections && i >= extra_obstacles.len() {
+            let base = bases && i >= extra_obstacles.len() && i < plain;
+            self.scratch.push((key(q), p.length_squared(), q, base));
+            if remember_detections && i >= plain {
                 let range_m = (*p - eye_xy).length();
                 let solid = i >= first_solid;
                 self.memory.detected.insert(key(q), (stamp_secs, range_m, solid));
@@ -527,10 +586,16 @@ impl FreeSpacePlanner {
                 .then(a.2[0].total_cmp(&b.2[0]))
                 .then(a.2[1].total_cmp(&b.2[1]))
         });
+        // A cell holds a base when any of its points is one.
+        for i in (1..self.scratch.len()).rev() {
+            if self.scratch[i].0 == self.scratch[i - 1].0 && self.scratch[i].3 {
+                self.scratch[i - 1].3 = true;
+            }
+        }
         self.scratch.dedup_by_key(|e| e.0);
-        for &(k, _, q) in &self.scratch {
+        for &(k, _, q, base) in &self.scratch {
             // Keep the point nearest to the robot within a cell: it bounds the free space.
-            self.memory.cells.insert(k, (q, stamp_secs));
+            self.memory.cells.insert(k, (q, stamp_secs, base));
         }
         if cfg.nearer_view_replaces_feet
             && remember_detections
@@ -544,6 +609,8 @@ impl FreeSpacePlanner {
         self.solid_feet.clear();
         self.hidden_feet = hidden_feet;
         self.hidden_feet.clear();
+        self.boxed_bases = boxed_bases;
+        self.boxed_bases.clear();
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
@@ -554,7 +621,9 @@ impl FreeSpacePlanner {
         } else {
             &[]
         };
-        self.memory.cells.retain(|key, (c, last)| {
+        let bases_need_floor = cfg.boxed_bases_clear_only_on_floor;
+        let other_keeps = cfg.segmented_objects_keep_cells;
+        self.memory.cells.retain(|key, (c, last, base)| {
             if *last == stamp_secs {
                 return true;
             }
@@ -567,6 +636,34 @@ impl FreeSpacePlanner {
             }
             if detected_cells.contains_key(key) {
                 return true;
+            }
+            if bases_need_floor
+                && *base
+                && let Some(px) = floor_px
+            {
+                // Where the segmentation saw an object's base, only its seeing
+                // floor there clears the cell: the projection of the cell just
+                // above the floor, two cells wide, lies inside the image and is
+                // floor throughout (the floor behind an empty cell). Depth seeing
+                // past it does not: monocular depth misses thin legs.
+                let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, cfg.floor_tolerance_m + 0.02);
+                let in_camera = camera_from_robot.transform_point3(pr);
+                let Some(center) = k.project(in_camera) else {
+                    return true;
+                };
+                let half_px = (k.fx_px * cell / in_camera.z.max(0.05)).max(1.0);
+                let (u0, v0) = (center.x - half_px, center.y - half_px);
+                if u0 < 0.0 || v0 < 0.0 || center.x + half_px >= w as f32 || center.y + half_px >= h as f32 {
+                    return true;
+                }
+                let floor_throughout = (0..5).all(|a| {
+                    (0..5).all(|b| {
+                        let u = (u0 + half_px * a as f32 / 2.0) as u32;
+                        let v = (v0 + half_px * b as f32 / 2.0) as u32;
+                        px[(v * w + u) as usize] == SegClass::Floor
+                    })
+                });
+                return !floor_throughout;
             }
             // A cell is cleared only when the camera sees past all of it: its
             // projection (two cells wide, at mid obstacle height and just above
@@ -603,7 +700,15 @@ impl FreeSpacePlanner {
                                 && in_boxes(litter_boxes, u, v)
                                 && camera.point_in_robot(u, v, measured).z < cfg.litter_max_height_m
                         };
-                        if measured <= cam_depth + 0.15 && !on_litter() {
+                        // With `segmented_objects_keep_cells`, a sample the segmentation
+                        // calls neither floor nor wall is something standing there.
+                        let object = || {
+                            other_keeps
+                                && floor_px.is_some_and(|px| {
+                                    px.get(v as usize * w as usize + u as usize) == Some(&SegClass::Other)
+                                })
+                        };
+                        if (measured <= cam_depth + 0.15 && !on_litter()) || object() {
                             seen_through = false;
                             break 'samples;
                         }
@@ -674,7 +779,7 @@ impl FreeSpacePlanner {
             if !solid || seen_secs == stamp_secs {
                 continue;
             }
-            let Some(&(c, last)) = self.memory.cells.get(key) else {
+            let Some(&(c, last, _)) = self.memory.cells.get(key) else {
                 continue;
             };
             if last == stamp_secs {

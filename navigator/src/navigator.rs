@@ -10,8 +10,8 @@ use crate::frame::{Frame, SensorInput};
 use crate::freespace::{FreeDirection, FreeSpaceConfig, FreeSpacePlanner};
 use crate::image::DepthImage;
 use crate::perception::{
-    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask, WallFloorSegmenter,
-    WallObjectClass, WallObjectDetector,
+    BoundingBox, DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask,
+    WallFloorSegmenter, WallObjectClass, WallObjectDetector,
 };
 use crate::slic::{Slic, SlicParams, Superpixels};
 use crate::sweep::{SweepBehavior, SweepConfig, SweepDecision, SweepEvent, SweepInput};
@@ -174,6 +174,13 @@ pub struct Navigator {
     /// Where objects cut off by the image's bottom edge may stand unseen (robot frame).
     hidden_feet: Vec<Vec2>,
     edge_obstacles: Vec<Vec2>,
+    /// This frame's floor obstacle boxes (furniture, dustbins, plant pots),
+    /// and the floor's edge points inside them.
+    floor_obstacle_boxes: Vec<BoundingBox>,
+    boxed_bases: Vec<Vec2>,
+    /// Feet of floor obstacle boxes with nothing but floor under their bottom
+    /// edge (`free_space.baseless_boxes_block`).
+    baseless_feet: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
     frame_period_secs: f64,
@@ -233,6 +240,9 @@ impl Navigator {
             solid_feet: Vec::new(),
             hidden_feet: Vec::new(),
             edge_obstacles: Vec::new(),
+            floor_obstacle_boxes: Vec::new(),
+            boxed_bases: Vec::new(),
+            baseless_feet: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
             frame_period_secs: 0.1,
@@ -375,6 +385,8 @@ impl Navigator {
         self.box_obstacles.clear();
         self.solid_feet.clear();
         self.hidden_feet.clear();
+        self.floor_obstacle_boxes.clear();
+        self.baseless_feet.clear();
         let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
         if let Some(objects) = objects {
             // Dustbins and plant pots stand on a solid base the camera sees;
@@ -383,6 +395,7 @@ impl Navigator {
             // With `cut_off_feet_reach_the_body`, where a cut-off box's object may stand unseen.
             let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
             let reach = self.cfg.free_space.cut_off_feet_reach_the_body;
+            let baseless = self.cfg.free_space.baseless_boxes_block;
             obstacle_feet(
                 objects.iter().filter(|o| !solid(o)),
                 &camera,
@@ -390,6 +403,7 @@ impl Navigator {
                 floor,
                 &mut self.box_obstacles,
                 reach.then_some((body_m, &mut self.hidden_feet)),
+                baseless.then_some(&mut self.baseless_feet),
             );
             obstacle_feet(
                 objects.iter().filter(solid),
@@ -398,13 +412,30 @@ impl Navigator {
                 floor,
                 &mut self.solid_feet,
                 reach.then_some((body_m, &mut self.hidden_feet)),
+                baseless.then_some(&mut self.baseless_feet),
+            );
+            self.floor_obstacle_boxes.extend(
+                objects
+                    .iter()
+                    .filter(|o| matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot))
+                    .map(|o| o.bbox),
             );
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
+        self.boxed_bases.clear();
         if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
-            floor_edge_points(seg, &litter, &camera, &mut self.edge_obstacles);
+            floor_edge_points(
+                seg,
+                &litter,
+                &camera,
+                &mut self.edge_obstacles,
+                Some((&self.floor_obstacle_boxes, &mut self.boxed_bases)),
+            );
         }
+        // Feet of boxes standing on nothing the segmentation sees are plain points too.
+        self.edge_obstacles.extend_from_slice(&self.baseless_feet);
+        self.free.set_boxed_bases(self.boxed_bases.iter().copied());
         self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
         self.free.set_solid_feet(self.solid_feet.iter().copied());
         self.free.set_hidden_feet(self.hidden_feet.iter().copied());
@@ -628,6 +659,7 @@ fn obstacle_feet<'a>(
     floor: Option<&SegMask>,
     out: &mut Vec<Vec2>,
     mut hidden: Option<(f32, &mut Vec<Vec2>)>,
+    mut baseless: Option<&mut Vec<Vec2>>,
 ) {
     let step = (width_px / 50).max(1);
     let height_px = camera.intrinsics.height_px as f32;
@@ -658,6 +690,30 @@ fn obstacle_feet<'a>(
         let b = o.bbox;
         let v = b.y_max.min(height_px - 0.5);
         let cut_off = b.y_max >= cut_off_from_px;
+        if let Some(plain) = baseless.as_mut()
+            && floor.is_some()
+        {
+            // Nothing but floor under the whole bottom edge: legs the
+            // segmentation does not see, or no object at all.
+            let mut u = b.x_min.max(0.0);
+            let mut any = false;
+            while u <= b.x_max && !any {
+                any = stands(u, v);
+                u += step as f32;
+            }
+            if !any {
+                let mut u = b.x_min.max(0.0);
+                while u <= b.x_max {
+                    if let Some(p) = camera.floor_point(u, v)
+                        && p.length_squared() < 16.0
+                    {
+                        plain.push(p);
+                    }
+                    u += step as f32;
+                }
+                continue;
+            }
+        }
         let mut u = b.x_min.max(0.0);
         while u <= b.x_max {
             if stands(u, v)
@@ -690,16 +746,21 @@ fn obstacle_feet<'a>(
 /// in the rows above it) and is not inside a litter box: its floor point, in
 /// the robot frame, within 4 m. A column whose bottom pixel is not floor
 /// gives the image's nearest floor point (the obstacle is at least that near).
+/// With `boxed`, a foot (floor seen below it) inside one of its boxes, or a
+/// few rows below one, goes to its points instead of `out`.
 fn floor_edge_points(
     seg: &SegMask,
     litter: &[Detection<LitterClass>],
     camera: &crate::geometry::CameraModel,
     out: &mut Vec<Vec2>,
+    mut boxed: Option<(&[BoundingBox], &mut Vec<Vec2>)>,
 ) {
     let (w, h) = seg.dimensions();
     if w == 0 || h < 8 {
         return;
     }
+    // A learned box's bottom edge may sit a few rows above the foot.
+    let below_box_px = (h / 30).max(2) as f32;
     let step = (w / 80).max(1);
     let rise = (h / 12).max(3) as i64;
     let px = seg.pixels();
@@ -725,11 +786,23 @@ fn floor_edge_points(
         if in_litter {
             continue;
         }
+        // Floor seen below it: a foot, not only the nearest floor in view.
+        let foot_in_view = vf < h as f32;
         let vf = vf.min(h as f32 - 0.5);
         if let Some(p) = camera.floor_point(uf, vf)
             && p.length_squared() < 16.0
         {
-            out.push(p);
+            match boxed.as_mut() {
+                Some((boxes, bases))
+                    if foot_in_view
+                        && boxes.iter().any(|b| {
+                            uf >= b.x_min && uf <= b.x_max && vf >= b.y_min && vf <= b.y_max + below_box_px
+                        }) =>
+                {
+                    bases.push(p);
+                }
+                _ => out.push(p),
+            }
         }
     }
 }
@@ -806,7 +879,7 @@ mod tests {
     fn floor_edge_points_lie_on_the_wall_base() {
         let cam = camera();
         let mut out = Vec::new();
-        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out);
+        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out, None);
         assert_eq!(out.len(), 80, "one point per sampled column");
         let expect = cam.floor_point(80.5, 70.0).expect("floor");
         for p in &out {
@@ -824,8 +897,36 @@ mod tests {
             score: 0.9,
         }];
         out.clear();
-        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out);
+        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out, None);
         assert_eq!(out.len(), 60);
+    }
+
+    #[test]
+    fn floor_edges_inside_a_floor_obstacle_box_are_its_bases() {
+        let cam = camera();
+        let edges = |mask: &SegMask, b: BoundingBox| {
+            let (mut out, mut bases) = (Vec::new(), Vec::new());
+            floor_edge_points(mask, &[], &cam, &mut out, Some((&[b], &mut bases)));
+            let mut plain = Vec::new();
+            floor_edge_points(mask, &[], &cam, &mut plain, None);
+            assert_eq!(out.len() + bases.len(), plain.len(), "each point goes one way");
+            (out.len(), bases.len())
+        };
+        let bbox = |y_max: f32| BoundingBox {
+            x_min: 40.0,
+            y_min: 30.0,
+            x_max: 80.0,
+            y_max,
+        };
+        // The floor ends at row 70: columns 40 to 80 (every other one).
+        assert_eq!(edges(&wall_at_row(70), bbox(70.0)), (60, 20));
+        // A box whose bottom edge sits four rows (a thirtieth) above the foot still holds it...
+        assert_eq!(edges(&wall_at_row(70), bbox(66.0)), (60, 20));
+        // ...one that ends higher does not.
+        assert_eq!(edges(&wall_at_row(70), bbox(65.0)), (80, 0));
+        // No floor below it in view: the nearest floor in view is no foot.
+        let all_other = SegMask::filled(160, 120, SegClass::Other);
+        assert_eq!(edges(&all_other, bbox(119.0)), (80, 0));
     }
 
     #[test]
@@ -833,7 +934,7 @@ mod tests {
         let cam = camera();
         let mut out = Vec::new();
         // All floor: nothing stands anywhere.
-        floor_edge_points(&SegMask::filled(160, 120, SegClass::Floor), &[], &cam, &mut out);
+        floor_edge_points(&SegMask::filled(160, 120, SegClass::Floor), &[], &cam, &mut out, None);
         assert!(out.is_empty());
         // A two-row stripe of "other" inside the floor (a rug edge, a stain)
         // does not rise: floor continues right above it.
@@ -843,7 +944,7 @@ mod tests {
                 *p = SegClass::Other;
             }
         }
-        floor_edge_points(&m, &[], &cam, &mut out);
+        floor_edge_points(&m, &[], &cam, &mut out, None);
         let near = cam.floor_point(80.5, 92.0).expect("floor");
         assert!(
             out.iter().all(|p| p.x > near.x + 0.2),
@@ -873,7 +974,7 @@ mod tests {
             },
         ];
         let mut out = Vec::new();
-        obstacle_feet(&objects, &cam, 160, None, &mut out, None);
+        obstacle_feet(&objects, &cam, 160, None, &mut out, None, None);
         assert!(!out.is_empty());
         let foot = cam.floor_point(80.0, 90.0).expect("floor");
         for p in &out {
@@ -901,8 +1002,15 @@ mod tests {
         // doorway taken for furniture), so it stands on nothing.
         let mut mask = wall_at_row(40);
         let mut out = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, None);
         assert!(out.is_empty(), "{out:?}");
+        // Asked for them (`baseless_boxes_block`), its whole bottom edge gives plain points instead.
+        let mut plain = Vec::new();
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, Some(&mut plain));
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(plain.len(), 21);
+        let edge = cam.floor_point(80.0, 90.0).expect("floor");
+        assert!(plain.iter().all(|p| (p.x - edge.x).abs() < 1e-3), "{plain:?}");
         // One leg, two pixels wide at columns 80-81, reaching the edge: feet
         // only beside it.
         for y in 40..=90 {
@@ -910,8 +1018,10 @@ mod tests {
                 mask.pixels_mut()[y * 160 + x] = SegClass::Other;
             }
         }
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None);
+        let mut plain = Vec::new();
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, Some(&mut plain));
         assert!(!out.is_empty());
+        assert!(plain.is_empty(), "it stands on something: {plain:?}");
         let (left, right) = (
             cam.floor_point(77.0, 90.0).expect("floor"),
             cam.floor_point(85.0, 90.0).expect("floor"),
@@ -921,7 +1031,7 @@ mod tests {
         }
         // Without a mask (or one of another size) every column counts.
         let mut all = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, None, &mut all, None);
+        obstacle_feet(&doorway, &cam, 160, None, &mut all, None, None);
         let mut other_size = Vec::new();
         obstacle_feet(
             &doorway,
@@ -929,6 +1039,7 @@ mod tests {
             160,
             Some(&SegMask::filled(80, 60, SegClass::Floor)),
             &mut other_size,
+            None,
             None,
         );
         assert_eq!(all.len(), 21);
@@ -963,9 +1074,10 @@ mod tests {
                 None,
                 &mut out,
                 Some((body_m, &mut band)),
+                None,
             );
             let mut without = Vec::new();
-            obstacle_feet(&[detection(y_max)], &cam, 160, None, &mut without, None);
+            obstacle_feet(&[detection(y_max)], &cam, 160, None, &mut without, None, None);
             assert_eq!(out, without, "the feet do not depend on the band");
             (out, band)
         };

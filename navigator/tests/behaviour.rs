@@ -870,3 +870,116 @@ fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
     free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
     assert!(free.corridor_free_distance(0.0) < 0.1, "forgotten on the next frame");
 }
+
+#[test]
+fn a_leg_the_segmentation_and_the_detector_see_outlasts_a_depth_map_that_misses_it() {
+    // A chair leg 2 cm thick stands 1 m ahead. The depth network misses it
+    // (it reads the floor behind), the segmentation sees it, and its foot
+    // lies inside the detector's furniture box. The robot drives up to
+    // 0.3 m from it, well inside the band below the view.
+    let cam = turtlebot_camera();
+    let leg = Aabb {
+        lo: Vec3::new(1.0, -0.01, 0.0),
+        hi: Vec3::new(1.02, 0.01, 0.45),
+    };
+    let nearest_seen = cam
+        .floor_point(
+            cam.intrinsics.width_px as f32 / 2.0,
+            cam.intrinsics.height_px as f32 - 0.5,
+        )
+        .expect("floor");
+    assert!(
+        nearest_seen.x > 0.45,
+        "the test needs a band below the view: {nearest_seen:?}"
+    );
+    // `boxed`: the floor's edge at the leg's foot is inside a furniture box
+    // (else a plain extra point); `segmented`: the frames have a mask.
+    let drive = |cfg: FreeSpaceConfig, boxed: bool, segmented: bool| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        for i in 0..=7 {
+            let pose = Pose2::new(0.1 * f64::from(i), 0.0, 0.0);
+            let (_, mask) = view_of(&cam, &pose, &[leg]);
+            let (missed, _) = view_of(&cam, &pose, &[]);
+            // The floor's edge at the leg's foot, while the foot is in view.
+            let foot = Vec2::new(1.0 - 0.1 * i as f32, 0.0);
+            let edge: &[Vec2] = if foot.x > nearest_seen.x { &[foot] } else { &[] };
+            let floor = segmented.then_some(&mask);
+            let stamp = 0.1 * f64::from(i);
+            if boxed {
+                free.set_boxed_bases(edge.iter().copied());
+                free.update_with(&missed, &cam, &pose, stamp, &[], &[], floor);
+            } else {
+                free.update_with(&missed, &cam, &pose, stamp, edge, &[], floor);
+            }
+        }
+        free
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.boxed_bases_clear_only_on_floor, "opt-in");
+    let on = FreeSpaceConfig {
+        boxed_bases_clear_only_on_floor: true,
+        ..off
+    };
+    // Off: the depth map saw past the leg's cell and cleared it.
+    let open = drive(off, true, true).corridor_free_distance(0.0);
+    assert!(open > 1.0, "the leg is forgotten: {open} m ahead");
+    // On, but the foot outside any box: the same.
+    assert_eq!(drive(on, false, true).corridor_free_distance(0.0), open);
+    // On: the segmentation never saw floor there, the leg stays.
+    let mut free = drive(on, true, true);
+    let blocked = free.corridor_free_distance(0.0);
+    assert!(blocked < 0.3 - 0.1, "the leg blocks the way: {blocked} m");
+    // Without a segmentation boxed bases are plain depth points.
+    assert_eq!(
+        drive(on, true, false).corridor_free_distance(0.0),
+        drive(off, false, false).corridor_free_distance(0.0)
+    );
+    // Seen from where its foot is in view again, and gone (floor throughout
+    // its cell), the leg's cell clears.
+    let back = Pose2::new(0.2, 0.0, 0.0);
+    let (_, mask) = view_of(&cam, &back, &[leg]);
+    let (missed, gone) = view_of(&cam, &back, &[]);
+    free.update_with(&missed, &cam, &back, 1.0, &[], &[], Some(&mask));
+    assert!(free.corridor_free_distance(0.0) < 0.8, "still there, still blocking");
+    free.update_with(&missed, &cam, &back, 1.1, &[], &[], Some(&gone));
+    let cleared = free.corridor_free_distance(0.0);
+    assert!(cleared > 1.5, "floor where it stood clears it: {cleared} m");
+}
+
+#[test]
+fn a_cell_the_segmentation_sees_an_object_in_is_not_seen_through() {
+    // A chair leg 0.45 m ahead, its foot below the view, seen once by
+    // depth; then the depth network misses it (it reads the floor behind)
+    // while the segmentation still labels it neither floor nor wall. (A
+    // cell is cleared only where the camera sees past it at every height in
+    // view: the floor just behind a cell seen near the floor is no farther
+    // than the margin, so this is where depth clears cells.)
+    let cam = turtlebot_camera();
+    let leg = Aabb {
+        lo: Vec3::new(0.45, -0.02, 0.0),
+        hi: Vec3::new(0.47, 0.02, 0.45),
+    };
+    let (seen, with_leg) = view_of(&cam, &Pose2::IDENTITY, &[leg]);
+    let (missed, floor_only) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let later = |cfg: FreeSpaceConfig, mask: &SegMask| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&seen, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&with_leg));
+        let first = free.corridor_free_distance(0.0);
+        free.update_with(&missed, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(mask));
+        (first, free.corridor_free_distance(0.0))
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.segmented_objects_keep_cells, "opt-in");
+    let on = FreeSpaceConfig {
+        segmented_objects_keep_cells: true,
+        ..off
+    };
+    let (first, after) = later(off, &with_leg);
+    assert!(first < 0.25, "seen, the leg blocks the way: {first} m");
+    assert!(after > 1.5, "off, the depth map clears it: {after} m");
+    let (_, kept) = later(on, &with_leg);
+    assert_eq!(kept, first, "on, the segmented leg keeps its cell");
+    // Floor where it stood clears it either way.
+    let (_, cleared) = later(on, &floor_only);
+    assert_eq!(cleared, after);
+}
