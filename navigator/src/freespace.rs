@@ -84,8 +84,9 @@ pub struct FreeSpaceConfig {
     /// sampled column's ground ray from that nearest floor point back to
     /// the body (a point every 2.5 cm, the last one a cell outside it)
     /// instead of lying only at the bottom row's floor. Without it the
-    /// object is believed as far as the nearest visible floor (9 cm beyond
-    /// the TurtleBot2's bumper), and a box corner left in that band as the
+    /// object is believed as far as the nearest visible floor (0.52 m from
+    /// the TurtleBot2's centre, 0.35 m beyond its bumper), and a box corner
+    /// left in that band as the
     /// robot turns away is driven into. Those band points (see
     /// [`FreeSpacePlanner::set_hidden_feet`]) are kept only in cells where
     /// the segmentation has not labelled floor within `memory_secs`: the
