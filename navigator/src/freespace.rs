@@ -103,7 +103,10 @@ pub struct FreeSpaceConfig {
     /// depth map sees past it. Monocular depth misses thin chair legs that
     /// the segmentation sees, and a leg whose cell the depth map has cleared
     /// is driven into once it is in the band below the view (the
-    /// TurtleBot2's camera sees the floor from 0.52 m). False by default.
+    /// TurtleBot2's camera sees the floor from 0.52 m). False by default:
+    /// it ends one chair contact on the learned office and opens courses
+    /// that meet another chair, whose legs no network sees
+    /// (assets/models/README.md, "Chair legs the depth network misses").
     pub boxed_bases_clear_only_on_floor: bool,
     /// A floor obstacle's box (furniture, a dustbin, a plant pot) whose
     /// bottom edge the segmentation sees as floor in every column, which
@@ -115,12 +118,15 @@ pub struct FreeSpaceConfig {
     /// detector; on the shipped worlds' frames (`unseen_worlds`) every such
     /// box at the detector's threshold overlaps a real floor obstacle, on
     /// `train_v3`'s test split 84 % (87 % of the boxes that stand on
-    /// something). Needs the segmentation. False by default.
+    /// something). Needs the segmentation. False by default (the same
+    /// README section).
     pub baseless_boxes_block: bool,
     /// A remembered cell is not seen through where the segmentation calls a
     /// pixel of its projection neither floor nor wall (something standing
     /// there, a chair leg the depth map misses), whatever the depth map says.
-    /// False by default.
+    /// False by default: on the learned sweeps it ends every chair contact
+    /// of the other two settings but costs litter everywhere (the same
+    /// README section).
     pub segmented_objects_keep_cells: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
