@@ -419,6 +419,56 @@ fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
     assert_eq!(without_timing(&plain), without_timing(&flat_report));
 }
 
+/// A sweep's frame dumps add a top-down panel of the navigator's obstacle
+/// memory over the world's true solid footprints; wall following keeps two.
+#[test]
+fn sweep_frame_dumps_show_the_obstacle_memory_over_the_true_footprints() {
+    let path = root().join("scenarios/office_sweep.toml");
+    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    // Facing `chair#1` (at (4.3, 1.3)) from 0.7 m.
+    sc.start = navigator::Pose2::new(3.6, 1.3, 0.0);
+    sc.time_limit_secs = 0.5;
+    let dir = out_dir("dumps_memory_panel");
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = RunOptions {
+        out_dir: dir.clone(),
+        frames: FramePolicy::Every(4),
+        raw_frames: false,
+        progress: false,
+    };
+    run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
+    let img = sim::dump::load_rgb(&dir.join("frames/frame_000004.png")).expect("frame dump");
+    let w = sc.camera.width_px;
+    assert_eq!(img.width(), 3 * w, "camera, depth and memory panels");
+    let (mut truth, mut memory) = (0, 0);
+    for y in 0..img.height() {
+        for p in &img.row(y)[2 * w as usize..] {
+            // The truth's outlines, and the memory's depth points.
+            truth += usize::from(*p == [235, 80, 80]);
+            memory += usize::from(*p == [220, 220, 220]);
+        }
+    }
+    assert!(truth > 10, "the chair's legs and the walls: {truth} px");
+    assert!(memory > 0, "the depth map's obstacle points");
+    // Not the sweep: two panels, as before.
+    let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let mut wall = wall;
+    wall.time_limit_secs = 0.5;
+    let dir = out_dir("dumps_memory_panel_wall");
+    let _ = std::fs::remove_dir_all(&dir);
+    run(
+        &wall,
+        &RunOptions {
+            out_dir: dir.clone(),
+            ..opts
+        },
+        &AtomicBool::new(false),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let img = sim::dump::load_rgb(&dir.join("frames/frame_000004.png")).expect("frame dump");
+    assert_eq!(img.width(), 2 * wall.camera.width_px);
+}
+
 /// `--raw-frames`: beside each annotated dump, the camera image as the
 /// navigator got it and the frame's ground-truth boxes, without changing the run.
 #[test]

@@ -237,6 +237,32 @@ impl ObstacleMemory {
     pub fn points_in_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
         self.cells.values().map(|(p, _, _)| *p)
     }
+
+    /// Remembered cells with what keeps them, for debugging pictures.
+    pub fn cells(&self) -> impl Iterator<Item = RememberedCell> + '_ {
+        self.cells
+            .iter()
+            .map(|(key, &(point_odom, last_secs, base))| RememberedCell {
+                point_odom,
+                last_secs,
+                detected: self.detected.contains_key(key),
+                base,
+            })
+    }
+}
+
+/// One cell of the obstacle memory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RememberedCell {
+    /// The obstacle point that bounds the cell, odometry frame.
+    pub point_odom: [f64; 2],
+    /// When something last fell in it.
+    pub last_secs: f64,
+    /// A detected foot keeps it whatever the depth map sees
+    /// (`detection_memory_secs`).
+    pub detected: bool,
+    /// A boxed base (`boxed_bases_clear_only_on_floor`).
+    pub base: bool,
 }
 
 /// One obstacle point of a frame: its memory cell, squared range from the

@@ -1,8 +1,11 @@
 //! Annotated frame dumps: what the navigator perceived and decided, drawn
-//! over the camera image, beside the depth it planned with.
+//! over the camera image, beside the depth it planned with and a top-down
+//! view of its obstacle memory over the true solid footprints.
 
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 use navigator::Frame;
+use navigator::freespace::FreeSpacePlanner;
+use navigator::geometry::Pose2;
 use navigator::image::RgbImage;
 use navigator::navigator::DebugRecord;
 use navigator::perception::SegClass;
@@ -10,13 +13,32 @@ use navigator::sweep::SweepEvent;
 
 use crate::draw::{self, Canvas};
 use crate::render::RenderedFrame;
+use crate::world::geom2::Footprint;
 
-/// `[annotated camera image | depth]` with a header line.
-pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_secs: f64) -> RgbImage {
+/// What the top-down memory panel draws: the navigator's obstacle memory
+/// (odometry frame, drawn with the odometry pose) over the world's solid
+/// footprints (drawn with the true pose), both in the robot frame.
+#[derive(Debug)]
+pub struct MemoryView<'a> {
+    pub free: &'a FreeSpacePlanner,
+    pub world_from_robot: Pose2,
+    pub footprints: &'a [Footprint],
+}
+
+/// `[annotated camera image | depth | obstacle memory]` with a header line
+/// (the memory panel only with `memory`).
+pub fn annotate(
+    frame: &Frame,
+    dbg: &DebugRecord,
+    _truth: &RenderedFrame,
+    time_secs: f64,
+    memory: Option<&MemoryView>,
+) -> RgbImage {
     let (w, h) = frame.rgb.dimensions();
     let font = (h as f32 / 16.0).clamp(9.0, 18.0);
     let header = (font * 1.5) as u32;
-    let mut out = RgbImage::filled(2 * w, h + header, [20, 20, 24]);
+    let panels = if memory.is_some() { 3 } else { 2 };
+    let mut out = RgbImage::filled(panels * w, h + header, [20, 20, 24]);
     let mut left = frame.rgb.clone();
     {
         let mut c = Canvas::new(&mut left);
@@ -144,12 +166,17 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
         }
     }
     let depth = crate::dump::depth_false_color(&dbg.depth, 5.0);
+    let top = memory.map(|m| memory_panel(frame, dbg, m, w, h, font));
+    let ow = (panels * w) as usize;
     for y in 0..h {
-        let dst = (y + header) as usize * 2 * w as usize;
-        let row = &mut out.pixels_mut()[dst..dst + 2 * w as usize];
+        let dst = (y + header) as usize * ow;
+        let row = &mut out.pixels_mut()[dst..dst + ow];
         row[..w as usize].copy_from_slice(left.row(y));
         if depth.same_size(&frame.rgb) {
-            row[w as usize..].copy_from_slice(depth.row(y));
+            row[w as usize..2 * w as usize].copy_from_slice(depth.row(y));
+        }
+        if let Some(t) = &top {
+            row[2 * w as usize..].copy_from_slice(t.row(y));
         }
     }
     let mut c = Canvas::new(&mut out);
@@ -172,4 +199,132 @@ pub fn annotate(frame: &Frame, dbg: &DebugRecord, _truth: &RenderedFrame, time_s
         "depth (0-5 m)",
     );
     out
+}
+
+/// The robot frame from above, forward up: 1.6 m ahead to 0.4 m behind.
+/// Red outlines: the world's solid footprints below the robot's height
+/// (true pose; a chair leg at least a dot); the robot's disc and
+/// the camera's field of view, with the nearest floor in view (the band
+/// below the view lies between it and the body); the obstacle memory:
+/// white a depth or floor-edge point, orange a detected foot, magenta a
+/// boxed base, brighter when seen this frame.
+fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32, font: f32) -> RgbImage {
+    let mut img = RgbImage::filled(w, h, [14, 16, 22]);
+    let (ahead_m, behind_m) = (1.6f32, 0.4f32);
+    let px_per_m = h as f32 / (ahead_m + behind_m);
+    let (cx, cy) = (0.5 * w as f32, ahead_m * px_per_m);
+    // Robot frame (x forward, y left) to panel pixels.
+    let to_px = |p: Vec2| (cx - p.y * px_per_m, cy - p.x * px_per_m);
+    let mut c = Canvas::new(&mut img);
+    // A 0.5 m grid.
+    for i in -8..=8 {
+        let d = 0.5 * i as f32;
+        let (x, _) = to_px(Vec2::new(0.0, d));
+        c.line(x, 0.0, x, h as f32, [34, 38, 48], 1.0);
+        let (_, y) = to_px(Vec2::new(d, 0.0));
+        c.line(0.0, y, w as f32, y, [34, 38, 48], 1.0);
+    }
+    // Truth, through the true pose.
+    let robot_from_world = m.world_from_robot.inverse();
+    let to_robot = |p: Vec2| {
+        let r = robot_from_world.transform_point([f64::from(p.x), f64::from(p.y)]);
+        Vec2::new(r[0] as f32, r[1] as f32)
+    };
+    let reach_m = ahead_m.max(0.5 * w as f32 / px_per_m) + 1.0;
+    let truth_color = [235, 80, 80];
+    let draw_truth = |c: &mut Canvas, fill: bool| {
+        for f in m.footprints {
+            match f {
+                Footprint::Rect(r) => {
+                    if to_robot(r.center).length() > reach_m + r.half_extents.length() {
+                        continue;
+                    }
+                    let mut pts: Vec<(f32, f32)> = r.corners().iter().map(|&q| to_px(to_robot(q))).collect();
+                    if fill {
+                        c.fill_polygon(&pts, [90, 50, 54], 0.9);
+                    } else if r.half_extents.max_element() * px_per_m < 2.0 {
+                        let (x, y) = to_px(to_robot(r.center));
+                        c.disc(x, y, 2.0, truth_color);
+                    } else {
+                        pts.push(pts[0]);
+                        c.polyline(&pts, truth_color, 1.0);
+                    }
+                }
+                Footprint::Circle { center, radius } => {
+                    let q = to_robot(*center);
+                    if q.length() > reach_m + radius {
+                        continue;
+                    }
+                    let (x, y) = to_px(q);
+                    if fill {
+                        c.disc(x, y, (radius * px_per_m).max(2.0), [90, 50, 54]);
+                    } else {
+                        let r_px = (radius * px_per_m).max(2.0);
+                        let ring: Vec<(f32, f32)> = (0..=24)
+                            .map(|i| {
+                                let a = std::f32::consts::TAU * i as f32 / 24.0;
+                                (x + r_px * a.cos(), y + r_px * a.sin())
+                            })
+                            .collect();
+                        c.polyline(&ring, truth_color, 1.0);
+                    }
+                }
+            }
+        }
+    };
+    draw_truth(&mut c, true);
+    // The camera's field of view, out to 2.5 m, and the nearest floor in view.
+    let cam = frame.camera();
+    let k = cam.intrinsics;
+    let eye = cam.robot_from_camera.translation;
+    let eye_px = to_px(Vec2::new(eye.x, eye.y));
+    let mut nearest = Vec::new();
+    for i in 0..=16 {
+        let u = k.width_px as f32 * i as f32 / 16.0;
+        if let Some(p) = cam.floor_point(u.clamp(0.5, k.width_px as f32 - 0.5), k.height_px as f32 - 0.5) {
+            nearest.push(to_px(p));
+            if i == 0 || i == 16 {
+                let d = (p - Vec2::new(eye.x, eye.y)).normalize_or_zero();
+                let far = to_px(Vec2::new(eye.x, eye.y) + d * ahead_m);
+                c.line(eye_px.0, eye_px.1, far.0, far.1, [70, 90, 110], 1.0);
+            }
+        }
+    }
+    c.polyline(&nearest, draw::CYAN, 1.0);
+    // The body.
+    let body_px = m.free.body_radius_m() * px_per_m;
+    for i in 0..48 {
+        let (a0, a1) = (
+            std::f32::consts::TAU * i as f32 / 48.0,
+            std::f32::consts::TAU * (i + 1) as f32 / 48.0,
+        );
+        c.line(
+            cx + body_px * a0.cos(),
+            cy + body_px * a0.sin(),
+            cx + body_px * a1.cos(),
+            cy + body_px * a1.sin(),
+            draw::WHITE,
+            1.0,
+        );
+    }
+    c.line(cx, cy, cx, cy - body_px, draw::WHITE, 1.0);
+    // The memory, through the odometry pose.
+    let robot_from_odom = dbg.odometry.odom_from_robot.inverse();
+    for cell in m.free.memory().cells() {
+        let r = robot_from_odom.transform_point(cell.point_odom);
+        let (x, y) = to_px(Vec2::new(r[0] as f32, r[1] as f32));
+        let color = if cell.base {
+            draw::MAGENTA
+        } else if cell.detected {
+            draw::ORANGE
+        } else {
+            [220, 220, 220]
+        };
+        let now = (cell.last_secs - dbg.stamp_secs).abs() < 1e-9;
+        c.disc(x, y, if now { 2.5 } else { 1.5 }, color);
+    }
+    // The truth's outlines over the memory.
+    draw_truth(&mut c, false);
+    c.text(4.0, 2.0, font * 0.8, draw::WHITE, "obstacle memory, 0.5 m grid");
+    img
 }

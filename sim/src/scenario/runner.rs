@@ -281,6 +281,54 @@ pub fn reachable_litter(world: &World, start: Vec2, body_radius_m: f32, reach_m:
         .collect()
 }
 
+/// Floor footprints of every solid part reaching below `max_height_m` (walls,
+/// each chair leg, a rack's sides), world frame: the truth drawn under the
+/// navigator's obstacle memory in frame dumps.
+pub fn solid_footprints(world: &World, wall_rects: &[OrientedRect], max_height_m: f32) -> Vec<Footprint> {
+    let mut out: Vec<Footprint> = wall_rects.iter().copied().map(Footprint::Rect).collect();
+    for p in crate::scene::world_parts(world).iter().filter(|p| p.solid) {
+        match p.shape {
+            crate::scene::Shape::Box { center, axes, half } => {
+                let low = center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>();
+                if low >= max_height_m {
+                    continue;
+                }
+                // The two axes nearest the floor's plane span the footprint.
+                let mut k: Vec<usize> = (0..3).collect();
+                k.sort_by(|&a, &b| axes[a].z.abs().total_cmp(&axes[b].z.abs()));
+                let (a0, a1) = (axes[k[0]].truncate(), axes[k[1]].truncate());
+                if a0.length() < 1e-3 || a1.length() < 1e-3 {
+                    continue;
+                }
+                let (l0, l1) = (a0.length(), a1.length());
+                out.push(Footprint::Rect(OrientedRect {
+                    center: center.truncate(),
+                    axis_x: a0 / l0,
+                    half_extents: Vec2::new(half[k[0]] * l0, half[k[1]] * l1),
+                }));
+            }
+            crate::scene::Shape::Cylinder {
+                base,
+                axis,
+                radius_base,
+                radius_top,
+                length,
+            } => {
+                if base.z.min(base.z + axis.z * length) >= max_height_m {
+                    continue;
+                }
+                let mid = base + axis * (0.5 * length);
+                out.push(Footprint::Circle {
+                    center: mid.truncate(),
+                    radius: radius_base.max(radius_top) + 0.5 * length * axis.truncate().length(),
+                });
+            }
+            crate::scene::Shape::Sphere { .. } => {}
+        }
+    }
+    out
+}
+
 /// Floor footprints of everything standing 4 cm or more out of a wall below
 /// `max_height_m` (measured on the solid parts, so a door handle counts), and
 /// of every obstacle.
@@ -503,6 +551,12 @@ fn run_loop(
         .flat_map(|w| w.piece_rects().collect::<Vec<_>>())
         .collect();
     let protruding = protruding_footprints(world, spec.body_height_m + 0.05);
+    // The truth under the obstacle memory in frame dumps.
+    let solid = if matches!(opts.frames, FramePolicy::None) {
+        Vec::new()
+    } else {
+        solid_footprints(world, &wall_rects, spec.body_height_m)
+    };
     let side = match &sc.task {
         Task::WallFollow(w) => Some((w.side, w.offset_m)),
         Task::Sweep(_) => None,
@@ -672,15 +726,21 @@ fn run_loop(
                         })?;
                     dump::write_atomic(&path, &boxes)?;
                 }
+                let memory = crate::overlay::MemoryView {
+                    free: nav.free_space(),
+                    world_from_robot: pose,
+                    footprints: &solid,
+                };
+                let memory = matches!(sc.task, Task::Sweep(_)).then_some(&memory);
                 let img = if shading == Shading::Textured {
-                    crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t)
+                    crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory)
                 } else {
                     // The run renders untextured colour (nothing reads it); the dump shows
                     // the same view textured, without the sensor's noise, whose random
                     // stream stays the run's own.
                     renderer.render_shaded_into(&view, Shading::Textured, &mut dump_render)?;
                     std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
-                    let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t);
+                    let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory);
                     std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
                     img
                 };
