@@ -128,6 +128,13 @@ pub struct FreeSpaceConfig {
     /// of the other two settings but costs litter everywhere (the same
     /// README section).
     pub segmented_objects_keep_cells: bool,
+    /// A remembered cell whose base (its projection just above the floor)
+    /// lies below the image is not cleared by the depth map seeing past its
+    /// upper part. Near the floor the floor just behind a cell is within the
+    /// see-through margin, so without it cells are cleared almost only
+    /// there, in the band below the view, where a thin leg or a wall's end
+    /// the depth map misses is then driven into. False by default.
+    pub band_keeps_cells: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
     /// With a wall/floor segmentation, a pixel segmented as wall is placed
@@ -166,6 +173,7 @@ impl Default for FreeSpaceConfig {
             boxed_bases_clear_only_on_floor: false,
             baseless_boxes_block: false,
             segmented_objects_keep_cells: false,
+            band_keeps_cells: false,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,
@@ -656,6 +664,7 @@ impl FreeSpacePlanner {
         };
         let bases_need_floor = cfg.boxed_bases_clear_only_on_floor;
         let other_keeps = cfg.segmented_objects_keep_cells;
+        let band_keeps = cfg.band_keeps_cells;
         self.memory.cells.retain(|key, (c, last, base)| {
             if *last == stamp_secs {
                 return true;
@@ -718,6 +727,11 @@ impl FreeSpacePlanner {
                 let (u0, u1) = (px.x - half_px, px.x + half_px);
                 let (v0, v1) = (px.y - half_px, px.y + half_px);
                 if u0 < 0.0 || v0 < 0.0 || u1 >= k.width_px as f32 || v1 >= k.height_px as f32 {
+                    // With `band_keeps_cells`, a cell whose base lies below the
+                    // view is kept: its upper part alone proves nothing.
+                    if band_keeps && z < cfg.floor_tolerance_m + 0.05 && v1 >= k.height_px as f32 {
+                        return true;
+                    }
                     continue;
                 }
                 let mut seen_through = true;

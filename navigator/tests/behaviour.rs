@@ -983,3 +983,46 @@ fn a_cell_the_segmentation_sees_an_object_in_is_not_seen_through() {
     let (_, cleared) = later(on, &floor_only);
     assert_eq!(cleared, after);
 }
+
+#[test]
+fn a_cell_whose_base_is_below_the_view_is_kept_with_band_keeps_cells() {
+    // A chair leg 0.45 m ahead: its foot is in the band below the view, its
+    // upper part in view. Seen once by depth, then missed.
+    let cam = turtlebot_camera();
+    let leg = Aabb {
+        lo: Vec3::new(0.45, -0.02, 0.0),
+        hi: Vec3::new(0.47, 0.02, 0.45),
+    };
+    let (seen, _) = view_of(&cam, &Pose2::IDENTITY, &[leg]);
+    let (missed, _) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let later = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update(&seen, &cam, &Pose2::IDENTITY, 0.0);
+        let first = free.corridor_free_distance(0.0);
+        free.update(&missed, &cam, &Pose2::IDENTITY, 0.1);
+        (first, free.corridor_free_distance(0.0))
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.band_keeps_cells, "opt-in");
+    let (first, after) = later(off);
+    assert!(first < 0.25, "seen, the leg blocks the way: {first} m");
+    assert!(after > 1.5, "off, seeing past its upper part clears it: {after} m");
+    let on = FreeSpaceConfig {
+        band_keeps_cells: true,
+        ..off
+    };
+    assert_eq!(later(on), (first, first), "on, it stays");
+    // Seen from farther back, base in view and the floor behind it empty
+    // (a depth map reading 4 m everywhere sees past every height), the
+    // cell clears with the setting on too.
+    let mut free = FreeSpacePlanner::new(on, 0.176);
+    free.update(&seen, &cam, &Pose2::IDENTITY, 0.0);
+    let back = Pose2::new(-1.0, 0.0, 0.0);
+    let far = DepthImage::filled(cam.intrinsics.width_px, cam.intrinsics.height_px, 4.0);
+    free.update(&far, &cam, &back, 0.1);
+    assert!(
+        free.corridor_free_distance(0.0) > 2.0,
+        "{} m",
+        free.corridor_free_distance(0.0)
+    );
+}
