@@ -128,12 +128,17 @@ pub struct FreeSpaceConfig {
     /// of the other two settings but costs litter everywhere (the same
     /// README section).
     pub segmented_objects_keep_cells: bool,
-    /// A remembered cell whose base (its projection just above the floor)
-    /// lies below the image is not cleared by the depth map seeing past its
-    /// upper part. Near the floor the floor just behind a cell is within the
-    /// see-through margin, so without it cells are cleared almost only
-    /// there, in the band below the view, where a thin leg or a wall's end
-    /// the depth map misses is then driven into. False by default.
+    /// A remembered cell is cleared by what the camera sees at its base: it
+    /// is kept while its base (its projection just above the floor) lies
+    /// below the image, whatever the depth map sees past its upper part, and
+    /// its base's depth samples see past it where they land on the floor
+    /// beyond its point. Without it the floor just behind a cell is within
+    /// the see-through margin, so cells are cleared almost only in the band
+    /// below the view, where a thin leg or a wall's end the depth map misses
+    /// is then driven into. False by default: on the learned sweeps it
+    /// loses litter and touches chairs whose legs the depth network reads
+    /// through in view (assets/models/README.md, "Chair legs the depth
+    /// network misses").
     pub band_keeps_cells: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
@@ -712,6 +717,7 @@ impl FreeSpacePlanner {
             // the floor) lies inside the image and every depth sample there is
             // well beyond it. Edges and partial views keep the cell.
             let mut checked = 0;
+            let cell_range_m = (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length();
             for z in [
                 0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)),
                 cfg.floor_tolerance_m + 0.02,
@@ -726,10 +732,11 @@ impl FreeSpacePlanner {
                 let half_px = (k.fx_px * cell / cam_depth.max(0.05)).max(1.0);
                 let (u0, u1) = (px.x - half_px, px.x + half_px);
                 let (v0, v1) = (px.y - half_px, px.y + half_px);
+                let base_level = z < cfg.floor_tolerance_m + 0.05;
                 if u0 < 0.0 || v0 < 0.0 || u1 >= k.width_px as f32 || v1 >= k.height_px as f32 {
                     // With `band_keeps_cells`, a cell whose base lies below the
                     // view is kept: its upper part alone proves nothing.
-                    if band_keeps && z < cfg.floor_tolerance_m + 0.05 && v1 >= k.height_px as f32 {
+                    if band_keeps && base_level && v1 >= k.height_px as f32 {
                         return true;
                     }
                     continue;
@@ -755,7 +762,17 @@ impl FreeSpacePlanner {
                                     px.get(v as usize * w as usize + u as usize) == Some(&SegClass::Other)
                                 })
                         };
-                        if (measured <= cam_depth + 0.15 && !on_litter()) || object() {
+                        // With `band_keeps_cells`, the base's samples see past the cell
+                        // where they land on the floor beyond its point: the floor just
+                        // behind a cell is nearer than the margin.
+                        let floor_beyond = || {
+                            band_keeps && base_level && measured > 0.0 && {
+                                let q = camera.point_in_robot(u, v, measured);
+                                q.z.abs() <= cfg.floor_tolerance_m
+                                    && (Vec2::new(q.x, q.y) - eye_xy).length() > cell_range_m
+                            }
+                        };
+                        if (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond()) || object() {
                             seen_through = false;
                             break 'samples;
                         }

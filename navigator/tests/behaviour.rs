@@ -1025,4 +1025,21 @@ fn a_cell_whose_base_is_below_the_view_is_kept_with_band_keeps_cells() {
         "{} m",
         free.corridor_free_distance(0.0)
     );
+    // A phantom 1 m ahead on open floor, then the floor seen there: with the
+    // setting its base's samples see the floor beyond it and clear it;
+    // without, the floor just behind it is within the margin and it stays.
+    let phantom = [Vec2::new(1.0, 0.0)];
+    let (floor, _) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let after_floor = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&floor, &cam, &Pose2::IDENTITY, 0.0, &phantom, &[], None);
+        let first = free.corridor_free_distance(0.0);
+        free.update(&floor, &cam, &Pose2::IDENTITY, 0.1);
+        (first, free.corridor_free_distance(0.0))
+    };
+    let (first, kept) = after_floor(off);
+    assert!(first < 0.9, "the phantom blocks the way: {first} m");
+    assert_eq!(kept, first, "off: the floor behind it does not clear it");
+    let (_, cleared) = after_floor(on);
+    assert!(cleared > 2.0, "on: the floor beyond it clears it: {cleared} m");
 }
