@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{CameraModel, Pose2};
+use crate::geometry::{CameraIntrinsics, CameraModel, Pose2};
 use crate::image::DepthImage;
 use crate::perception::{BoundingBox, SegClass, SegMask};
 use crate::slic::Superpixels;
@@ -219,6 +219,61 @@ fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
     boxes
         .iter()
         .any(|b| u >= b.x_min - RIM_PX && u <= b.x_max + RIM_PX && v >= b.y_min - RIM_PX && v <= b.y_max + RIM_PX)
+}
+
+/// Where a remembered cell's point, raised to a height, falls in the image:
+/// the square two cells wide around its projection, sampled 5 x 5 when the
+/// memory decides whether the camera sees past the cell.
+struct CellView {
+    u0: f32,
+    v0: f32,
+    side_px: f32,
+    /// Depth of the point along the optical axis.
+    depth_m: f32,
+}
+
+impl CellView {
+    /// `None` when the point is behind the camera.
+    fn of(
+        camera_from_robot: &glam::Affine3A,
+        k: &CameraIntrinsics,
+        cell_m: f32,
+        point_in_robot: glam::Vec3,
+    ) -> Option<Self> {
+        let in_camera = camera_from_robot.transform_point3(point_in_robot);
+        let px = k.project(in_camera)?;
+        let half_px = (k.fx_px * cell_m / in_camera.z.max(0.05)).max(1.0);
+        Some(Self {
+            u0: px.x - half_px,
+            v0: px.y - half_px,
+            side_px: 2.0 * half_px,
+            depth_m: in_camera.z,
+        })
+    }
+
+    /// Whether the square lies wholly inside a `width_px x height_px` image.
+    fn inside(&self, width_px: u32, height_px: u32) -> bool {
+        self.u0 >= 0.0
+            && self.v0 >= 0.0
+            && self.u0 + self.side_px < width_px as f32
+            && self.v0 + self.side_px < height_px as f32
+    }
+
+    /// Whether the square reaches below the image's bottom row.
+    fn below(&self, height_px: u32) -> bool {
+        self.v0 + self.side_px >= height_px as f32
+    }
+
+    fn samples(&self) -> impl Iterator<Item = (f32, f32)> + '_ {
+        (0..5).flat_map(move |a| {
+            (0..5).map(move |b| {
+                (
+                    self.u0 + self.side_px * a as f32 / 4.0,
+                    self.v0 + self.side_px * b as f32 / 4.0,
+                )
+            })
+        })
+    }
 }
 
 /// Obstacle cells in the odometry frame: for each, the exact obstacle point
@@ -693,23 +748,13 @@ impl FreeSpacePlanner {
                 // above the floor, two cells wide, lies inside the image and is
                 // floor throughout (the floor behind an empty cell). Depth seeing
                 // past it does not: monocular depth misses thin legs.
-                let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, cfg.floor_tolerance_m + 0.02);
-                let in_camera = camera_from_robot.transform_point3(pr);
-                let Some(center) = k.project(in_camera) else {
+                let base = glam::Vec3::new(r[0] as f32, r[1] as f32, cfg.floor_tolerance_m + 0.02);
+                let Some(view) = CellView::of(&camera_from_robot, &k, cell, base).filter(|c| c.inside(w, h)) else {
                     return true;
                 };
-                let half_px = (k.fx_px * cell / in_camera.z.max(0.05)).max(1.0);
-                let (u0, v0) = (center.x - half_px, center.y - half_px);
-                if u0 < 0.0 || v0 < 0.0 || center.x + half_px >= w as f32 || center.y + half_px >= h as f32 {
-                    return true;
-                }
-                let floor_throughout = (0..5).all(|a| {
-                    (0..5).all(|b| {
-                        let u = (u0 + half_px * a as f32 / 2.0) as u32;
-                        let v = (v0 + half_px * b as f32 / 2.0) as u32;
-                        px[(v * w + u) as usize] == SegClass::Floor
-                    })
-                });
+                let floor_throughout = view
+                    .samples()
+                    .all(|(u, v)| px[(v as u32 * w + u as u32) as usize] == SegClass::Floor);
                 return !floor_throughout;
             }
             // A cell is cleared only when the camera sees past all of it: its
@@ -717,68 +762,60 @@ impl FreeSpacePlanner {
             // the floor) lies inside the image and every depth sample there is
             // well beyond it. Edges and partial views keep the cell.
             let mut checked = 0;
-            let cell_range_m = (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length();
             for z in [
                 0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)),
                 cfg.floor_tolerance_m + 0.02,
             ] {
-                let pr = glam::Vec3::new(r[0] as f32, r[1] as f32, z);
                 // `camera.project_robot_point`, with the inverse computed once.
-                let in_camera = camera_from_robot.transform_point3(pr);
-                let Some(px) = k.project(in_camera) else {
+                let Some(view) = CellView::of(
+                    &camera_from_robot,
+                    &k,
+                    cell,
+                    glam::Vec3::new(r[0] as f32, r[1] as f32, z),
+                ) else {
                     continue;
                 };
-                let cam_depth = in_camera.z;
-                let half_px = (k.fx_px * cell / cam_depth.max(0.05)).max(1.0);
-                let (u0, u1) = (px.x - half_px, px.x + half_px);
-                let (v0, v1) = (px.y - half_px, px.y + half_px);
+                let cam_depth = view.depth_m;
                 let base_level = z < cfg.floor_tolerance_m + 0.05;
-                if u0 < 0.0 || v0 < 0.0 || u1 >= k.width_px as f32 || v1 >= k.height_px as f32 {
+                if !view.inside(k.width_px, k.height_px) {
                     // With `band_keeps_cells`, a cell whose base lies below the
                     // view is kept: its upper part alone proves nothing.
-                    if band_keeps && base_level && v1 >= k.height_px as f32 {
+                    if band_keeps && base_level && view.below(k.height_px) {
                         return true;
                     }
                     continue;
                 }
-                let mut seen_through = true;
-                'samples: for a in 0..5 {
-                    for b in 0..5 {
-                        let u = u0 + (u1 - u0) * a as f32 / 4.0;
-                        let v = v0 + (v1 - v0) * b as f32 / 4.0;
-                        let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
-                        // Depth that lands on boxed litter (valid, and lower than
-                        // `litter_max_height_m`) does not keep the cell.
-                        let on_litter = || {
-                            measured > 0.0
-                                && in_boxes(litter_boxes, u, v)
-                                && camera.point_in_robot(u, v, measured).z < cfg.litter_max_height_m
-                        };
-                        // With `segmented_objects_keep_cells`, a sample the segmentation
-                        // calls neither floor nor wall is something standing there.
-                        let object = || {
-                            other_keeps
-                                && floor_px.is_some_and(|px| {
-                                    px.get(v as usize * w as usize + u as usize) == Some(&SegClass::Other)
-                                })
-                        };
-                        // With `band_keeps_cells`, the base's samples see past the cell
-                        // where they land on the floor beyond its point: the floor just
-                        // behind a cell is nearer than the margin.
-                        let floor_beyond = || {
-                            band_keeps && base_level && measured > 0.0 && {
-                                let q = camera.point_in_robot(u, v, measured);
-                                q.z.abs() <= cfg.floor_tolerance_m
-                                    && (Vec2::new(q.x, q.y) - eye_xy).length() > cell_range_m
-                            }
-                        };
-                        if (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond()) || object() {
-                            seen_through = false;
-                            break 'samples;
+                let blocked = view.samples().any(|(u, v)| {
+                    let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
+                    // Depth that lands on boxed litter (valid, and lower than
+                    // `litter_max_height_m`) does not keep the cell.
+                    let on_litter = || {
+                        measured > 0.0
+                            && in_boxes(litter_boxes, u, v)
+                            && camera.point_in_robot(u, v, measured).z < cfg.litter_max_height_m
+                    };
+                    // With `segmented_objects_keep_cells`, a sample the segmentation
+                    // calls neither floor nor wall is something standing there.
+                    let object = || {
+                        other_keeps
+                            && floor_px.is_some_and(|px| {
+                                px.get(v as usize * w as usize + u as usize) == Some(&SegClass::Other)
+                            })
+                    };
+                    // With `band_keeps_cells`, the base's samples see past the cell
+                    // where they land on the floor beyond its point: the floor just
+                    // behind a cell is nearer than the margin.
+                    let floor_beyond = || {
+                        band_keeps && base_level && measured > 0.0 && {
+                            let q = camera.point_in_robot(u, v, measured);
+                            q.z.abs() <= cfg.floor_tolerance_m
+                                && (Vec2::new(q.x, q.y) - eye_xy).length()
+                                    > (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length()
                         }
-                    }
-                }
-                if !seen_through {
+                    };
+                    (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond()) || object()
+                });
+                if blocked {
                     return true;
                 }
                 checked += 1;

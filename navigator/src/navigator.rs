@@ -414,12 +414,8 @@ impl Navigator {
                 reach.then_some((body_m, &mut self.hidden_feet)),
                 baseless.then_some(&mut self.baseless_feet),
             );
-            self.floor_obstacle_boxes.extend(
-                objects
-                    .iter()
-                    .filter(|o| matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot))
-                    .map(|o| o.bbox),
-            );
+            self.floor_obstacle_boxes
+                .extend(objects.iter().filter(|o| o.class.is_floor_obstacle()).map(|o| o.bbox));
             self.debug.wall_objects = objects;
         }
         self.edge_obstacles.clear();
@@ -684,7 +680,7 @@ fn obstacle_feet<'a>(
         })
     };
     for o in objects {
-        if !matches!(o.class, WallObjectClass::Furniture | WallObjectClass::DustbinPlantPot) {
+        if !o.class.is_floor_obstacle() {
             continue;
         }
         let b = o.bbox;

@@ -100,6 +100,17 @@ impl<'a> Canvas<'a> {
         }
     }
 
+    /// A circle's outline, as 48 chords.
+    pub fn circle(&mut self, cx: f32, cy: f32, r: f32, c: Rgb, width: f32) {
+        let ring: Vec<(f32, f32)> = (0..=48)
+            .map(|i| {
+                let a = std::f32::consts::TAU * i as f32 / 48.0;
+                (cx + r * a.cos(), cy + r * a.sin())
+            })
+            .collect();
+        self.polyline(&ring, c, width);
+    }
+
     pub fn rect(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, c: Rgb, width: f32) {
         self.line(x0, y0, x1, y0, c, width);
         self.line(x1, y0, x1, y1, c, width);

@@ -259,21 +259,14 @@ fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32
                     if fill {
                         c.disc(x, y, (radius * px_per_m).max(2.0), [90, 50, 54]);
                     } else {
-                        let r_px = (radius * px_per_m).max(2.0);
-                        let ring: Vec<(f32, f32)> = (0..=24)
-                            .map(|i| {
-                                let a = std::f32::consts::TAU * i as f32 / 24.0;
-                                (x + r_px * a.cos(), y + r_px * a.sin())
-                            })
-                            .collect();
-                        c.polyline(&ring, truth_color, 1.0);
+                        c.circle(x, y, (radius * px_per_m).max(2.0), truth_color, 1.0);
                     }
                 }
             }
         }
     };
     draw_truth(&mut c, true);
-    // The camera's field of view, out to 2.5 m, and the nearest floor in view.
+    // The camera's field of view, to the panel's top, and the nearest floor in view.
     let cam = frame.camera();
     let k = cam.intrinsics;
     let eye = cam.robot_from_camera.translation;
@@ -293,20 +286,7 @@ fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32
     c.polyline(&nearest, draw::CYAN, 1.0);
     // The body.
     let body_px = m.free.body_radius_m() * px_per_m;
-    for i in 0..48 {
-        let (a0, a1) = (
-            std::f32::consts::TAU * i as f32 / 48.0,
-            std::f32::consts::TAU * (i + 1) as f32 / 48.0,
-        );
-        c.line(
-            cx + body_px * a0.cos(),
-            cy + body_px * a0.sin(),
-            cx + body_px * a1.cos(),
-            cy + body_px * a1.sin(),
-            draw::WHITE,
-            1.0,
-        );
-    }
+    c.circle(cx, cy, body_px, draw::WHITE, 1.0);
     c.line(cx, cy, cx, cy - body_px, draw::WHITE, 1.0);
     // The memory, through the odometry pose.
     let robot_from_odom = dbg.odometry.odom_from_robot.inverse();

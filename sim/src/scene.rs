@@ -67,6 +67,17 @@ pub enum Shape {
     Sphere { center: Vec3, radius: f32 },
 }
 
+impl Shape {
+    /// Height of the shape's lowest point (a frustum's lowest axis end).
+    pub fn lowest_z_m(&self) -> f32 {
+        match *self {
+            Shape::Box { center, axes, half } => center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>(),
+            Shape::Cylinder { base, axis, length, .. } => base.z.min(base.z + axis.z * length),
+            Shape::Sphere { center, radius } => center.z - radius,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Part {
     pub shape: Shape,

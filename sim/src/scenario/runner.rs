@@ -286,13 +286,12 @@ pub fn reachable_litter(world: &World, start: Vec2, body_radius_m: f32, reach_m:
 /// navigator's obstacle memory in frame dumps.
 pub fn solid_footprints(world: &World, wall_rects: &[OrientedRect], max_height_m: f32) -> Vec<Footprint> {
     let mut out: Vec<Footprint> = wall_rects.iter().copied().map(Footprint::Rect).collect();
-    for p in crate::scene::world_parts(world).iter().filter(|p| p.solid) {
+    for p in crate::scene::world_parts(world)
+        .iter()
+        .filter(|p| p.solid && p.shape.lowest_z_m() < max_height_m)
+    {
         match p.shape {
             crate::scene::Shape::Box { center, axes, half } => {
-                let low = center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>();
-                if low >= max_height_m {
-                    continue;
-                }
                 // The two axes nearest the floor's plane span the footprint.
                 let mut k: Vec<usize> = (0..3).collect();
                 k.sort_by(|&a, &b| axes[a].z.abs().total_cmp(&axes[b].z.abs()));
@@ -314,9 +313,6 @@ pub fn solid_footprints(world: &World, wall_rects: &[OrientedRect], max_height_m
                 radius_top,
                 length,
             } => {
-                if base.z.min(base.z + axis.z * length) >= max_height_m {
-                    continue;
-                }
                 let mid = base + axis * (0.5 * length);
                 out.push(Footprint::Circle {
                     center: mid.truncate(),
@@ -340,11 +336,9 @@ pub fn protruding_footprints(world: &World, max_height_m: f32) -> Vec<Footprint>
         let face = f.face_center.extend(0.0);
         let mut depth = 0.0f32;
         for p in parts.iter().filter(|p| p.instance == f.instance && p.solid) {
-            let (reach, low) = match p.shape {
+            let reach = match p.shape {
                 crate::scene::Shape::Box { center, axes, half } => {
-                    let r = (center - face).dot(n) + (0..3).map(|k| axes[k].dot(n).abs() * half[k]).sum::<f32>();
-                    let low = center.z - (0..3).map(|k| axes[k].z.abs() * half[k]).sum::<f32>();
-                    (r, low)
+                    (center - face).dot(n) + (0..3).map(|k| axes[k].dot(n).abs() * half[k]).sum::<f32>()
                 }
                 crate::scene::Shape::Cylinder {
                     base,
@@ -354,14 +348,11 @@ pub fn protruding_footprints(world: &World, max_height_m: f32) -> Vec<Footprint>
                     length,
                 } => {
                     let mid = base + axis * (0.5 * length);
-                    (
-                        (mid - face).dot(n) + radius_base.max(radius_top) + 0.5 * length * axis.dot(n).abs(),
-                        base.z.min(base.z + axis.z * length),
-                    )
+                    (mid - face).dot(n) + radius_base.max(radius_top) + 0.5 * length * axis.dot(n).abs()
                 }
-                crate::scene::Shape::Sphere { center, radius } => ((center - face).dot(n) + radius, center.z - radius),
+                crate::scene::Shape::Sphere { center, radius } => (center - face).dot(n) + radius,
             };
-            if low < max_height_m {
+            if p.shape.lowest_z_m() < max_height_m {
                 depth = depth.max(reach);
             }
         }
