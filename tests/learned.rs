@@ -151,6 +151,11 @@ fn bad_models_fail_with_clear_errors() {
             "it lists `litter_ssd`, `wall_objects_ssd`, `wall_floor_fcn`",
         ],
     );
+    // Anchor sub-positions: at least one per cell.
+    let (mut spec, bytes, _) = s.bytes("litter_ssd").unwrap_or_else(|e| panic!("{e}"));
+    spec.anchors[0].subpixel = 0;
+    let e = navigator::learned::LearnedLitterDetector::new(&spec, &bytes, 1).expect_err("subpixel 0");
+    assert!(e.to_string().contains("`subpixel` must be at least 1"), "{e}");
     let missing = ModelSet::open(Path::new("/nonexistent/models"), 1).expect_err("no manifest");
     assert!(
         missing.to_string().contains("/nonexistent/models/manifest.json"),

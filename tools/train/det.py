@@ -33,6 +33,20 @@ def box_iou(a, b):
     return inter / (aa[:, None] + bb[None] - inter).clamp(min=1e-9)
 
 
+def anchor_centres(level):
+    """One anchor level's centres (cx, cy) per position in CONTRACT.md's order:
+    rows, columns, then (with `subpixel` n) n x n sub-positions row-major."""
+    s, n = level["stride"], level.get("subpixel", 1)
+    return [((x + (sx + 0.5) / n) * s, (y + (sy + 0.5) / n) * s)
+            for y in range(level["fm_h"]) for x in range(level["fm_w"]) for sy in range(n) for sx in range(n)]
+
+
+def anchor_boxes_np(levels):
+    """[A, 4] float64 (cx, cy, w, h) in CONTRACT.md's order (level, row, column, sub-position, size)."""
+    return np.array([(cx, cy, w, h) for lv in levels for cx, cy in anchor_centres(lv) for w, h in lv["sizes"]],
+                    np.float64).reshape(-1, 4)
+
+
 def encode(gt_xyxy, anchors):
     gcx = (gt_xyxy[:, 0] + gt_xyxy[:, 2]) / 2
     gcy = (gt_xyxy[:, 1] + gt_xyxy[:, 3]) / 2

@@ -29,16 +29,18 @@ def main():
     ap.add_argument("detector", choices=["litter", "wall_objects"])
     ap.add_argument("--data", default="/work/data/train_v3")
     ap.add_argument("--split", default="test")
-    ap.add_argument("--model", default=None, help="ONNX file (default: the shipped one)")
+    ap.add_argument("--model", default=None, help="ONNX file beside its manifest.json (default: the shipped one)")
     ap.add_argument("--threshold", type=float, default=None, help="score threshold (default: the manifest's)")
     args = ap.parse_args()
     cfg = T.CONFIGS[args.detector]
     model = args.model or os.path.join(REPO, "assets", "models", cfg["file"])
-    thr = args.threshold
-    if thr is None:
-        man = json.load(open(os.path.join(REPO, "assets", "models", "manifest.json")))
-        thr = next(m["score_threshold"] for m in man["models"] if m["file"] == cfg["file"])
+    # The score threshold and anchors of the file being scored: its folder's manifest.
+    man = json.load(open(os.path.join(os.path.dirname(os.path.abspath(model)), "manifest.json")))
+    entry = next(m for m in man["models"] if m["file"] == os.path.basename(model))
+    thr = entry["score_threshold"] if args.threshold is None else args.threshold
     task = T.DetTask(types.SimpleNamespace(model=args.detector, seed=0), cfg)
+    task.anchors = entry["anchors"]
+    task.anchors_np = det.anchor_boxes_np(entry["anchors"])
     split = data.Split(args.data, args.split)
     sess = common.ort_session(model, threads=1)
     cls, box = task.onnx_raw(sess, split)

@@ -30,11 +30,7 @@ import det
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 
-def anchor_boxes(levels):
-    """[A, 4] (cx, cy, w, h) in CONTRACT.md's order (level, row, column, size)."""
-    return np.array([((x + 0.5) * lv["stride"], (y + 0.5) * lv["stride"], w, h)
-                     for lv in levels for y in range(lv["fm_h"]) for x in range(lv["fm_w"])
-                     for w, h in lv["sizes"]], np.float64)
+anchor_boxes = det.anchor_boxes_np
 
 
 def iou(a, b):

@@ -10,6 +10,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+import det
+
 
 def conv_bn(cin, cout, k=3, s=1, groups=1, act=True):
     layers = [nn.Conv2d(cin, cout, k, s, k // 2, groups=groups, bias=False), nn.BatchNorm2d(cout)]
@@ -160,7 +162,11 @@ class SSD(nn.Module):
     """SSD with a MobileNet-style depthwise-separable backbone and a light top-down
     (FPN-lite) fusion; heads (dw3x3 + 1x1) on the chosen strides.
 
-    anchors: list of {stride, fm_h, fm_w, sizes}; strides among 4, 8, 16, 32.
+    anchors: list of {stride, fm_h, fm_w, sizes[, subpixel]}; strides among 4, 8, 16, 32.
+    A level with `subpixel` n > 1 has n x n sub-positions per feature cell,
+    each with every size (CONTRACT.md): its head's 1x1 convs output n^2 times
+    the channels, so small objects get an anchor within a pixel or so of their
+    centre for the cost of wider 1x1 head convs only.
     Outputs cls_logits [B, A, C+1] and box_deltas [B, A, 4] in the contract's anchor order.
     """
 
@@ -187,7 +193,7 @@ class SSD(nn.Module):
         self.cls_heads = nn.ModuleList()
         self.box_heads = nn.ModuleList()
         for a in anchors:
-            k = len(a["sizes"])
+            k = len(a["sizes"]) * a.get("subpixel", 1) ** 2
             c = ch[self.LEVEL[a["stride"]]]
             self.cls_heads.append(nn.Sequential(conv_bn(c, c, 3, groups=c), nn.Conv2d(c, k * (num_classes + 1), 1)))
             self.box_heads.append(nn.Sequential(conv_bn(c, c, 3, groups=c), nn.Conv2d(c, k * 4, 1)))
@@ -219,15 +225,8 @@ class SSD(nn.Module):
 
 
 def anchor_boxes(anchors):
-    """[A, 4] (cx, cy, w, h) in the contract's order."""
-    out = []
-    for a in anchors:
-        s = a["stride"]
-        for y in range(a["fm_h"]):
-            for x in range(a["fm_w"]):
-                for w, h in a["sizes"]:
-                    out.append(((x + 0.5) * s, (y + 0.5) * s, w, h))
-    return torch.tensor(out, dtype=torch.float32)
+    """[A, 4] (cx, cy, w, h) in the contract's order (det.anchor_boxes_np)."""
+    return torch.tensor(det.anchor_boxes_np(anchors), dtype=torch.float32)
 
 
 def count_params(m):

@@ -41,6 +41,16 @@ WALL_ANCHORS = [
     {"stride": 32, "fm_h": 4, "fm_w": 5, "sizes": [[20, 116], [70, 67], [50, 101], [103, 120]]},
 ]
 
+# The same sizes with the stride-4 level's anchors on a grid of twice its
+# density: 2 x 2 sub-positions per stride-4 cell (`subpixel`, CONTRACT.md).
+# 26 % of the training set's litter boxes under 8 pixels have no anchor of
+# IoU >= 0.5 on the stride-4 grid, 5 % on this one (train.py --anchors
+# subpixel; onnx_init.py starts it from the shipped network).
+SUBPIXEL_ANCHORS = {
+    "litter_ssd": [{**LITTER_ANCHORS[0], "subpixel": 2}] + LITTER_ANCHORS[1:],
+    "wall_objects_ssd": [{**WALL_ANCHORS[0], "subpixel": 2}] + WALL_ANCHORS[1:],
+}
+
 CONFIGS = {
     "segmenter": dict(file="wall_floor_fcn.onnx", name="wall_floor_fcn", task="segmenter", epochs=25, batch=16, lr=3e-3),
     "segmenter_noskip": dict(file="wall_floor_noskip.onnx", name="wall_floor_noskip", task="segmenter", epochs=25, batch=16, lr=3e-3),
@@ -262,6 +272,8 @@ class DetTask(Task):
             self.metric_key = "val_mean_f1"
             self.curve_metrics = ["val_map", "val_mean_f1"]
             self.max_extra = 3
+        if getattr(args, "anchors", "shipped") == "subpixel":
+            self.anchors = SUBPIXEL_ANCHORS[cfg["name"]]
         ab = models.anchor_boxes(self.anchors)
         self.anchors_cxcywh = ab
         self.anchors_xyxy = det.cxcywh_to_xyxy(ab)
@@ -444,6 +456,12 @@ def train(args, task, train_split, val_split):
         idx, flips = task.epoch_samples(train_split, epoch, rng)
         nb = len(idx) // bs
         model.train()
+        if args.freeze_bn:
+            # Fine-tuning an import of folded weights (onnx_init.py): the batch
+            # normalisations are identities plus a bias and must stay so.
+            for m in model.modules():
+                if isinstance(m, torch.nn.BatchNorm2d):
+                    m.eval()
         sums, n = {}, 0
         probe = {}  # --threads auto: time 1 and 2 threads on a few steps, keep the faster for the epoch
         for b in range(nb):
@@ -565,6 +583,10 @@ def finish(args, task, history, seconds, best_epoch, val_split):
         base += f" --init {args.init}"
     if args.lr:
         base += f" --lr {args.lr:g}"
+    if args.anchors != "shipped":
+        base += f" --anchors {args.anchors}"
+    if args.freeze_bn:
+        base += " --freeze-bn"
     if restarts:
         # Reproduce the first schedule, then each warm restart in turn (exact
         # when the first schedule ran to its end before the restart).
@@ -637,6 +659,10 @@ def main():
     ap.add_argument("--init", default=None, metavar="CKPT",
                     help="start from this checkpoint's weights (fine-tuning; fresh optimiser and schedule)")
     ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the model's)")
+    ap.add_argument("--anchors", default="shipped", choices=["shipped", "subpixel"],
+                    help="detectors: the anchor table (subpixel: the stride-4 level's anchors at stride 2)")
+    ap.add_argument("--freeze-bn", action="store_true",
+                    help="keep batch normalisation in eval mode while training (for --init from onnx_init.py)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")
     ap.add_argument("--patience", type=int, default=8, help="stop after this many epochs without val improvement (0: never)")
     ap.add_argument("--seed", type=int, default=0)

@@ -300,6 +300,12 @@ impl<C: Copy> Ssd<C> {
         if spec.anchors.is_empty() {
             return Err(invalid(&spec.name, "the manifest lists no anchors"));
         }
+        if let Some(i) = spec.anchors.iter().position(|l| l.subpixel == 0) {
+            return Err(invalid(
+                &spec.name,
+                format!("anchor level {i}: `subpixel` must be at least 1 (sub-positions per cell and axis)"),
+            ));
+        }
         let model = OnnxModel::load(spec, bytes, threads)?;
         let anchors = ssd::anchors(&spec.anchors);
         let (c, h, w) = model.input_chw();

@@ -14,6 +14,21 @@ pub struct AnchorLevel {
     pub fm_w: usize,
     /// `[width, height]` in input pixels.
     pub sizes: Vec<[f32; 2]>,
+    /// Sub-positions per cell along each axis (1 when absent): a cell holds
+    /// `subpixel x subpixel` anchor centres, row-major, each with every size,
+    /// at `((x + (sx + 0.5) / subpixel) * stride, (y + (sy + 0.5) / subpixel) * stride)`.
+    /// A head predicting them all from one feature cell puts small objects'
+    /// anchors a fraction of a stride from their centres.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub subpixel: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 /// An anchor box: centre and size in input pixels.
@@ -25,19 +40,25 @@ pub struct Anchor {
     pub h: f32,
 }
 
-/// Anchors in the contract's order: level, then row, then column, then size.
+/// Anchors in the contract's order: level, then row, then column, then
+/// sub-position (row-major, see [`AnchorLevel::subpixel`]), then size.
 pub fn anchors(levels: &[AnchorLevel]) -> Vec<Anchor> {
     let mut out = Vec::new();
     for l in levels {
+        let n = l.subpixel.max(1);
         for y in 0..l.fm_h {
             for x in 0..l.fm_w {
-                for s in &l.sizes {
-                    out.push(Anchor {
-                        cx: (x as f32 + 0.5) * l.stride,
-                        cy: (y as f32 + 0.5) * l.stride,
-                        w: s[0],
-                        h: s[1],
-                    });
+                for sy in 0..n {
+                    for sx in 0..n {
+                        let cx = (x as f32 + (sx as f32 + 0.5) / n as f32) * l.stride;
+                        let cy = (y as f32 + (sy as f32 + 0.5) / n as f32) * l.stride;
+                        out.extend(l.sizes.iter().map(|s| Anchor {
+                            cx,
+                            cy,
+                            w: s[0],
+                            h: s[1],
+                        }));
+                    }
                 }
             }
         }
@@ -206,12 +227,14 @@ mod tests {
                 fm_h: 2,
                 fm_w: 3,
                 sizes: vec![[8.0, 8.0], [16.0, 8.0]],
+                subpixel: 1,
             },
             AnchorLevel {
                 stride: 16.0,
                 fm_h: 1,
                 fm_w: 2,
                 sizes: vec![[32.0, 32.0]],
+                subpixel: 1,
             },
         ];
         let a = anchors(&levels);
@@ -221,6 +244,30 @@ mod tests {
         assert_eq!((a[2].cx, a[2].cy), (12.0, 4.0), "then columns");
         assert_eq!((a[6].cx, a[6].cy), (4.0, 12.0), "then rows");
         assert_eq!((a[12].cx, a[12].cy, a[12].w), (8.0, 8.0, 32.0), "then levels");
+    }
+
+    #[test]
+    fn sub_positions_come_between_the_column_and_the_size() {
+        let level: AnchorLevel =
+            serde_json::from_str(r#"{"stride": 4, "fm_h": 2, "fm_w": 3, "sizes": [[6, 4], [8, 8]], "subpixel": 2}"#)
+                .expect("level");
+        let a = anchors(std::slice::from_ref(&level));
+        assert_eq!(a.len(), 2 * 3 * 4 * 2);
+        let c = |i: usize| (a[i].cx, a[i].cy, a[i].w);
+        // Cell (0, 0): sub-positions (0, 0), (0, 1), (1, 0), (1, 1), a pixel
+        // either side of the cell's centre (2, 2), each with both sizes.
+        assert_eq!(c(0), (1.0, 1.0, 6.0));
+        assert_eq!(c(1), (1.0, 1.0, 8.0), "sizes vary fastest");
+        assert_eq!(c(2), (3.0, 1.0, 6.0), "then sub-columns");
+        assert_eq!(c(4), (1.0, 3.0, 6.0), "then sub-rows");
+        assert_eq!(c(8), (5.0, 1.0, 6.0), "then columns");
+        assert_eq!(c(24), (1.0, 5.0, 6.0), "then rows");
+        // Absent, it is 1: the plain grid, and written back without it.
+        let plain: AnchorLevel =
+            serde_json::from_str(r#"{"stride": 4, "fm_h": 1, "fm_w": 1, "sizes": [[6, 4]]}"#).expect("level");
+        assert_eq!(plain.subpixel, 1);
+        assert_eq!(anchors(std::slice::from_ref(&plain))[0].cx, 2.0);
+        assert!(!serde_json::to_string(&plain).expect("json").contains("subpixel"));
     }
 
     #[test]
