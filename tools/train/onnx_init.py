@@ -70,15 +70,15 @@ def load_folded(model, onnx_path):
             raise SystemExit(f"{onnx_path}: Conv {node.name} weight {w.shape} vs module {tuple(mod.weight.shape)}")
         bias = init[node.input[2]] if len(node.input) > 2 else np.zeros(w.shape[0], np.float32)
         with torch.no_grad():
-            mod.weight.copy_(torch.from_numpy(w))
+            mod.weight.copy_(torch.from_numpy(w.copy()))
             bn = bn_after.get(id(mod))
             if bn is not None:
                 bn.weight.fill_(1.0)
-                bn.bias.copy_(torch.from_numpy(bias))
+                bn.bias.copy_(torch.from_numpy(bias.copy()))
                 bn.running_mean.zero_()
                 bn.running_var.fill_(1.0 - bn.eps)
             elif mod.bias is not None:
-                mod.bias.copy_(torch.from_numpy(bias))
+                mod.bias.copy_(torch.from_numpy(bias.copy()))
             else:
                 raise SystemExit(f"{onnx_path}: Conv {node.name} has a bias the module cannot hold")
     # Everything the exporter kept by name (ConvTranspose weights and the

@@ -660,7 +660,7 @@ def main():
                     help="start from this checkpoint's weights (fine-tuning; fresh optimiser and schedule)")
     ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the model's)")
     ap.add_argument("--anchors", default="shipped", choices=["shipped", "subpixel"],
-                    help="detectors: the anchor table (subpixel: the stride-4 level's anchors at stride 2)")
+                    help="detectors: the anchor table (subpixel: 2 x 2 anchor sub-positions per cell of the stride-4 level)")
     ap.add_argument("--freeze-bn", action="store_true",
                     help="keep batch normalisation in eval mode while training (for --init from onnx_init.py)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")
