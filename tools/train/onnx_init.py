@@ -116,6 +116,8 @@ def subpixel_box_check(old, new, old_anchors, new_anchors, x):
     ao, an = models.anchor_boxes(old_anchors), models.anchor_boxes(new_anchors)
     a0 = new_anchors[0]
     sub = a0.get("subpixel", 1)
+    if any(a.get("subpixel", 1) != 1 for a in new_anchors[1:]):
+        raise SystemExit("the check covers sub-positions on the first anchor level only")
     k = len(a0["sizes"])
     n_old = old_anchors[0]["fm_h"] * old_anchors[0]["fm_w"] * k
     n_new = a0["fm_h"] * a0["fm_w"] * sub * sub * k
