@@ -1,7 +1,11 @@
 #!/usr/bin/env python3
-"""A fine-tuning checkpoint from a shipped ONNX detector, when its .pt is gone.
+"""A fine-tuning checkpoint from a shipped ONNX network, when its .pt is gone.
 
     python3 tools/train/onnx_init.py --model litter_ssd --out CKPT.pt [--anchors subpixel]
+    python3 tools/train/onnx_init.py --model wall_floor_fcn_doorways --out CKPT.pt
+
+Any shipped network can be imported: the two detectors, the segmenters and
+the depth networks.
 
 The exported files fold each BatchNormalization into the Conv before it, so
 the weights cannot be put back into `models.SSD` as they were trained. This
@@ -37,24 +41,24 @@ import models  # noqa: E402
 REPO = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 
-def conv_order(model):
+def conv_order(model, in_ch=3):
     """The model's Conv2d modules in the order its forward pass runs them."""
     order = []
     hooks = [m.register_forward_hook(lambda mod, i, o: order.append(mod))
              for m in model.modules() if isinstance(m, nn.Conv2d)]
     with torch.no_grad():
-        model(torch.zeros(1, 3, 120, 160))
+        model(torch.zeros(1, in_ch, 120, 160))
     for h in hooks:
         h.remove()
     return order
 
 
-def load_folded(model, onnx_path):
+def load_folded(model, onnx_path, in_ch=3):
     """Copy an exported model's weights into `model` (same architecture)."""
     g = onnx.load(onnx_path).graph
     init = {t.name: numpy_helper.to_array(t) for t in g.initializer}
     convs = [n for n in g.node if n.op_type == "Conv"]
-    mods = conv_order(model)
+    mods = conv_order(model, in_ch)
     if len(convs) != len(mods):
         raise SystemExit(f"{onnx_path}: {len(convs)} Conv nodes, the network has {len(mods)} Conv2d modules")
     bn_after = {}
@@ -101,6 +105,8 @@ def max_diff(model, onnx_path, x):
         want = sess.run(None, {"image": xi})
         with torch.no_grad():
             got = model(torch.from_numpy(xi))
+        if isinstance(got, torch.Tensor):
+            got = (got,)
         worst = max(worst, *(float(np.abs(g.numpy() - w).max()) for g, w in zip(got, want)))
     return worst
 
@@ -134,9 +140,21 @@ def subpixel_box_check(old, new, old_anchors, new_anchors, x):
     return float(max(worst, rest))
 
 
+# Each shipped network's architecture (train.py builds the same ones).
+BUILDERS = {
+    "litter_ssd": lambda spec: models.SSD(len(spec["classes"]), spec["anchors"]),
+    "wall_objects_ssd": lambda spec: models.SSD(len(spec["classes"]), spec["anchors"]),
+    "wall_floor_fcn": lambda spec: models.Segmenter(skip=True),
+    "wall_floor_fcn_doorways": lambda spec: models.Segmenter(skip=True),
+    "wall_floor_noskip": lambda spec: models.Segmenter(skip=False),
+    "depth_rgb": lambda spec: models.DepthNet(3),
+    "depth_rgbd": lambda spec: models.DepthNet(4),
+}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", default="litter_ssd", choices=["litter_ssd", "wall_objects_ssd"])
+    ap.add_argument("--model", default="litter_ssd", choices=sorted(BUILDERS))
     ap.add_argument("--models", default=os.path.join(REPO, "assets", "models"))
     ap.add_argument("--anchors", default="shipped", choices=["shipped", "subpixel"])
     ap.add_argument("--check-data", default=None, help="a dataset whose test frames check the import (default: zeros and noise)")
@@ -147,13 +165,18 @@ def main():
     man = json.load(open(os.path.join(args.models, "manifest.json")))
     spec = next(m for m in man["models"] if m["name"] == args.model)
     path = os.path.join(args.models, spec["file"])
-    model = models.SSD(len(spec["classes"]), spec["anchors"])
-    n_conv, n_named = load_folded(model, path)
+    if args.anchors == "subpixel" and spec["task"] not in ("litter_detector", "wall_object_detector"):
+        raise SystemExit(f"--anchors subpixel: {args.model} is not a detector")
+    in_ch = spec["input"]["shape"][1]
+    model = BUILDERS[args.model](spec)
+    n_conv, n_named = load_folded(model, path, in_ch)
     if args.check_data:
         split = data.Split(args.check_data, "test")
         x = np.ascontiguousarray(split.rgb[:16].astype(np.float32).transpose(0, 3, 1, 2) / 255.0)
+        if in_ch == 4:
+            x = np.concatenate([x, data.delta_channel(split.rgb[:16], split.prev[:16])[:, None]], 1)
     else:
-        x = np.random.default_rng(0).random((4, 3, 120, 160), dtype=np.float32)
+        x = np.random.default_rng(0).random((4, in_ch, 120, 160), dtype=np.float32)
     diff = max_diff(model, path, x)
     print(f"{path}: {n_conv} folded Conv, {n_named} named tensors; max |torch - ONNX Runtime| {diff:.2e}")
     if diff > 1e-3:

@@ -140,7 +140,23 @@ class SegTask(Task):
         y = train.seg[idx].copy()
         y[flips] = y[flips][:, :, ::-1]
         logits = model(torch.from_numpy(x))
-        loss = F.cross_entropy(logits, torch.from_numpy(y.astype(np.int64)))
+        target = torch.from_numpy(y.astype(np.int64))
+        a = self.args
+        if a.other_weight == 1.0 and a.base_weight == 1.0:
+            loss = F.cross_entropy(logits, target)
+        else:
+            loss = F.cross_entropy(logits, target, reduction="none")
+            w = np.ones(y.shape, np.float32)
+            other = y == 0
+            w[other] = a.other_weight
+            # An obstacle's base: "other" with floor in one of the two rows
+            # below, where the navigator's floor-edge points come from.
+            base = np.zeros_like(other)
+            base[:, :-1] |= y[:, 1:] == 2
+            base[:, :-2] |= y[:, 2:] == 2
+            w[other & base] *= a.base_weight
+            wt = torch.from_numpy(w)
+            loss = (loss * wt).sum() / wt.sum()
         return loss, {"loss": loss.item()}
 
     @staticmethod
@@ -587,6 +603,10 @@ def finish(args, task, history, seconds, best_epoch, val_split):
         base += f" --anchors {args.anchors}"
     if args.freeze_bn:
         base += " --freeze-bn"
+    if args.other_weight != 1.0:
+        base += f" --other-weight {args.other_weight:g}"
+    if args.base_weight != 1.0:
+        base += f" --base-weight {args.base_weight:g}"
     if restarts:
         # Reproduce the first schedule, then each warm restart in turn (exact
         # when the first schedule ran to its end before the restart).
@@ -663,6 +683,10 @@ def main():
                     help="detectors: the anchor table (subpixel: 2 x 2 anchor sub-positions per cell of the stride-4 level)")
     ap.add_argument("--freeze-bn", action="store_true",
                     help="keep batch normalisation in eval mode while training (for --init from onnx_init.py)")
+    ap.add_argument("--other-weight", type=float, default=1.0,
+                    help="segmenters: loss weight of pixels labelled other (obstacles, litter) against wall and floor")
+    ap.add_argument("--base-weight", type=float, default=1.0,
+                    help="segmenters: further loss weight of other pixels with floor in the two rows below (obstacle bases)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")
     ap.add_argument("--patience", type=int, default=8, help="stop after this many epochs without val improvement (0: never)")
     ap.add_argument("--seed", type=int, default=0)
