@@ -89,6 +89,20 @@ def delta_channel(rgb, prev):
     return np.abs(y1 - y0) / 255.0
 
 
+def floor_below(seg, rows=2):
+    """Pixels with floor (label 2) in one of the `rows` rows below them.
+
+    seg: uint8 [..., H, W] -> bool [..., H, W]. An obstacle's pixels among
+    them are its base, where the sweeps' floor-edge points come from
+    (`train.py segmenter --base-weight`, `seg_bases.py`).
+    """
+    floor = seg == 2
+    out = np.zeros(seg.shape, bool)
+    for r in range(1, rows + 1):
+        out[..., :-r, :] |= floor[..., r:, :]
+    return out
+
+
 def dataset_spec(root):
     with open(os.path.join(root, "dataset.json")) as f:
         return json.load(f)

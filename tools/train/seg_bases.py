@@ -54,15 +54,6 @@ def thin_mask(mask, max_run=4):
     return out
 
 
-def base_mask(mask, seg):
-    """Pixels of `mask` with ground-truth floor in one of the two rows below."""
-    floor = seg == 2
-    below = np.zeros_like(mask)
-    below[:-1] |= floor[1:]
-    below[:-2] |= floor[2:]
-    return mask & below
-
-
 def score(model, root, split, limit):
     s = data.Split(root, split)
     sess = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
@@ -79,9 +70,10 @@ def score(model, root, split, limit):
         inst = np.asarray(Image.open(os.path.join(root, split, "instance", fid + ".png")), dtype=np.int64)
         x = np.ascontiguousarray(s.rgb[i:i + 1].astype(np.float32).transpose(0, 3, 1, 2) / 255.0)
         floor = sess.run(None, {"image": x})[0][0].argmax(0) == 2
+        below = data.floor_below(s.seg[i])
         for iid, cls in objs:
             m = inst == iid
-            for k, mk in (("pixels", m), ("thin", thin_mask(m)), ("base", base_mask(m, s.seg[i]))):
+            for k, mk in (("pixels", m), ("thin", thin_mask(m)), ("base", m & below)):
                 counts[cls][k][0] += int(mk.sum())
                 counts[cls][k][1] += int((mk & floor).sum())
     return frames, counts

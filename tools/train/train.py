@@ -149,12 +149,7 @@ class SegTask(Task):
             w = np.ones(y.shape, np.float32)
             other = y == 0
             w[other] = a.other_weight
-            # An obstacle's base: "other" with floor in one of the two rows
-            # below, where the navigator's floor-edge points come from.
-            base = np.zeros_like(other)
-            base[:, :-1] |= y[:, 1:] == 2
-            base[:, :-2] |= y[:, 2:] == 2
-            w[other & base] *= a.base_weight
+            w[other & data.floor_below(y)] *= a.base_weight
             wt = torch.from_numpy(w)
             loss = (loss * wt).sum() / wt.sum()
         return loss, {"loss": loss.item()}
