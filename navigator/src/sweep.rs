@@ -110,6 +110,24 @@ pub struct SweepConfig {
     /// Seed of the inspection's random turning direction.
     pub seed: u64,
     pub min_detection_score: f32,
+    /// Leave tight spots the way the robot came in. A spot is tight when a
+    /// seen or remembered obstacle point lies within
+    /// `tight_spot_clearance_m` of the body's edge. There, where the
+    /// behaviour would turn in place and drive off along a direction chosen
+    /// from the image (the end of an inspection turn, a target given up, an
+    /// escape), the robot instead turns to face the path it drove in on and
+    /// follows it back for `retrace_m`: the floor the body itself has just
+    /// crossed is free, whatever perception says of it, while the floor
+    /// beside the body after a turn lies in the band the camera cannot see
+    /// (0.35 m beyond the TurtleBot2's bumper). Periodic inspection turns
+    /// wait until the spot is no longer tight. Off by default
+    /// (assets/models/README.md, "Leaving tight spots the way in").
+    pub retrace_tight_spots: bool,
+    /// See `retrace_tight_spots`.
+    pub tight_spot_clearance_m: f64,
+    /// See `retrace_tight_spots`: how far back along its path the robot
+    /// drives (it stops sooner when the path it remembers is shorter).
+    pub retrace_m: f64,
 }
 
 impl Default for SweepConfig {
@@ -143,6 +161,9 @@ impl Default for SweepConfig {
             retry_after_secs: 40.0,
             seed: 1,
             min_detection_score: 0.5,
+            retrace_tight_spots: false,
+            tight_spot_clearance_m: 0.15,
+            retrace_m: 0.5,
         }
     }
 }
@@ -174,6 +195,9 @@ pub enum SweepState {
     Reorient { target_yaw_rad: f64, turned_rad: f64 },
     /// Nothing is free ahead: turn in place until something is.
     Escape { direction: f64, turned_rad: f64 },
+    /// Leaving a tight spot along the path driven in on
+    /// (`retrace_tight_spots`): `travelled_m` of it so far.
+    Retrace { travelled_m: f64, since_secs: f64 },
 }
 
 impl SweepState {
@@ -186,6 +210,7 @@ impl SweepState {
             SweepState::Exploration { .. } => "exploration",
             SweepState::Reorient { .. } => "reorient",
             SweepState::Escape { .. } => "escape",
+            SweepState::Retrace { .. } => "retrace",
         }
     }
 }
@@ -287,6 +312,10 @@ pub struct SweepBehavior {
     revisit_goal: Option<[f64; 2]>,
     rng: u64,
     last_pose: Option<Pose2>,
+    /// Where the body has been (odometry frame), oldest first, a point every
+    /// `TRAIL_SPACING_M`, at most `TRAIL_POINTS` of them
+    /// (`retrace_tight_spots`).
+    trail: std::collections::VecDeque<[f64; 2]>,
     events: Vec<SweepEvent>,
     collected: u32,
 }
@@ -299,6 +328,19 @@ const REVISIT_RANGE_SHARE: f64 = 0.7;
 /// Exploring, a direction is taken only where the corridor along it is free
 /// for this long.
 const EXPLORE_MIN_FREE_M: f64 = 0.35;
+/// Spacing of the remembered path (`retrace_tight_spots`)...
+const TRAIL_SPACING_M: f64 = 0.05;
+/// ...and its length in points (5 m).
+const TRAIL_POINTS: usize = 100;
+/// Retracing, the robot steers for the remembered path's newest point at
+/// least this far from it, dropping the nearer ones as it passes them.
+const RETRACE_LOOKAHEAD_M: f64 = 0.15;
+/// Retracing, the robot turns in place while the path's next point lies
+/// more than this off its heading.
+const RETRACE_ALIGN_RAD: f64 = 0.1;
+/// A retrace that has not covered its length in this long (a phantom on the
+/// way back, the safety filter holding the robot) ends.
+const RETRACE_TIMEOUT_SECS: f64 = 20.0;
 
 /// Length of a polyline (metres).
 fn path_length_m(path: &[[f64; 2]]) -> f64 {
@@ -354,6 +396,7 @@ impl SweepBehavior {
             revisit_goal: None,
             rng,
             last_pose: None,
+            trail: std::collections::VecDeque::new(),
             events: Vec::new(),
             collected: 0,
         }
@@ -682,6 +725,24 @@ impl SweepBehavior {
             .map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m))
             .unwrap_or(0.0);
         self.last_pose = Some(pose);
+        if !matches!(self.state, SweepState::Retrace { .. })
+            && self
+                .trail
+                .back()
+                .is_none_or(|p| (pose.x_m - p[0]).hypot(pose.y_m - p[1]) >= TRAIL_SPACING_M)
+        {
+            if self.trail.len() == TRAIL_POINTS {
+                self.trail.pop_front();
+            }
+            self.trail.push_back([pose.x_m, pose.y_m]);
+        }
+        if matches!(self.state, SweepState::Retrace { .. }) {
+            // Retracing: the points passed are dropped.
+            let here = |p: &[f64; 2]| (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
+            while self.trail.back().is_some_and(|p| here(p) < RETRACE_LOOKAHEAD_M) {
+                self.trail.pop_back();
+            }
+        }
         let key = self.coverage_key([pose.x_m, pose.y_m]);
         *self.coverage.entry(key).or_insert(0) += 1;
         let t = input.camera.robot_from_camera.translation;
@@ -778,6 +839,13 @@ impl SweepBehavior {
             ..Default::default()
         };
         let inv = pose.inverse();
+        // Something seen or remembered close by, and a path to leave along.
+        let near_obstacle = f64::from(input.free.nearest_obstacle_m()) < self.cfg.tight_spot_clearance_m;
+        let tight = self.cfg.retrace_tight_spots && near_obstacle && self.trail.len() >= 2;
+        let retrace = SweepState::Retrace {
+            travelled_m: 0.0,
+            since_secs: input.stamp_secs,
+        };
 
         let retry = self.cfg.retry_after_secs;
         self.lost_spots.retain(|(_, t, _)| input.stamp_secs - t < retry);
@@ -845,7 +913,9 @@ impl SweepBehavior {
                 limit_rad,
             } => {
                 let turned_rad = turned_rad + turned.abs();
-                if turned_rad >= limit_rad {
+                if turned_rad >= limit_rad && tight {
+                    self.state = retrace;
+                } else if turned_rad >= limit_rad {
                     let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
                     decision.free_direction = fd;
                     let heading = pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0);
@@ -910,9 +980,13 @@ impl SweepBehavior {
                                 self.tracker
                                     .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
                                 self.events.push(SweepEvent::TargetUnreachable { track });
-                                self.state = SweepState::Escape {
-                                    direction: 1.0,
-                                    turned_rad: 0.0,
+                                self.state = if tight {
+                                    retrace
+                                } else {
+                                    SweepState::Escape {
+                                        direction: 1.0,
+                                        turned_rad: 0.0,
+                                    }
                                 };
                             }
                         }
@@ -970,7 +1044,10 @@ impl SweepBehavior {
                 let fd = input.free.choose(input.superpixels, &input.camera, &keep);
                 decision.free_direction = fd;
                 match fd {
-                    _ if travelled_m >= self.cfg.inspect_every_m => {
+                    // A turn in a tight spot waits: leaving it would cross floor out of view.
+                    _ if travelled_m >= self.cfg.inspect_every_m
+                        && !(self.cfg.retrace_tight_spots && near_obstacle) =>
+                    {
                         self.state = SweepState::Inspection {
                             turned_rad: 0.0,
                             direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
@@ -1034,9 +1111,13 @@ impl SweepBehavior {
                                     (0.0, 0.0),
                                     |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) },
                                 );
-                        self.state = SweepState::Escape {
-                            direction: if l >= r { 1.0 } else { -1.0 },
-                            turned_rad: 0.0,
+                        self.state = if tight {
+                            retrace
+                        } else {
+                            SweepState::Escape {
+                                direction: if l >= r { 1.0 } else { -1.0 },
+                                turned_rad: 0.0,
+                            }
                         };
                     }
                 }
@@ -1074,6 +1155,44 @@ impl SweepBehavior {
                 } else {
                     self.state = SweepState::Escape { direction, turned_rad };
                     decision.w_radps = direction * self.cfg.turn_rate_radps * 0.8;
+                }
+            }
+            SweepState::Retrace {
+                travelled_m,
+                since_secs,
+            } => {
+                let travelled_m = travelled_m + moved;
+                let aim = self.trail.back().copied();
+                let done = (travelled_m >= self.cfg.retrace_m && !near_obstacle)
+                    || travelled_m >= 3.0 * self.cfg.retrace_m
+                    || input.stamp_secs - since_secs > RETRACE_TIMEOUT_SECS;
+                match aim {
+                    Some(p) if !done => {
+                        self.state = SweepState::Retrace {
+                            travelled_m,
+                            since_secs,
+                        };
+                        // Turn in place until facing the path closely: an arc
+                        // started at a wider angle leaves it by centimetres.
+                        let r = inv.transform_point(p);
+                        let bearing = r[1].atan2(r[0]);
+                        let w = (self.cfg.heading_gain * bearing)
+                            .clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+                        if bearing.abs() > RETRACE_ALIGN_RAD {
+                            decision.w_radps = w.signum() * w.abs().max(0.4);
+                        } else {
+                            decision.v_mps = self.cfg.approach_speed_mps * 0.8;
+                            decision.w_radps = w;
+                        }
+                    }
+                    _ => {
+                        let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
+                        decision.free_direction = fd;
+                        self.state = SweepState::Exploration {
+                            heading_odom_rad: pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
+                            travelled_m: 0.0,
+                        };
+                    }
                 }
             }
         }

@@ -1043,3 +1043,95 @@ fn a_cell_whose_base_is_below_the_view_is_kept_with_band_keeps_cells() {
     let (_, cleared) = after_floor(on);
     assert!(cleared > 2.0, "on: the floor beyond it clears it: {cleared} m");
 }
+
+#[test]
+fn a_tight_spot_is_left_the_way_the_robot_came_in() {
+    // An item at (1.3, 0) lies beside a box whose near face runs along
+    // y = 0.3 from x = 0.6 to 1.6 (odometry frame): 0.12 m from the body's
+    // edge when the robot stands on the item. A detector reports the face
+    // every frame (a perfect one: this tests the behaviour, not perception).
+    let cam = turtlebot_camera();
+    let sp = open_ahead(&cam);
+    let item = [1.3, 0.0];
+    let face: Vec<[f64; 2]> = (0..=20).map(|i| [0.6 + 0.05 * f64::from(i), 0.3]).collect();
+    let run = |retrace: bool| {
+        let mut b = SweepBehavior::new(SweepConfig {
+            retrace_tight_spots: retrace,
+            ..SweepConfig::default()
+        });
+        let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+        let empty = DepthImage::filled(160, 120, 0.0);
+        let mut pose = Pose2::IDENTITY;
+        let dt = 0.1;
+        let mut poses = Vec::new();
+        let mut collected_at = None;
+        let mut retraced = Vec::new();
+        for frame in 0..900 {
+            let robot_from_odom = pose.inverse();
+            let feet: Vec<Vec2> = face
+                .iter()
+                .map(|p| {
+                    let r = robot_from_odom.transform_point(*p);
+                    Vec2::new(r[0] as f32, r[1] as f32)
+                })
+                .collect();
+            let stamp_secs = f64::from(frame) * dt;
+            free.update_with(&empty, &cam, &pose, stamp_secs, &[], &feet, None);
+            let dets: Vec<_> = if b.collected() == 0 {
+                detection_at(&cam, &pose, item).into_iter().collect()
+            } else {
+                Vec::new()
+            };
+            let d = b.step(&SweepInput {
+                stamp_secs,
+                odom_from_robot: pose,
+                camera: cam,
+                detections: &dets,
+                depth: None,
+                superpixels: &sp,
+                free: &free,
+                intake_min: Vec2::new(-0.1, -0.13),
+                intake_max: Vec2::new(0.14, 0.13),
+            });
+            if collected_at.is_none() && b.collected() > 0 {
+                collected_at = Some((poses.len(), pose));
+            }
+            if matches!(b.state(), SweepState::Retrace { .. }) {
+                retraced.push(pose);
+            } else if !retraced.is_empty() {
+                break;
+            }
+            poses.push(pose);
+            pose = pose.compose(&Pose2::new(d.v_mps * dt, 0.0, d.w_radps * dt));
+        }
+        (poses, collected_at, retraced)
+    };
+    let (poses, collected_at, retraced) = run(true);
+    let (i, at) = collected_at.expect("the item is collected");
+    assert!(at.y_m.abs() < 0.1, "collected on the way in, at {at:?}");
+    assert!(!retraced.is_empty(), "the spot beside the box is left by retracing");
+    // Back along the way in: every retraced position lies within 3 cm of
+    // where the body was before it collected the item...
+    let way_in = &poses[..i];
+    for p in &retraced {
+        let off = way_in
+            .iter()
+            .map(|q| (p.x_m - q.x_m).hypot(p.y_m - q.y_m))
+            .fold(f64::INFINITY, f64::min);
+        assert!(off < 0.03, "{off} m off the way in at {p:?}");
+    }
+    // ...for the retrace's length, facing back the way it came.
+    let last = retraced.last().expect("retraced");
+    let back_m = (last.x_m - at.x_m).hypot(last.y_m - at.y_m);
+    assert!(back_m > 0.45, "only {back_m} m back");
+    assert!(wrap(last.yaw_rad - std::f64::consts::PI).abs() < 0.3, "{last:?}");
+    // Off (the default), the robot never retraces.
+    assert!(!SweepConfig::default().retrace_tight_spots, "opt-in");
+    let (_, collected_at, retraced) = run(false);
+    assert!(collected_at.is_some());
+    assert!(retraced.is_empty());
+}
+
+fn wrap(a: f64) -> f64 {
+    navigator::geometry::wrap_angle(a)
+}

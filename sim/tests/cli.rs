@@ -119,7 +119,18 @@ fn passing_run_exits_0_and_failing_run_exits_1_with_a_failed_report() {
 
 #[test]
 fn bad_command_line_values_exit_2() {
-    for args in [vec!["--frames", "sometimes"], vec!["--time-limit", "-4"]] {
+    for args in [
+        vec!["--frames", "sometimes"],
+        vec!["--time-limit", "-4"],
+        vec!["--seeds", "5-2"],
+        vec!["--seeds", "1,x"],
+        vec!["--seeds", "1-3,2"],
+        vec!["--seeds", "1-3", "--seed", "4"],
+        vec!["--set", "task"],
+        vec!["--set", "task.no_such_key=1"],
+        vec!["--set", "task.offset_m=wide"],
+        vec!["--set", "seed.x=1"],
+    ] {
         let res = sim()
             .arg(repo().join("scenarios/wall_door_right.toml"))
             .args(&args)
@@ -242,4 +253,58 @@ fn tract_and_onnx_runtime_agree_in_the_same_binary() {
         }
     }
     assert!(compared >= 3);
+}
+
+#[test]
+fn seeds_run_once_each_with_set_keys_and_a_table() {
+    // Two seeds of a 4 s office sweep with one key set: each run lands in
+    // its own folder with that key applied, the time limit and learned
+    // choice survive reseeding, and the table lists both.
+    let o = out("seeds");
+    let res = sim()
+        .arg(repo().join("scenarios/office_sweep.toml"))
+        .args(["--quiet", "--frames", "none", "--time-limit", "4", "--seeds", "3,5"])
+        .args(["--set", "navigator.free_space.clearance_margin_m=0.06"])
+        .args(["--set", "criteria.max_collisions=2"])
+        .arg("--out")
+        .arg(&o)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    // Four seconds do not sweep the office: the batch fails.
+    assert_eq!(res.status.code(), Some(1), "{stderr}");
+    for seed in [3u64, 5] {
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(o.join(format!("seed_{seed}/report.json"))).expect("report"))
+                .expect("json");
+        assert_eq!(report["seed"], seed);
+        assert_eq!(report["time_limit_secs"], 4.0);
+        let bound = report["criteria"]
+            .as_array()
+            .expect("criteria")
+            .iter()
+            .find(|c| c["name"] == "collisions")
+            .map(|c| c["bound"].clone());
+        assert_eq!(bound, Some(serde_json::json!(2.0)), "{report}");
+    }
+    let rows: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(o.join("seeds.json")).expect("seeds.json")).expect("json");
+    let seeds: Vec<u64> = rows
+        .as_array()
+        .expect("rows")
+        .iter()
+        .filter_map(|r| r["seed"].as_u64())
+        .collect();
+    assert_eq!(seeds, [3, 5]);
+    let table = std::fs::read_to_string(o.join("seeds.md")).expect("seeds.md");
+    assert!(
+        table.contains("| 3 | failed (litter_share_of_reachable) | 0 / 15 |"),
+        "{table}"
+    );
+    assert!(table.contains("0 of 2 passed"), "{table}");
+    // Different seeds scatter the litter differently.
+    let a = std::fs::read_to_string(o.join("seed_3/report.json")).expect("report");
+    let b = std::fs::read_to_string(o.join("seed_5/report.json")).expect("report");
+    let items = |t: &str| serde_json::from_str::<serde_json::Value>(t).expect("json")["litter"]["items"].clone();
+    assert_ne!(items(&a), items(&b));
 }

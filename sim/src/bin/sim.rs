@@ -115,8 +115,19 @@ struct RunArgs {
     #[arg(long)]
     quiet: bool,
     /// Override the scenario's seed.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "seeds")]
     seed: Option<u64>,
+    /// Run once per seed, each into OUT/seed_N, and write the batch's table
+    /// to OUT/seeds.md and OUT/seeds.json as it goes: `1-5`, `1,4,9` or
+    /// both (`1-3,7`). Exits 0 only when every run passes.
+    #[arg(long)]
+    seeds: Option<String>,
+    /// Set a scenario key for this run, as the file would: `--set
+    /// task.retrace_tight_spots=true`, `--set
+    /// navigator.free_space.clearance_margin_m=0.08` (repeatable; the value
+    /// is TOML, else a string).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Override the scenario's time limit (seconds).
     #[arg(long)]
     time_limit: Option<f64>,
@@ -271,22 +282,35 @@ fn render(args: &RenderArgs) -> Result<()> {
 /// Outcome of a scenario run, as an exit code: 0 passed, 1 ran and failed
 /// (or was interrupted), 2 bad input or environment.
 fn run(args: &RunArgs) -> Result<u8> {
-    let mut scenario = match &args.scenario {
+    let mut file = match &args.scenario {
         Some(p) => Scenario::from_file(p)?,
         None => Scenario::default_scenario()?,
     };
-    if let Some(seed) = args.seed {
-        scenario = Scenario::reseeded(&scenario, seed)?;
+    if !args.set.is_empty() {
+        file = file.with_overrides(&args.set)?;
     }
-    if let Some(t) = args.time_limit {
-        if !(t.is_finite() && t > 0.0) {
-            bail!("--time-limit must be a positive number of seconds");
+    if let Some(t) = args.time_limit
+        && !(t.is_finite() && t > 0.0)
+    {
+        bail!("--time-limit must be a positive number of seconds");
+    }
+    let seeds = args.seeds.as_deref().map(parse_seeds).transpose()?;
+    // The file as run with one seed: reseeding reloads the file, so the
+    // time limit and the learned choice come after it.
+    let prepare = |seed: Option<u64>| -> Result<Scenario> {
+        let mut sc = match seed {
+            Some(seed) => Scenario::reseeded(&file, seed)?,
+            None => file.clone(),
+        };
+        if let Some(t) = args.time_limit {
+            sc.time_limit_secs = t;
         }
-        scenario.time_limit_secs = t;
-    }
-    if args.learned {
-        scenario = scenario.with_learned_perception()?;
-    }
+        if args.learned {
+            sc = sc.with_learned_perception()?;
+        }
+        Ok(sc)
+    };
+    let scenario = prepare(args.seed)?;
     let frames: FramePolicy = args
         .frames
         .parse()
@@ -312,14 +336,20 @@ fn run(args: &RunArgs) -> Result<u8> {
         progress: !args.quiet && std::io::stderr().is_terminal(),
     };
     eprintln!(
-        "running {} ({} on {}, {} s limit, seed {}) -> {}",
+        "running {} ({} on {}, {} s limit, {}) -> {}",
         scenario.name,
         scenario.task_kind(),
         scenario.world.name,
         scenario.time_limit_secs,
-        scenario.seed,
+        match (&args.seeds, &seeds) {
+            (Some(spec), Some(list)) => format!("seeds {spec}: {} runs", list.len()),
+            _ => format!("seed {}", scenario.seed),
+        },
         out_dir.display()
     );
+    if let Some(seeds) = seeds {
+        return run_seeds(&scenario.name, &seeds, &prepare, &opts, &stop);
+    }
     let report = sim::scenario::runner::run(&scenario, &opts, &stop)?;
     for c in &report.criteria {
         eprintln!(
@@ -350,6 +380,90 @@ fn run(args: &RunArgs) -> Result<u8> {
         out_dir.join("report.json").display()
     );
     Ok(if report.passed { 0 } else { 1 })
+}
+
+/// `--seeds`: `1-5`, `1,4,9`, `1-3,7`.
+fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
+    let mut seeds = Vec::new();
+    for part in spec.split(',').map(str::trim) {
+        let num = |t: &str| {
+            t.trim()
+                .parse::<u64>()
+                .with_context(|| format!("--seeds {spec}: `{t}` is not a seed (a whole number)"))
+        };
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (num(a)?, num(b)?);
+                if a > b {
+                    bail!("--seeds {spec}: the range {part} runs backwards");
+                }
+                if b - a >= 10_000 {
+                    bail!("--seeds {spec}: the range {part} holds more than 10000 seeds");
+                }
+                seeds.extend(a..=b);
+            }
+            None => seeds.push(num(part)?),
+        }
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(d) = seeds.iter().find(|s| !seen.insert(**s)) {
+        bail!("--seeds {spec}: seed {d} is given twice");
+    }
+    Ok(seeds)
+}
+
+/// One run per seed into `OUT/seed_N`; the table is rewritten after each.
+fn run_seeds(
+    name: &str,
+    seeds: &[u64],
+    prepare: &dyn Fn(Option<u64>) -> Result<Scenario>,
+    opts: &RunOptions,
+    stop: &Arc<AtomicBool>,
+) -> Result<u8> {
+    use sim::scenario::report::{SeedRow, seeds_markdown};
+    std::fs::create_dir_all(&opts.out_dir).with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    let mut rows = Vec::new();
+    for (i, seed) in seeds.iter().enumerate() {
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let sc = prepare(Some(*seed))?;
+        let out_dir = opts.out_dir.join(format!("seed_{seed}"));
+        let run_opts = RunOptions {
+            out_dir: out_dir.clone(),
+            ..opts.clone()
+        };
+        let report = sim::scenario::runner::run(&sc, &run_opts, stop)?;
+        let row = SeedRow::from_report(&report);
+        eprintln!(
+            "[{}/{}] seed {seed}: {}{}{}, {} contacts ({:.1} s simulated at {:.1}x) -> {}",
+            i + 1,
+            seeds.len(),
+            report.status,
+            if row.failed.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", row.failed.join(", "))
+            },
+            match (row.litter_collected, row.litter_total) {
+                (Some(c), Some(t)) => format!(", litter {c} of {t}"),
+                _ => String::new(),
+            },
+            row.contacts,
+            report.sim_time_secs,
+            report.timing.real_time_factor,
+            out_dir.display()
+        );
+        rows.push(row);
+        let table = seeds_markdown(name, &rows);
+        sim::dump::write_atomic(&opts.out_dir.join("seeds.md"), table.as_bytes())?;
+        let json = serde_json::to_vec_pretty(&rows)?;
+        sim::dump::write_atomic(&opts.out_dir.join("seeds.json"), &json)?;
+    }
+    eprint!("{}", seeds_markdown(name, &rows));
+    eprintln!("tables: {}", opts.out_dir.join("seeds.md").display());
+    let all = rows.len() == seeds.len() && rows.iter().all(|r| r.passed);
+    Ok(if all { 0 } else { 1 })
 }
 
 fn bench(args: &BenchArgs) -> Result<()> {

@@ -668,6 +668,56 @@ impl Scenario {
         Scenario::from_str(&text, &self.source)
     }
 
+    /// The same scenario file with some of its keys set, as `sim run --set`
+    /// gives them: each override is `dotted.key=VALUE`, VALUE a TOML value
+    /// (`true`, `0.08`, `"learned"`, `[1, 2]`) or else taken as a string.
+    /// Missing tables on the way are created. A key the scenario format does
+    /// not know, or a value of the wrong type, is the same error it would be
+    /// in the file, naming the key.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Scenario, LoadError> {
+        let mut doc: toml::Table = toml::from_str(&self.source_text)
+            .map_err(|e| LoadError::invalid(&self.source, "(document)", e.to_string()))?;
+        for o in overrides {
+            let bad = |reason: String| LoadError::invalid(&self.source, format!("--set {o}"), reason);
+            let Some((key, text)) = o.split_once('=') else {
+                return Err(bad(
+                    "expected KEY=VALUE, for example task.retrace_tight_spots=true".into()
+                ));
+            };
+            let (key, text) = (key.trim(), text.trim());
+            let parts: Vec<&str> = key.split('.').collect();
+            if parts.iter().any(|p| p.is_empty()) {
+                return Err(bad(format!(
+                    "`{key}` is not a dotted key such as navigator.free_space.clearance_margin_m"
+                )));
+            }
+            let value = match toml::from_str::<toml::Table>(&format!("v = {text}")) {
+                Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(text.into())),
+                Err(_) => toml::Value::String(text.into()),
+            };
+            let mut table = &mut doc;
+            for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
+                let entry = table
+                    .entry(part.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                table = entry
+                    .as_table_mut()
+                    .ok_or_else(|| bad(format!("`{}` is a value, not a table", parts[..=i].join("."))))?;
+            }
+            table.insert(parts[parts.len() - 1].to_string(), value);
+        }
+        let text = toml::to_string(&doc).map_err(|e| LoadError::invalid(&self.source, "--set", e.to_string()))?;
+        Scenario::from_str(&text, &self.source).map_err(|e| match e {
+            // Line numbers in the reason count lines of the rewritten document.
+            LoadError::Invalid { file, field, reason } => LoadError::Invalid {
+                file,
+                field,
+                reason: format!("{reason} (the file with --set {})", overrides.join(" --set ")),
+            },
+            other => other,
+        })
+    }
+
     /// The scenario with every ground-truth perception module its task uses
     /// replaced by the shipped networks: litter (sweeping), wall objects and
     /// segmentation (wall following) become `learned`; oracle depth becomes

@@ -266,3 +266,119 @@ impl Report {
         }
     }
 }
+
+/// One run of a multi-seed batch (`sim run --seeds`): what a reader scans a
+/// column of seeds for.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SeedRow {
+    pub seed: u64,
+    pub status: String,
+    pub passed: bool,
+    /// Criteria the run failed, by name.
+    pub failed: Vec<String>,
+    /// Sweeps: litter collected, and how much there was.
+    pub litter_collected: Option<usize>,
+    pub litter_total: Option<usize>,
+    pub contacts: usize,
+    pub first_contact_secs: Option<f64>,
+    /// What the body touched (names, each once, in order of first contact).
+    pub touched: Vec<String>,
+    /// Wall following: offset error RMS on straight stretches (metres).
+    pub straight_offset_rms_m: Option<f64>,
+    pub path_length_m: f64,
+    pub sim_time_secs: f64,
+    pub real_time_factor: f64,
+}
+
+impl SeedRow {
+    pub fn from_report(r: &Report) -> SeedRow {
+        let mut touched: Vec<String> = Vec::new();
+        for c in &r.collisions {
+            if !touched.contains(&c.name) {
+                touched.push(c.name.clone());
+            }
+        }
+        SeedRow {
+            seed: r.seed,
+            status: r.status.clone(),
+            passed: r.passed,
+            failed: r
+                .criteria
+                .iter()
+                .filter(|c| !c.passed)
+                .map(|c| c.name.clone())
+                .collect(),
+            litter_collected: r.litter.as_ref().map(|l| l.collected),
+            litter_total: r.litter.as_ref().map(|l| l.total),
+            contacts: r.collisions.len(),
+            first_contact_secs: r.collisions.first().map(|c| c.time_secs),
+            touched,
+            straight_offset_rms_m: r
+                .wall_follow
+                .as_ref()
+                .filter(|w| w.offset_error_straight.count > 0)
+                .map(|w| w.offset_error_straight.rms),
+            path_length_m: r.path_length_m,
+            sim_time_secs: r.sim_time_secs,
+            real_time_factor: r.timing.real_time_factor,
+        }
+    }
+}
+
+/// A multi-seed batch as a Markdown table, one row per seed and a total.
+pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
+    use std::fmt::Write;
+    let mut s = format!("# {scenario} over {} seeds\n\n", rows.len());
+    s.push_str("| seed | result | litter | contacts | first contact (s) | touched | straight offset RMS (cm) | path (m) | RTF |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    let opt = |v: Option<String>| v.unwrap_or_else(|| "-".into());
+    for r in rows {
+        let result = if r.passed {
+            "passed".to_string()
+        } else if r.failed.is_empty() {
+            r.status.clone()
+        } else {
+            format!("{} ({})", r.status, r.failed.join(", "))
+        };
+        let litter = match (r.litter_collected, r.litter_total) {
+            (Some(c), Some(t)) => format!("{c} / {t}"),
+            _ => "-".into(),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1}x |",
+            r.seed,
+            result,
+            litter,
+            r.contacts,
+            opt(r.first_contact_secs.map(|t| format!("{t:.1}"))),
+            if r.touched.is_empty() {
+                "-".into()
+            } else {
+                r.touched.join(", ")
+            },
+            opt(r.straight_offset_rms_m.map(|m| format!("{:.2}", 100.0 * m))),
+            r.path_length_m,
+            r.real_time_factor,
+        );
+    }
+    let passed = rows.iter().filter(|r| r.passed).count();
+    let collected: usize = rows.iter().filter_map(|r| r.litter_collected).sum();
+    let total: usize = rows.iter().filter_map(|r| r.litter_total).sum();
+    let contacts: usize = rows.iter().map(|r| r.contacts).sum();
+    let touching = rows.iter().filter(|r| r.contacts > 0).count();
+    let _ = write!(
+        s,
+        "\n{passed} of {} passed; {touching} touched something ({contacts} contacts)",
+        rows.len()
+    );
+    if total > 0 {
+        let _ = write!(
+            s,
+            "; litter {collected} of {total} ({:.1} %)",
+            100.0 * collected as f64 / total as f64
+        );
+    }
+    s.push_str(".\n");
+    s
+}
