@@ -114,8 +114,9 @@ pub struct SweepConfig {
     /// seen or remembered obstacle point lies within
     /// `tight_spot_clearance_m` of the body's edge. There, where the
     /// behaviour would turn in place and drive off along a direction chosen
-    /// from the image (the end of an inspection turn, a target given up, an
-    /// escape), the robot instead turns to face the path it drove in on and
+    /// from the image (the end of an inspection turn, which follows every
+    /// collected, lost or timed-out target, and a target given up), the
+    /// robot instead turns to face the path it drove in on and
     /// follows it back for `retrace_m`: the floor the body itself has just
     /// crossed is free, whatever perception says of it, while the floor
     /// beside the body after a turn lies in the band the camera cannot see
@@ -1111,13 +1112,12 @@ impl SweepBehavior {
                                     (0.0, 0.0),
                                     |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) },
                                 );
-                        self.state = if tight {
-                            retrace
-                        } else {
-                            SweepState::Escape {
-                                direction: if l >= r { 1.0 } else { -1.0 },
-                                turned_rad: 0.0,
-                            }
+                        // Blocked while exploring, the robot turns in place until the
+                        // camera sees a way out: retracing here backed away from
+                        // every doorway post (the flat: 11 retraces, 2 items lost).
+                        self.state = SweepState::Escape {
+                            direction: if l >= r { 1.0 } else { -1.0 },
+                            turned_rad: 0.0,
                         };
                     }
                 }
