@@ -1,7 +1,8 @@
 //! Every shipped scenario, headless, with oracle perception, must meet its
 //! criteria and the bounds; every shipped wall-following scenario on
-//! the shipped networks must meet its `[learned_criteria]` (the sweeps do not
-//! yet, but the learned office sweep must touch nothing); one scenario run
+//! the shipped networks must meet its `[learned_criteria]`, and so must the
+//! flat and dim-room sweeps (the office does not yet, but must touch nothing
+//! over its first 200 s); one scenario run
 //! twice gives the same report (timing aside).
 
 use std::path::{Path, PathBuf};
@@ -118,16 +119,19 @@ macro_rules! learned {
     };
 }
 
-// The office and dim-room sweeps are not in this list: on the shipped
-// networks they do not yet meet their criteria (13 of 15 and 9 of 10 items;
-// see assets/models/README.md). The flat meets them on its own seed (24 of
-// 24, no contact) since lines of sight see over opaque map cells
-// (`GridConfig::see_over_m`): before that the map closed the first doorway
-// and the robot never left the living room (17 of 24 on this seed, 10 on
-// three of five). On seeds 2 to 5 it collects 20 to 23 and seeds 4 and 5
-// touch a doorway post. `learned_sweep_runs_are_deterministic` runs a sweep twice.
+// The office sweep is not in this list: on the shipped networks it does not
+// yet meet its criteria (12 of 15 items on its own seed; 110 of 120 over
+// seeds 1-8; see assets/models/README.md). The dim room meets them on its
+// own seed (10 of 10, no contact; 5 of seeds 1-8 pass, none touches
+// anything) since learned sweeps retrace tight spots and block on baseless
+// chair boxes (9 of 10 before). The flat meets them on its own seed (23 of
+// 24, no contact; 24 before those two rules) since lines of sight see over
+// opaque map cells (`GridConfig::see_over_m`): before that the map closed
+// the first doorway and the robot never left the living room.
+// `learned_sweep_runs_are_deterministic` runs a sweep twice.
 learned! {
     flat_sweep_learned => "flat_sweep",
+    dim_room_sweep_learned => "dim_room_sweep",
     wall_door_right_learned => "wall_door_right",
     wall_door_left_learned => "wall_door_left",
     wall_pipe_right_learned => "wall_pipe_right",
@@ -200,8 +204,9 @@ fn learned_office_sweep_touches_nothing() {
         "odometry drifted {} m",
         r.final_odometry_error_m
     );
-    // The map's walls stand where the walls are: 9 % of its occupied cells
-    // lie on empty floor after 200 s; 20 % when opaque cells end every line
+    // The map's walls stand where the walls are: 13 % of its occupied cells
+    // lie on empty floor after 200 s (9 % before baseless chair boxes
+    // blocked and tight spots were retraced, stop 28); 20 % when opaque cells end every line
     // of sight (`[task.map] see_over_m` at the camera's height), so that phantoms in front of a
     // wall, once opaque, stay; 51 % on top of that when wall pixels take the
     // depth network's short readings (`free_space.wall_base_bound = false`).
@@ -253,21 +258,6 @@ fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
     let r = run_scenario(&sc, &out_dir("office_sweep_near_sighted"));
     assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
     assert_collected(&r, 0.95);
-}
-
-/// The whole learned dim-room sweep: no contact, and most of the litter
-/// (9 of 10 on the shipped networks with the map planner, 8 without). Before floor-segmented pixels stopped
-/// giving phantom obstacles and frontiers were ranked by the unswept floor
-/// around them, it collected 5 of 10.
-#[test]
-fn learned_dim_room_sweep_collects_most_litter_without_contact() {
-    let path = root().join("scenarios/dim_room_sweep.toml");
-    let sc = Scenario::from_file(&path)
-        .and_then(|s| s.with_learned_perception())
-        .unwrap_or_else(|e| panic!("{e}"));
-    let r = run_scenario(&sc, &out_dir("dim_room_sweep_learned"));
-    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
-    assert_collected(&r, 0.7);
 }
 
 /// A sweep's report collected at least `min_share` of its reachable litter.
@@ -509,4 +499,32 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
     );
     let plain = run_scenario(&sc, &out_dir("dumps_raw_none"));
     assert_eq!(without_timing(&plain), without_timing(&report));
+}
+
+/// A learned sweep on a depth network leaves tight spots the way in and
+/// lets the detector's baseless furniture boxes block, unless its file says
+/// otherwise; oracle runs and wall following are untouched.
+#[test]
+fn learned_sweeps_retrace_and_block_baseless_boxes_unless_the_file_says() {
+    let retrace = |sc: &Scenario| match &sc.task {
+        navigator::Task::Sweep(cfg) => cfg.retrace_tight_spots,
+        _ => false,
+    };
+    let path = root().join("scenarios/dim_room_sweep.toml");
+    let file = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert!(!retrace(&file) && !file.navigator.free_space.baseless_boxes_block);
+    let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
+    assert!(retrace(&learned) && learned.navigator.free_space.baseless_boxes_block);
+    let off = file
+        .with_overrides(&[
+            "task.retrace_tight_spots=false".into(),
+            "navigator.free_space.baseless_boxes_block=false".into(),
+        ])
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(!retrace(&off) && !off.navigator.free_space.baseless_boxes_block);
+    let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml"))
+        .and_then(|s| s.with_learned_perception())
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(!wall.navigator.free_space.baseless_boxes_block);
 }

@@ -118,8 +118,9 @@ pub struct FreeSpaceConfig {
     /// detector; on the shipped worlds' frames (`unseen_worlds`) every such
     /// box at the detector's threshold overlaps a real floor obstacle, on
     /// `train_v3`'s test split 84 % (87 % of the boxes that stand on
-    /// something). Needs the segmentation. False by default (the same
-    /// README section).
+    /// something). Needs the segmentation. False by default; the simulator
+    /// turns it on for learned sweeps (assets/models/README.md, "Leaving
+    /// tight spots the way in").
     pub baseless_boxes_block: bool,
     /// A remembered cell is not seen through where the segmentation calls a
     /// pixel of its projection neither floor nor wall (something standing

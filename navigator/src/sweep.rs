@@ -121,8 +121,9 @@ pub struct SweepConfig {
     /// crossed is free, whatever perception says of it, while the floor
     /// beside the body after a turn lies in the band the camera cannot see
     /// (0.35 m beyond the TurtleBot2's bumper). Periodic inspection turns
-    /// wait until the spot is no longer tight. Off by default
-    /// (assets/models/README.md, "Leaving tight spots the way in").
+    /// wait until the spot is no longer tight. Off by default; the
+    /// simulator turns it on for learned sweeps (assets/models/README.md,
+    /// "Leaving tight spots the way in").
     pub retrace_tight_spots: bool,
     /// See `retrace_tight_spots`.
     pub tight_spot_clearance_m: f64,

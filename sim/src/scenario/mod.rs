@@ -726,7 +726,10 @@ impl Scenario {
     /// network also bounds free space by the learned floor segmentation and
     /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
     /// `navigator.obstacle_boxes`), with the depth network and the
-    /// segmenter on a second thread (`navigator.parallel_perception`). Judged by `[learned_criteria]` when the file has them.
+    /// segmenter on a second thread (`navigator.parallel_perception`), and
+    /// turns on `navigator.free_space.baseless_boxes_block` and
+    /// `task.retrace_tight_spots` where the file does not set them. Judged
+    /// by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
         let mut sc = self.clone();
         let sweep = matches!(sc.task, Task::Sweep(_));
@@ -767,6 +770,33 @@ impl Scenario {
             sc.navigator.floor_edge_obstacles = p.segmenter == ModuleChoice::Learned;
             // Four networks per frame: depth and segmentation on a second core.
             sc.navigator.parallel_perception = true;
+            // What none of those networks shows is left to two rules, unless
+            // the file sets them: the detector's chair boxes whose legs the
+            // segmentation calls floor block (`baseless_boxes_block`), and a
+            // tight spot is left the way in (`retrace_tight_spots`). Over
+            // eight seeds of the office and the dim room they halve the runs
+            // that touch something (assets/models/README.md, "Leaving tight
+            // spots the way in").
+            let doc: toml::Table = toml::from_str(&self.source_text).unwrap_or_default();
+            let in_file = |path: &[&str]| {
+                let mut t = &doc;
+                for (i, k) in path.iter().enumerate() {
+                    match t.get(*k) {
+                        Some(toml::Value::Table(inner)) if i + 1 < path.len() => t = inner,
+                        Some(_) if i + 1 == path.len() => return true,
+                        _ => return false,
+                    }
+                }
+                false
+            };
+            if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
+                sc.navigator.free_space.baseless_boxes_block = true;
+            }
+            if let Task::Sweep(cfg) = &mut sc.task
+                && !in_file(&["task", "retrace_tight_spots"])
+            {
+                cfg.retrace_tight_spots = true;
+            }
         }
         // Wall following on two networks: the detector beside the segmenter.
         if !sweep && p.wall_objects == ModuleChoice::Learned && p.segmenter == ModuleChoice::Learned {
