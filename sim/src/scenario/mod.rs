@@ -536,6 +536,21 @@ impl Scenario {
                         format!("must be an apparent size of 1 pixel or more, got {}", s.inspect_item_px),
                     ));
                 }
+                if !(s.tight_spot_clearance_m >= 0.0 && s.tight_spot_clearance_m < 2.0) {
+                    return Err(err(
+                        "task.tight_spot_clearance_m",
+                        format!("must lie in 0..2 m, got {}", s.tight_spot_clearance_m),
+                    ));
+                }
+                if !(s.retrace_m > 0.0 && s.retrace_m <= 5.0) {
+                    return Err(err(
+                        "task.retrace_m",
+                        format!(
+                            "must lie in (0, 5] m (the path the robot remembers), got {}",
+                            s.retrace_m
+                        ),
+                    ));
+                }
                 let m = &s.map;
                 if !(m.cell_m > 0.0 && m.cell_m <= 1.0) {
                     return Err(err(
