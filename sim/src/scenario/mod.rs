@@ -788,10 +788,11 @@ impl Scenario {
             // What none of those networks shows is left to two rules, unless
             // the file sets them: the detector's chair boxes whose legs the
             // segmentation calls floor block (`baseless_boxes_block`), and a
-            // tight spot is left the way in (`retrace_tight_spots`). Over
-            // eight seeds of the office and the dim room they halve the runs
-            // that touch something (assets/models/README.md, "Leaving tight
-            // spots the way in").
+            // tight spot is left the way in (`retrace_tight_spots`). Over 21
+            // runs of the three sweeps they cut the runs that touch something
+            // from 5 to 2 and raise those that pass from 6 to 9, for 3 % less
+            // litter, all of it in the flat (assets/models/README.md,
+            // "Leaving tight spots the way in").
             let doc: toml::Table = toml::from_str(&self.source_text).unwrap_or_default();
             let in_file = |path: &[&str]| {
                 let mut t = &doc;
