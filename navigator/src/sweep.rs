@@ -727,22 +727,18 @@ impl SweepBehavior {
             .map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m))
             .unwrap_or(0.0);
         self.last_pose = Some(pose);
-        if !matches!(self.state, SweepState::Retrace { .. })
-            && self
-                .trail
-                .back()
-                .is_none_or(|p| (pose.x_m - p[0]).hypot(pose.y_m - p[1]) >= TRAIL_SPACING_M)
-        {
-            if self.trail.len() == TRAIL_POINTS {
-                self.trail.pop_front();
-            }
-            self.trail.push_back([pose.x_m, pose.y_m]);
-        }
-        if matches!(self.state, SweepState::Retrace { .. }) {
-            // Retracing: the points passed are dropped.
+        if self.cfg.retrace_tight_spots {
             let here = |p: &[f64; 2]| (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
-            while self.trail.back().is_some_and(|p| here(p) < RETRACE_LOOKAHEAD_M) {
-                self.trail.pop_back();
+            if matches!(self.state, SweepState::Retrace { .. }) {
+                // Retracing: the points passed are dropped.
+                while self.trail.back().is_some_and(|p| here(p) < RETRACE_LOOKAHEAD_M) {
+                    self.trail.pop_back();
+                }
+            } else if self.trail.back().is_none_or(|p| here(p) >= TRAIL_SPACING_M) {
+                if self.trail.len() == TRAIL_POINTS {
+                    self.trail.pop_front();
+                }
+                self.trail.push_back([pose.x_m, pose.y_m]);
             }
         }
         let key = self.coverage_key([pose.x_m, pose.y_m]);
@@ -841,9 +837,11 @@ impl SweepBehavior {
             ..Default::default()
         };
         let inv = pose.inverse();
-        // Something seen or remembered close by, and a path to leave along.
-        let near_obstacle = f64::from(input.free.nearest_obstacle_m()) < self.cfg.tight_spot_clearance_m;
-        let tight = self.cfg.retrace_tight_spots && near_obstacle && self.trail.len() >= 2;
+        // Something seen or remembered close by (`retrace_tight_spots` only),
+        // and a path to leave along.
+        let near_obstacle = self.cfg.retrace_tight_spots
+            && f64::from(input.free.nearest_obstacle_m()) < self.cfg.tight_spot_clearance_m;
+        let tight = near_obstacle && self.trail.len() >= 2;
         let retrace = SweepState::Retrace {
             travelled_m: 0.0,
             since_secs: input.stamp_secs,
@@ -1047,9 +1045,7 @@ impl SweepBehavior {
                 decision.free_direction = fd;
                 match fd {
                     // A turn in a tight spot waits: leaving it would cross floor out of view.
-                    _ if travelled_m >= self.cfg.inspect_every_m
-                        && !(self.cfg.retrace_tight_spots && near_obstacle) =>
-                    {
+                    _ if travelled_m >= self.cfg.inspect_every_m && !near_obstacle => {
                         self.state = SweepState::Inspection {
                             turned_rad: 0.0,
                             direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },

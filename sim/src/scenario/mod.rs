@@ -793,18 +793,8 @@ impl Scenario {
             // from 5 to 2 and raise those that pass from 6 to 9, for 3 % less
             // litter, all of it in the flat (assets/models/README.md,
             // "Leaving tight spots the way in").
-            let doc: toml::Table = toml::from_str(&self.source_text).unwrap_or_default();
-            let in_file = |path: &[&str]| {
-                let mut t = &doc;
-                for (i, k) in path.iter().enumerate() {
-                    match t.get(*k) {
-                        Some(toml::Value::Table(inner)) if i + 1 < path.len() => t = inner,
-                        Some(_) if i + 1 == path.len() => return true,
-                        _ => return false,
-                    }
-                }
-                false
-            };
+            let doc = toml::Value::Table(toml::from_str(&self.source_text).unwrap_or_default());
+            let in_file = |path: &[&str]| path.iter().try_fold(&doc, |v, k| v.get(*k)).is_some();
             if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
                 sc.navigator.free_space.baseless_boxes_block = true;
             }
