@@ -50,6 +50,24 @@ fn check_shipped(name: &str) {
             l.collected_reachable,
             l.reachable
         );
+        check_litter_accounting(name, l);
+        // The oracle reports every item that shows, and only those: each frame
+        // an item is in view it is detected, and no miss is the detector's.
+        for i in &l.items {
+            let s = &i.sightings;
+            assert_eq!(
+                s.frames_detected, s.frames_in_view,
+                "{name}: item {}: {s:?}",
+                i.instance
+            );
+        }
+        assert_eq!(l.missed.never_detected, 0, "{name}: {:?}", l.missed);
+        assert!(
+            l.detected * 10 >= l.total * 9,
+            "{name}: {} of {} detected",
+            l.detected,
+            l.total
+        );
     }
     if let Some(w) = &report.wall_follow
         && sc.criteria.max_offset_rms_m.is_some()
@@ -64,6 +82,35 @@ fn check_shipped(name: &str) {
     }
     if report.wall_follow.is_some() {
         assert!(out_dir(name).join("dl.png").exists());
+    }
+}
+
+/// A sweep's litter report adds up: each reachable item missed has one
+/// reason, items detected were in view, and the counts match the items.
+fn check_litter_accounting(name: &str, l: &sim::scenario::report::LitterReport) {
+    assert_eq!(
+        l.missed.total(),
+        l.reachable - l.collected_reachable,
+        "{name}: missed {:?}",
+        l.missed
+    );
+    assert!(l.detected <= l.in_view && l.in_view <= l.total, "{name}: {l:?}");
+    for i in &l.items {
+        let s = &i.sightings;
+        assert!(
+            s.frames_detected <= s.frames_in_view,
+            "{name}: item {}: {s:?}",
+            i.instance
+        );
+        assert_eq!(
+            i.missed.is_some(),
+            i.reachable && i.collected_at_secs.is_none(),
+            "{name}: item {}",
+            i.instance
+        );
+        if let (Some(near), Some(det)) = (s.nearest_in_view_m, s.nearest_detected_m) {
+            assert!(near <= det, "{name}: item {}: {s:?}", i.instance);
+        }
     }
 }
 
@@ -111,6 +158,9 @@ fn check_learned(name: &str) {
         "{name}: oracle left in a learned run: {p:?}"
     );
     assert_eq!(report.inference_backend.as_deref(), Some(sim::learned::backend()));
+    if let Some(l) = &report.litter {
+        check_litter_accounting(name, l);
+    }
 }
 
 macro_rules! learned {

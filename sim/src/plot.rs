@@ -7,6 +7,7 @@ use crate::draw::{self, Canvas, Rgb};
 use crate::physics::{CollisionEvent, LitterState};
 use crate::scenario::report::{AlertRecord, WallFollowReport};
 use crate::scenario::runner::TrajectorySample;
+use crate::scenario::sightings::MissReason;
 use crate::world::World;
 use crate::world::geom2::Footprint;
 
@@ -58,6 +59,17 @@ fn legend<S: AsRef<str>>(c: &mut Canvas<'_>, mut x: f32, y: f32, items: impl Int
     }
 }
 
+/// A missed item's colour on the map: red when the navigator had detected
+/// it, violet when the camera showed it but the detector never reported it,
+/// brown when it never came into view.
+fn miss_colour(reason: Option<MissReason>) -> Rgb {
+    match reason {
+        None | Some(MissReason::NotCollected) => draw::RED,
+        Some(MissReason::NeverDetected) => [150, 70, 220],
+        Some(MissReason::NeverInView) => [120, 80, 40],
+    }
+}
+
 fn lighten(c: [f32; 3], k: f32) -> Rgb {
     c.map(|v| ((v + (1.0 - v) * k).clamp(0.0, 1.0) * 255.0) as u8)
 }
@@ -70,6 +82,7 @@ pub fn map(
     trajectory: &[TrajectorySample],
     litter: &[LitterState],
     reachable: &[bool],
+    missed: &[Option<MissReason>],
     collisions: &[CollisionEvent],
     alerts: &[AlertRecord],
     side: Option<Side>,
@@ -134,11 +147,16 @@ pub fn map(
         .collect();
     c.polyline(&odom, draw::ORANGE, 1.5);
     c.polyline(&truth, draw::BLUE, 2.0);
-    for (l, reach) in litter.iter().zip(reachable.iter().chain(std::iter::repeat(&false))) {
+    let miss_of = |i: usize| missed.get(i).copied().flatten();
+    for (i, (l, reach)) in litter
+        .iter()
+        .zip(reachable.iter().chain(std::iter::repeat(&false)))
+        .enumerate()
+    {
         let (x, y) = f.px(l.x_m, l.y_m);
         match (l.collected_at_secs, reach) {
             (Some(_), _) => c.disc(x, y, 4.5, draw::GREEN),
-            (None, true) => c.disc(x, y, 4.5, draw::RED),
+            (None, true) => c.disc(x, y, 4.5, miss_colour(miss_of(i))),
             (None, false) => {
                 c.line(x - 4.0, y - 4.0, x + 4.0, y + 4.0, draw::GREY, 2.0);
                 c.line(x - 4.0, y + 4.0, x + 4.0, y - 4.0, draw::GREY, 2.0);
@@ -187,7 +205,20 @@ pub fn map(
         ];
         if !litter.is_empty() {
             v.push((draw::GREEN, "litter collected".into()));
-            v.push((draw::RED, "litter missed".into()));
+            let reasons: Vec<Option<MissReason>> = (0..litter.len())
+                .filter(|i| litter[*i].collected_at_secs.is_none() && reachable.get(*i) == Some(&true))
+                .map(miss_of)
+                .collect();
+            for (reason, label) in [
+                (None, "litter missed"),
+                (Some(MissReason::NotCollected), "missed: detected"),
+                (Some(MissReason::NeverDetected), "missed: never detected"),
+                (Some(MissReason::NeverInView), "missed: never in view"),
+            ] {
+                if reasons.contains(&reason) {
+                    v.push((miss_colour(reason), label.into()));
+                }
+            }
             v.push((draw::GREY, "unreachable".into()));
         }
         if !alerts.is_empty() {

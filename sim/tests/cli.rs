@@ -302,6 +302,26 @@ fn seeds_run_once_each_with_set_keys_and_a_table() {
         "{table}"
     );
     assert!(table.contains("0 of 2 passed"), "{table}");
+    // Each row says why its items were missed, as its report does: in 4 s
+    // the camera has not shown every item yet.
+    for (row, seed) in rows.as_array().expect("rows").iter().zip([3u64, 5]) {
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(o.join(format!("seed_{seed}/report.json"))).expect("report"))
+                .expect("json");
+        let l = &report["litter"];
+        assert_eq!(row["litter_missed"], l["missed"], "{row}");
+        let n = |k: &str| l["missed"][k].as_u64().expect("count");
+        assert_eq!(
+            n("never_in_view") + n("never_detected") + n("not_collected"),
+            l["reachable"].as_u64().expect("reachable") - l["collected_reachable"].as_u64().expect("collected"),
+            "{l}"
+        );
+        assert!(n("never_in_view") > 0, "{l}");
+    }
+    assert!(
+        table.contains("missed: never in view / never detected / not collected"),
+        "{table}"
+    );
     // Different seeds scatter the litter differently.
     let a = std::fs::read_to_string(o.join("seed_3/report.json")).expect("report");
     let b = std::fs::read_to_string(o.join("seed_5/report.json")).expect("report");

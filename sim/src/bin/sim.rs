@@ -361,6 +361,13 @@ fn run(args: &RunArgs) -> Result<u8> {
             c.bound
         );
     }
+    if let Some(l) = &report.litter {
+        let m = l.missed;
+        eprintln!(
+            "  litter: {} of {} collected; {} in view, {} detected; of the reachable missed, {} never in view, {} never detected, {} detected but not collected (map.png)",
+            l.collected, l.total, l.in_view, l.detected, m.never_in_view, m.never_detected, m.not_collected
+        );
+    }
     if let Some(m) = &report.map {
         eprintln!(
             "  map: {} cells seen, {} occupied, {} of them ({:.1} %) more than {:.2} m from anything standing (nav_map.png)",

@@ -8,6 +8,7 @@
 
 pub mod report;
 pub mod runner;
+pub mod sightings;
 
 use std::path::{Path, PathBuf};
 

@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::physics::CollisionEvent;
+use crate::scenario::sightings::{LitterSightings, MissReason, MissedLitter};
 
 /// One pass criterion with its measured value and bound.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -45,6 +46,10 @@ pub struct LitterItem {
     pub y_m: f32,
     pub reachable: bool,
     pub collected_at_secs: Option<f64>,
+    /// How the camera and the detector met it before it was collected.
+    pub sightings: LitterSightings,
+    /// Why it was missed, for a reachable item that was not collected.
+    pub missed: Option<MissReason>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -54,6 +59,12 @@ pub struct LitterReport {
     pub collected: usize,
     pub collected_reachable: usize,
     pub share_of_reachable: f64,
+    /// Items that were in view at least once, and that a litter box matched
+    /// at least once (see [`LitterSightings`]).
+    pub in_view: usize,
+    pub detected: usize,
+    /// Reachable items not collected, by [`MissReason`].
+    pub missed: MissedLitter,
     /// `(time, cumulative count)` at every collection.
     pub collected_over_time: Vec<(f64, usize)>,
     pub items: Vec<LitterItem>,
@@ -279,6 +290,8 @@ pub struct SeedRow {
     /// Sweeps: litter collected, and how much there was.
     pub litter_collected: Option<usize>,
     pub litter_total: Option<usize>,
+    /// Sweeps: reachable items missed, by why.
+    pub litter_missed: Option<MissedLitter>,
     pub contacts: usize,
     pub first_contact_secs: Option<f64>,
     /// What the body touched (names, each once, in order of first contact).
@@ -310,6 +323,7 @@ impl SeedRow {
                 .collect(),
             litter_collected: r.litter.as_ref().map(|l| l.collected),
             litter_total: r.litter.as_ref().map(|l| l.total),
+            litter_missed: r.litter.as_ref().map(|l| l.missed),
             contacts: r.collisions.len(),
             first_contact_secs: r.collisions.first().map(|c| c.time_secs),
             touched,
@@ -329,8 +343,10 @@ impl SeedRow {
 pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
     use std::fmt::Write;
     let mut s = format!("# {scenario} over {} seeds\n\n", rows.len());
-    s.push_str("| seed | result | litter | contacts | first contact (s) | touched | straight offset RMS (cm) | path (m) | RTF |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str(
+        "| seed | result | litter | missed: never in view / never detected / not collected | contacts | first contact (s) | touched | straight offset RMS (cm) | path (m) | RTF |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     let opt = |v: Option<String>| v.unwrap_or_else(|| "-".into());
     for r in rows {
         let result = if r.passed {
@@ -346,10 +362,13 @@ pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1}x |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1}x |",
             r.seed,
             result,
             litter,
+            opt(r
+                .litter_missed
+                .map(|m| format!("{} / {} / {}", m.never_in_view, m.never_detected, m.not_collected))),
             r.contacts,
             opt(r.first_contact_secs.map(|t| format!("{t:.1}"))),
             if r.touched.is_empty() {
@@ -377,6 +396,17 @@ pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
             s,
             "; litter {collected} of {total} ({:.1} %)",
             100.0 * collected as f64 / total as f64
+        );
+        let mut missed = MissedLitter::default();
+        for m in rows.iter().filter_map(|r| r.litter_missed) {
+            missed.never_in_view += m.never_in_view;
+            missed.never_detected += m.never_detected;
+            missed.not_collected += m.not_collected;
+        }
+        let _ = write!(
+            s,
+            "; of the reachable items missed, {} were never in view, {} never detected, {} detected but not collected",
+            missed.never_in_view, missed.never_detected, missed.not_collected
         );
     }
     s.push_str(".\n");

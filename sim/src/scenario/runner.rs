@@ -15,6 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::report::*;
+use super::sightings::{MissedLitter, SightingsTracker};
 use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
 use crate::oracle::{self, SharedTruth};
@@ -591,6 +592,8 @@ fn run_loop(
     let loop_start = Instant::now();
     let setup_secs = (loop_start - wall_start).as_secs_f64();
     let mut dump_render = crate::render::RenderedFrame::default();
+    let litter_task = matches!(sc.task, Task::Sweep(_));
+    let mut sightings = SightingsTracker::new(sim.litter(), sc.perception.oracle_litter_min_pixels);
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
@@ -664,6 +667,15 @@ fn run_loop(
                 });
             }
             let dbg = nav.debug();
+            if litter_task {
+                sightings.update(
+                    t,
+                    (pose.x_m, pose.y_m),
+                    sim.litter(),
+                    &crate::oracle::lock(&truth).frame.boxes,
+                    &dbg.litter,
+                );
+            }
             for e in &dbg.sweep_events {
                 report.events.push(EventRecord {
                     time_secs: t,
@@ -832,19 +844,27 @@ fn run_loop(
     }
     let mut criteria = Vec::new();
     if matches!(sc.task, Task::Sweep(_)) {
+        let sightings = sightings.into_sightings();
         let items: Vec<LitterItem> = sim
             .litter()
             .iter()
             .zip(&reachable)
-            .map(|(l, r)| LitterItem {
+            .zip(&sightings)
+            .map(|((l, r), s)| LitterItem {
                 instance: l.instance,
                 class: l.class.name().into(),
                 x_m: l.x_m,
                 y_m: l.y_m,
                 reachable: *r,
                 collected_at_secs: l.collected_at_secs,
+                sightings: *s,
+                missed: (*r && l.collected_at_secs.is_none()).then(|| s.miss_reason()),
             })
             .collect();
+        let mut missed = MissedLitter::default();
+        for reason in items.iter().filter_map(|i| i.missed) {
+            missed.add(reason);
+        }
         let n_reach = items.iter().filter(|i| i.reachable).count();
         let collected_reachable = items
             .iter()
@@ -864,6 +884,9 @@ fn run_loop(
             collected: items.iter().filter(|i| i.collected_at_secs.is_some()).count(),
             collected_reachable,
             share_of_reachable: share,
+            in_view: sightings.iter().filter(|s| s.frames_in_view > 0).count(),
+            detected: sightings.iter().filter(|s| s.frames_detected > 0).count(),
+            missed,
             collected_over_time,
             items,
         });
@@ -965,11 +988,17 @@ fn run_loop(
         ));
     }
     dump::write_atomic(&opts.out_dir.join("trajectory.csv"), csv.as_bytes())?;
+    let missed: Vec<_> = report
+        .litter
+        .as_ref()
+        .map(|l| l.items.iter().map(|i| i.missed).collect())
+        .unwrap_or_default();
     let map = crate::plot::map(
         world,
         &trajectory,
         sim.litter(),
         &reachable,
+        &missed,
         sim.collisions(),
         &report.alerts,
         side.map(|s| s.0),
