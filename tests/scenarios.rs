@@ -62,6 +62,11 @@ fn check_shipped(name: &str) {
             );
         }
         assert_eq!(l.missed.never_detected, 0, "{name}: {:?}", l.missed);
+        // Oracle depth shows only what is there: no way is ever blocked by a
+        // point more than 0.2 m from anything standing (or a litter item).
+        let b = report.blocks.expect("a sweep reports its blocks");
+        assert_eq!(b.by_phantom, 0, "{name}: {b:?}");
+        assert!(b.by_litter + b.by_phantom <= b.path_blocked, "{name}: {b:?}");
         assert!(
             l.detected * 10 >= l.total * 9,
             "{name}: {} of {} detected",

@@ -368,6 +368,17 @@ fn run(args: &RunArgs) -> Result<u8> {
             l.collected, l.total, l.in_view, l.detected, m.never_in_view, m.never_detected, m.not_collected
         );
     }
+    if let Some(b) = &report.blocks {
+        eprintln!(
+            "  ways blocked: {} times, {} by a litter item, {} by a phantom point (more than 0.2 m from anything standing); {} targets given up as unreachable, {} after a litter block, {} after a phantom block",
+            b.path_blocked,
+            b.by_litter,
+            b.by_phantom,
+            b.targets_unreachable,
+            b.unreachable_after_litter,
+            b.unreachable_after_phantom
+        );
+    }
     if let Some(m) = &report.map {
         eprintln!(
             "  map: {} cells seen, {} occupied, {} of them ({:.1} %) more than {:.2} m from anything standing (nav_map.png)",

@@ -162,6 +162,53 @@ pub struct AlertRecord {
 pub struct EventRecord {
     pub time_secs: f64,
     pub event: serde_json::Value,
+    /// `path_blocked` with an obstacle point: how far that point, placed in
+    /// the world where the navigator believed it lay relative to the robot,
+    /// is from the nearest thing standing (walls, obstacles, floor
+    /// fixtures; negative inside one). Scoring only: the navigator never
+    /// sees it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle_truth_distance_m: Option<f64>,
+    /// That point in the world frame (metres).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle_world: Option<[f64; 2]>,
+    /// What lies where the navigator saw its obstacle.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub blocked_by: Option<BlockCause>,
+}
+
+/// What ended a way the navigator found blocked, by the truth at its
+/// obstacle point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlockCause {
+    /// Something standing (wall, obstacle, floor fixture) within the map
+    /// report's phantom distance (0.2 m).
+    Standing,
+    /// Nothing standing, but a litter item not yet collected within
+    /// [`LITTER_BLOCK_DISTANCE_M`]: the navigator took litter for an
+    /// obstacle.
+    Litter,
+    /// Nothing there: a phantom.
+    Phantom,
+}
+
+/// How near a litter item's centre a block point must lie to be put down
+/// to that item.
+pub const LITTER_BLOCK_DISTANCE_M: f32 = 0.12;
+
+/// A sweep's `path_blocked` events by what ended them (see
+/// [`EventRecord::blocked_by`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct BlockReport {
+    pub path_blocked: usize,
+    pub by_litter: usize,
+    pub by_phantom: usize,
+    /// Targets given up as unreachable, and those whose last block was by a
+    /// litter item or a phantom point.
+    pub targets_unreachable: usize,
+    pub unreachable_after_litter: usize,
+    pub unreachable_after_phantom: usize,
 }
 
 /// Wall-clock figures; excluded when comparing reports for determinism.
@@ -230,6 +277,8 @@ pub struct Report {
     pub litter: Option<LitterReport>,
     /// Sweeps: the navigator's map against the world.
     pub map: Option<MapReport>,
+    /// Sweeps: what ended the ways the navigator found blocked.
+    pub blocks: Option<BlockReport>,
     pub wall_follow: Option<WallFollowReport>,
     pub alerts: Vec<AlertRecord>,
     pub events: Vec<EventRecord>,
@@ -269,6 +318,7 @@ impl Report {
             max_penetration_m: 0.0,
             litter: None,
             map: None,
+            blocks: None,
             wall_follow: None,
             alerts: Vec::new(),
             events: Vec::new(),
@@ -292,6 +342,7 @@ pub struct SeedRow {
     pub litter_total: Option<usize>,
     /// Sweeps: reachable items missed, by why.
     pub litter_missed: Option<MissedLitter>,
+    pub blocks: Option<BlockReport>,
     pub contacts: usize,
     pub first_contact_secs: Option<f64>,
     /// What the body touched (names, each once, in order of first contact).
@@ -324,6 +375,7 @@ impl SeedRow {
             litter_collected: r.litter.as_ref().map(|l| l.collected),
             litter_total: r.litter.as_ref().map(|l| l.total),
             litter_missed: r.litter.as_ref().map(|l| l.missed),
+            blocks: r.blocks,
             contacts: r.collisions.len(),
             first_contact_secs: r.collisions.first().map(|c| c.time_secs),
             touched,
@@ -344,9 +396,9 @@ pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
     use std::fmt::Write;
     let mut s = format!("# {scenario} over {} seeds\n\n", rows.len());
     s.push_str(
-        "| seed | result | litter | missed: never in view / never detected / not collected | contacts | first contact (s) | touched | straight offset RMS (cm) | path (m) | RTF |\n",
+        "| seed | result | litter | missed: never in view / never detected / not collected | ways blocked (by litter / by phantoms) | targets given up (after a litter / phantom block) | contacts | first contact (s) | touched | straight offset RMS (cm) | path (m) | RTF |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let opt = |v: Option<String>| v.unwrap_or_else(|| "-".into());
     for r in rows {
         let result = if r.passed {
@@ -362,13 +414,20 @@ pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1}x |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1}x |",
             r.seed,
             result,
             litter,
             opt(r
                 .litter_missed
                 .map(|m| format!("{} / {} / {}", m.never_in_view, m.never_detected, m.not_collected))),
+            opt(r
+                .blocks
+                .map(|b| format!("{} ({} / {})", b.path_blocked, b.by_litter, b.by_phantom))),
+            opt(r.blocks.map(|b| format!(
+                "{} ({} / {})",
+                b.targets_unreachable, b.unreachable_after_litter, b.unreachable_after_phantom
+            ))),
             r.contacts,
             opt(r.first_contact_secs.map(|t| format!("{t:.1}"))),
             if r.touched.is_empty() {

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use glam::Vec2;
 use navigator::perception::SensorDepth;
+use navigator::sweep::SweepEvent;
 use navigator::wallfollow::Side;
 use navigator::{Frame, Navigator, Perception, RobotModel, SensorInput, Task, WheelCommand};
 use rand::{Rng, SeedableRng};
@@ -206,6 +207,36 @@ pub fn map_report(
         },
         phantom_distance_m: f64::from(PHANTOM_DISTANCE_M),
         free_inside_obstacle_cells: free_inside,
+    }
+}
+
+/// Counts `path_blocked` events as they come, remembering per target what
+/// ended its last block.
+#[derive(Default)]
+struct BlockTally {
+    report: BlockReport,
+    last_block: std::collections::HashMap<u32, Option<BlockCause>>,
+}
+
+impl BlockTally {
+    fn add(&mut self, e: &SweepEvent, cause: Option<BlockCause>) {
+        match e {
+            SweepEvent::PathBlocked { track, .. } => {
+                self.report.path_blocked += 1;
+                self.report.by_litter += usize::from(cause == Some(BlockCause::Litter));
+                self.report.by_phantom += usize::from(cause == Some(BlockCause::Phantom));
+                if let Some(t) = track {
+                    self.last_block.insert(*t, cause);
+                }
+            }
+            SweepEvent::TargetUnreachable { track } => {
+                self.report.targets_unreachable += 1;
+                let last = self.last_block.get(track).copied().flatten();
+                self.report.unreachable_after_litter += usize::from(last == Some(BlockCause::Litter));
+                self.report.unreachable_after_phantom += usize::from(last == Some(BlockCause::Phantom));
+            }
+            _ => {}
+        }
     }
 }
 
@@ -593,6 +624,12 @@ fn run_loop(
     let setup_secs = (loop_start - wall_start).as_secs_f64();
     let mut dump_render = crate::render::RenderedFrame::default();
     let litter_task = matches!(sc.task, Task::Sweep(_));
+    let blockers = if litter_task {
+        world.blocking_footprints()
+    } else {
+        Vec::new()
+    };
+    let mut blocks = BlockTally::default();
     let mut sightings = SightingsTracker::new(sim.litter(), sc.perception.oracle_litter_min_pixels);
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
@@ -676,11 +713,42 @@ fn run_loop(
                     &dbg.litter,
                 );
             }
+            let odom_from_robot = nav.odometry().odom_from_robot;
             for e in &dbg.sweep_events {
-                report.events.push(EventRecord {
+                let mut record = EventRecord {
                     time_secs: t,
                     event: serde_json::to_value(e).unwrap_or_default(),
-                });
+                    obstacle_truth_distance_m: None,
+                    obstacle_world: None,
+                    blocked_by: None,
+                };
+                if let SweepEvent::PathBlocked {
+                    obstacle_odom: Some(p), ..
+                } = e
+                {
+                    let q = pose.transform_point(odom_from_robot.inverse_transform_point(*p));
+                    record.obstacle_world = Some(q);
+                    let q = Vec2::new(q[0] as f32, q[1] as f32);
+                    let d = blockers
+                        .iter()
+                        .map(|b| b.signed_distance(q))
+                        .fold(f32::INFINITY, f32::min);
+                    let near_litter = sim
+                        .litter()
+                        .iter()
+                        .filter(|l| l.collected_at_secs.is_none())
+                        .any(|l| Vec2::new(l.x_m, l.y_m).distance(q) <= LITTER_BLOCK_DISTANCE_M);
+                    record.obstacle_truth_distance_m = Some(f64::from(d));
+                    record.blocked_by = Some(if d <= PHANTOM_DISTANCE_M {
+                        BlockCause::Standing
+                    } else if near_litter {
+                        BlockCause::Litter
+                    } else {
+                        BlockCause::Phantom
+                    });
+                }
+                blocks.add(e, record.blocked_by);
+                report.events.push(record);
             }
             if let Some((side, _)) = side {
                 let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
@@ -892,6 +960,7 @@ fn run_loop(
         });
     }
     if let Some(sweep) = nav.sweep() {
+        report.blocks = Some(blocks.report);
         report.map = Some(map_report(world, sweep.map(), &world_from_odom));
     }
     if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
@@ -1033,4 +1102,54 @@ fn run_loop(
     };
     write_report(opts, report)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blocked(track: Option<u32>) -> SweepEvent {
+        SweepEvent::PathBlocked {
+            track,
+            free_m: 0.1,
+            needed_m: 0.5,
+            obstacle_odom: Some([1.0, 0.0]),
+        }
+    }
+
+    #[test]
+    fn a_target_given_up_counts_against_its_last_block() {
+        use BlockCause::{Litter, Phantom, Standing};
+        let mut t = BlockTally::default();
+        // Target 1: blocked by a phantom, then by something standing, then
+        // given up.
+        t.add(&blocked(Some(1)), Some(Phantom));
+        t.add(&blocked(Some(1)), Some(Standing));
+        t.add(&SweepEvent::TargetUnreachable { track: 1 }, None);
+        // Target 2: blocked by a phantom, then with no obstacle point, and
+        // given up. A block while exploring (no target) counts as a block
+        // only. Target 3's last block was a phantom, target 4's a litter item.
+        t.add(&blocked(Some(2)), Some(Phantom));
+        t.add(&blocked(None), Some(Phantom));
+        t.add(&blocked(Some(2)), None);
+        t.add(&SweepEvent::TargetUnreachable { track: 2 }, None);
+        t.add(&blocked(Some(3)), Some(Phantom));
+        t.add(&SweepEvent::TargetUnreachable { track: 3 }, None);
+        t.add(&blocked(Some(4)), Some(Litter));
+        t.add(&SweepEvent::TargetUnreachable { track: 4 }, None);
+        // Target 5 was never blocked.
+        t.add(&SweepEvent::TargetUnreachable { track: 5 }, None);
+        t.add(&SweepEvent::TargetLost { track: 6 }, None);
+        assert_eq!(
+            t.report,
+            BlockReport {
+                path_blocked: 7,
+                by_litter: 1,
+                by_phantom: 4,
+                targets_unreachable: 5,
+                unreachable_after_litter: 1,
+                unreachable_after_phantom: 1,
+            }
+        );
+    }
 }
