@@ -67,6 +67,24 @@ fn check_shipped(name: &str) {
         let b = report.blocks.expect("a sweep reports its blocks");
         assert_eq!(b.by_phantom, 0, "{name}: {b:?}");
         assert!(b.by_litter + b.by_phantom <= b.path_blocked, "{name}: {b:?}");
+        // Most events naming a track are put down to an item (not all: the
+        // flat's oracle sees litter 8 m away, a few pixels tall, and places it
+        // 1.4 m off), and the items' histories hold every choice of a target
+        // that was.
+        let tracked: Vec<_> = report.events.iter().filter(|e| !e.event["track"].is_null()).collect();
+        let with_item = tracked.iter().filter(|e| e.item.is_some()).count();
+        assert!(
+            with_item * 10 >= tracked.len() * 8,
+            "{name}: {with_item} of {} events put down to an item",
+            tracked.len()
+        );
+        let chosen = tracked
+            .iter()
+            .filter(|e| e.item.is_some() && e.event["event"] == "target_chosen")
+            .count();
+        let per_item: u32 = l.items.iter().map(|i| i.targeted.chosen).sum();
+        assert!(chosen >= l.collected / 2, "{name}: {chosen} targets chosen");
+        assert_eq!(per_item as usize, chosen, "{name}");
         assert!(
             l.detected * 10 >= l.total * 9,
             "{name}: {} of {} detected",

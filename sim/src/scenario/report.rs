@@ -50,6 +50,8 @@ pub struct LitterItem {
     pub sightings: LitterSightings,
     /// Why it was missed, for a reachable item that was not collected.
     pub missed: Option<MissReason>,
+    /// What the navigator did about it.
+    pub targeted: TargetHistory,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -175,6 +177,32 @@ pub struct EventRecord {
     /// What lies where the navigator saw its obstacle.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub blocked_by: Option<BlockCause>,
+    /// The litter item (instance) whose track the event names: the item
+    /// nearest the track's position when last seen, within
+    /// [`TRACK_ITEM_DISTANCE_M`] plus [`TRACK_ITEM_DISTANCE_PER_M`] per metre
+    /// of the track's range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub item: Option<u32>,
+}
+
+/// How near a litter track's position (placed in the world relative to the
+/// true robot) an item must lie for the track to be that item's, at zero
+/// range, and how much farther per metre of range.
+pub const TRACK_ITEM_DISTANCE_M: f32 = 0.3;
+pub const TRACK_ITEM_DISTANCE_PER_M: f32 = 0.15;
+
+/// What the navigator did about one litter item, from the events that name
+/// one of its tracks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct TargetHistory {
+    /// Tracks started on it (`litter_seen`).
+    pub tracks: u32,
+    pub chosen: u32,
+    pub blocked: u32,
+    pub unreachable: u32,
+    pub lost: u32,
+    /// What ended the last way to it that was blocked.
+    pub last_blocked_by: Option<BlockCause>,
 }
 
 /// What ended a way the navigator found blocked, by the truth at its

@@ -210,6 +210,41 @@ pub fn map_report(
     }
 }
 
+/// How near a litter track's position must an item lie for the track to be
+/// that item's, for a track `range_m` from the robot: a box a few pixels
+/// tall, far away, places its item on the floor a metre off.
+fn track_item_tolerance_m(range_m: f32) -> f32 {
+    TRACK_ITEM_DISTANCE_M + TRACK_ITEM_DISTANCE_PER_M * range_m
+}
+
+/// The track an event names.
+fn event_track(e: &SweepEvent) -> Option<u32> {
+    match e {
+        SweepEvent::LitterSeen { track, .. }
+        | SweepEvent::TargetChosen { track }
+        | SweepEvent::LitterCollected { track }
+        | SweepEvent::TargetLost { track }
+        | SweepEvent::TargetUnreachable { track } => Some(*track),
+        SweepEvent::PathBlocked { track, .. } => *track,
+    }
+}
+
+impl TargetHistory {
+    fn add(&mut self, e: &SweepEvent, cause: Option<BlockCause>) {
+        match e {
+            SweepEvent::LitterSeen { .. } => self.tracks += 1,
+            SweepEvent::TargetChosen { .. } => self.chosen += 1,
+            SweepEvent::TargetLost { .. } => self.lost += 1,
+            SweepEvent::TargetUnreachable { .. } => self.unreachable += 1,
+            SweepEvent::PathBlocked { .. } => {
+                self.blocked += 1;
+                self.last_blocked_by = cause;
+            }
+            SweepEvent::LitterCollected { .. } => {}
+        }
+    }
+}
+
 /// Counts `path_blocked` events as they come, remembering per target what
 /// ended its last block.
 #[derive(Default)]
@@ -630,6 +665,10 @@ fn run_loop(
         Vec::new()
     };
     let mut blocks = BlockTally::default();
+    let mut track_item: std::collections::HashMap<u32, u32> = std::collections::HashMap::new();
+    let litter_index: std::collections::HashMap<u32, usize> =
+        sim.litter().iter().enumerate().map(|(k, l)| (l.instance, k)).collect();
+    let mut targeted = vec![TargetHistory::default(); sim.litter().len()];
     let mut sightings = SightingsTracker::new(sim.litter(), sc.perception.oracle_litter_min_pixels);
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
@@ -714,6 +753,26 @@ fn run_loop(
                 );
             }
             let odom_from_robot = nav.odometry().odom_from_robot;
+            if let Some(sw) = nav.sweep() {
+                // Each track's item: the nearest within reach of where the
+                // navigator believes the track lies, relative to the true robot.
+                for tr in sw.tracker().tracks() {
+                    let in_robot = odom_from_robot.inverse_transform_point(tr.position());
+                    let range_m = in_robot[0].hypot(in_robot[1]) as f32;
+                    let q = pose.transform_point(in_robot);
+                    let q = Vec2::new(q[0] as f32, q[1] as f32);
+                    let nearest = sim
+                        .litter()
+                        .iter()
+                        .map(|l| (l.instance, Vec2::new(l.x_m, l.y_m).distance(q)))
+                        .filter(|(_, d)| *d <= track_item_tolerance_m(range_m))
+                        .min_by(|a, b| a.1.total_cmp(&b.1));
+                    match nearest {
+                        Some((i, _)) => track_item.insert(tr.id, i),
+                        None => track_item.remove(&tr.id),
+                    };
+                }
+            }
             for e in &dbg.sweep_events {
                 let mut record = EventRecord {
                     time_secs: t,
@@ -721,6 +780,7 @@ fn run_loop(
                     obstacle_truth_distance_m: None,
                     obstacle_world: None,
                     blocked_by: None,
+                    item: event_track(e).and_then(|t| track_item.get(&t).copied()),
                 };
                 if let SweepEvent::PathBlocked {
                     obstacle_odom: Some(p), ..
@@ -748,6 +808,13 @@ fn run_loop(
                     });
                 }
                 blocks.add(e, record.blocked_by);
+                if let Some(h) = record
+                    .item
+                    .and_then(|i| litter_index.get(&i))
+                    .and_then(|&k| targeted.get_mut(k))
+                {
+                    h.add(e, record.blocked_by);
+                }
                 report.events.push(record);
             }
             if let Some((side, _)) = side {
@@ -918,7 +985,8 @@ fn run_loop(
             .iter()
             .zip(&reachable)
             .zip(&sightings)
-            .map(|((l, r), s)| LitterItem {
+            .zip(&targeted)
+            .map(|(((l, r), s), h)| LitterItem {
                 instance: l.instance,
                 class: l.class.name().into(),
                 x_m: l.x_m,
@@ -927,6 +995,7 @@ fn run_loop(
                 collected_at_secs: l.collected_at_secs,
                 sightings: *s,
                 missed: (*r && l.collected_at_secs.is_none()).then(|| s.miss_reason()),
+                targeted: *h,
             })
             .collect();
         let mut missed = MissedLitter::default();
