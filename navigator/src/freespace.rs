@@ -282,7 +282,7 @@ impl CellView {
 /// and whether that frame's segmentation saw an object's base in it.
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
-    cells: BTreeMap<(i32, i32), ([f64; 2], f64, bool)>,
+    cells: BTreeMap<(i32, i32), MemoryCell>,
     /// When a detected obstacle last fell in a cell, its horizontal range
     /// from the camera then, and whether it was a solid-based object's foot.
     detected: BTreeMap<(i32, i32), (f64, f32, bool)>,
@@ -304,18 +304,19 @@ impl ObstacleMemory {
 
     /// Remembered obstacle points in the odometry frame.
     pub fn points_in_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
-        self.cells.values().map(|(p, _, _)| *p)
+        self.cells.values().map(|(p, _, _, _)| *p)
     }
 
     /// Remembered cells with what keeps them, for debugging pictures.
     pub fn cells(&self) -> impl Iterator<Item = RememberedCell> + '_ {
         self.cells
             .iter()
-            .map(|(key, &(point_odom, last_secs, base))| RememberedCell {
+            .map(|(key, &(point_odom, last_secs, base, source))| RememberedCell {
                 point_odom,
                 last_secs,
                 detected: self.detected.contains_key(key),
                 base,
+                source,
             })
     }
 }
@@ -332,11 +333,40 @@ pub struct RememberedCell {
     pub detected: bool,
     /// A boxed base (`boxed_bases_clear_only_on_floor`).
     pub base: bool,
+    /// What put its point there last.
+    pub source: PointSource,
 }
 
+/// What gave an obstacle point: for debugging (which perception put an
+/// obstacle where), never for deciding.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointSource {
+    /// Depth above the floor tolerance.
+    #[default]
+    Depth,
+    /// Where the segmented floor ends below something (`extra_obstacles`).
+    FloorEdge,
+    /// The bottom edge of a detected box standing on nothing the
+    /// segmentation shows (`baseless_boxes_block`).
+    BaselessBox,
+    /// A base inside a detected floor obstacle's box (`set_boxed_bases`).
+    BoxedBase,
+    /// The feet of a detected floor obstacle's box (`detected`).
+    BoxFeet,
+    /// Where a box cut off by the image's bottom edge may stand (`set_hidden_feet`).
+    HiddenFeet,
+    /// The feet of a solid-based obstacle's box (`set_solid_feet`).
+    SolidFeet,
+}
+
+/// A remembered cell: its bounding point (odometry frame), when something
+/// last fell in it, whether it is a boxed base, and what gave the point.
+type MemoryCell = ([f64; 2], f64, bool, PointSource);
+
 /// One obstacle point of a frame: its memory cell, squared range from the
-/// robot, odometry position, and whether it is a boxed base.
-type FramePoint = ((i32, i32), f32, [f64; 2], bool);
+/// robot, odometry position, whether it is a boxed base, and its source.
+type FramePoint = ((i32, i32), f32, [f64; 2], bool, PointSource);
 
 /// A chosen heading.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -364,8 +394,13 @@ pub struct FreeSpacePlanner {
     cfg: FreeSpaceConfig,
     body_radius_m: f32,
     memory: ObstacleMemory,
-    /// Obstacle points of this frame and memory, in the robot frame.
+    /// Obstacle points of this frame and memory, in the robot frame, and
+    /// what gave each.
     points: Vec<Vec2>,
+    point_sources: Vec<PointSource>,
+    /// How many of the next update's `extra_obstacles`, at their end, are
+    /// baseless boxes' edges (for [`PointSource`] only).
+    baseless_tail: usize,
     profile: CorridorProfile,
     /// Per-frame obstacle points: (cell, squared range, odometry position,
     /// a boxed base).
@@ -409,6 +444,8 @@ impl FreeSpacePlanner {
             points: Vec::new(),
             profile: CorridorProfile::default(),
             scratch: Vec::new(),
+            point_sources: Vec::new(),
+            baseless_tail: 0,
             floor: Vec::new(),
             run_top: Vec::new(),
             wall_base_m: Vec::new(),
@@ -462,6 +499,13 @@ impl FreeSpacePlanner {
     pub fn set_boxed_bases(&mut self, points: impl IntoIterator<Item = Vec2>) {
         self.boxed_bases.clear();
         self.boxed_bases.extend(points);
+    }
+
+    /// The last `n` of the next update's `extra_obstacles` are baseless
+    /// boxes' bottom edges, not floor edges: this labels their
+    /// [`PointSource`] and changes nothing else.
+    pub fn set_baseless_tail(&mut self, n: usize) {
+        self.baseless_tail = n;
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -625,7 +669,8 @@ impl FreeSpacePlanner {
                 }
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
                     let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-                    self.scratch.push((key(q), p.x * p.x + p.y * p.y, q, false));
+                    self.scratch
+                        .push((key(q), p.x * p.x + p.y * p.y, q, false, PointSource::Depth));
                 } else if label == Some(SegClass::Other) && p.z <= cfg.floor_tolerance_m {
                     // A pixel the segmentation calls neither wall nor floor is
                     // furniture, or floor it did not recognise (another room's,
@@ -661,6 +706,23 @@ impl FreeSpacePlanner {
         let bases = cfg.boxed_bases_clear_only_on_floor && floor_px.is_some();
         let plain = extra_obstacles.len() + boxed_bases.len();
         let first_solid = plain + detected.len() + hidden_feet.len();
+        let first_baseless = extra_obstacles.len().saturating_sub(self.baseless_tail);
+        self.baseless_tail = 0;
+        let source_of = |i: usize| {
+            if i < first_baseless {
+                PointSource::FloorEdge
+            } else if i < extra_obstacles.len() {
+                PointSource::BaselessBox
+            } else if i < plain {
+                PointSource::BoxedBase
+            } else if i < plain + detected.len() {
+                PointSource::BoxFeet
+            } else if i < first_solid {
+                PointSource::HiddenFeet
+            } else {
+                PointSource::SolidFeet
+            }
+        };
         for (i, p) in extra_obstacles
             .iter()
             .chain(&boxed_bases)
@@ -671,7 +733,7 @@ impl FreeSpacePlanner {
         {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             let base = bases && i >= extra_obstacles.len() && i < plain;
-            self.scratch.push((key(q), p.length_squared(), q, base));
+            self.scratch.push((key(q), p.length_squared(), q, base, source_of(i)));
             if remember_detections && i >= plain {
                 let range_m = (*p - eye_xy).length();
                 let solid = i >= first_solid;
@@ -695,9 +757,9 @@ impl FreeSpacePlanner {
             }
         }
         self.scratch.dedup_by_key(|e| e.0);
-        for &(k, _, q, base) in &self.scratch {
+        for &(k, _, q, base, source) in &self.scratch {
             // Keep the point nearest to the robot within a cell: it bounds the free space.
-            self.memory.cells.insert(k, (q, stamp_secs, base));
+            self.memory.cells.insert(k, (q, stamp_secs, base, source));
         }
         if cfg.nearer_view_replaces_feet
             && remember_detections
@@ -726,7 +788,7 @@ impl FreeSpacePlanner {
         let bases_need_floor = cfg.boxed_bases_clear_only_on_floor;
         let other_keeps = cfg.segmented_objects_keep_cells;
         let band_keeps = cfg.band_keeps_cells;
-        self.memory.cells.retain(|key, (c, last, base)| {
+        self.memory.cells.retain(|key, (c, last, base, _)| {
             if *last == stamp_secs {
                 return true;
             }
@@ -824,9 +886,11 @@ impl FreeSpacePlanner {
             checked == 0
         });
         self.points.clear();
-        for c in self.memory.points_in_odom() {
+        self.point_sources.clear();
+        for &(c, _, _, source) in self.memory.cells.values() {
             let r = to_robot.apply(c);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
+            self.point_sources.push(source);
         }
         // Corridor profile over the field of view.
         self.fov_half_rad = 0.5 * k.hfov_rad();
@@ -881,7 +945,7 @@ impl FreeSpacePlanner {
             if !solid || seen_secs == stamp_secs {
                 continue;
             }
-            let Some(&(c, last, _)) = self.memory.cells.get(key) else {
+            let Some(&(c, last, _, _)) = self.memory.cells.get(key) else {
                 continue;
             };
             if last == stamp_secs {
@@ -920,18 +984,19 @@ impl FreeSpacePlanner {
     /// sweeps along `heading_rad` (robot frame), capped at the sensing range.
     pub fn corridor_free_distance(&self, heading_rad: f32) -> f32 {
         self.corridor_blocker(heading_rad)
-            .map_or(self.cfg.max_range_m, |(free, _)| free)
+            .map_or(self.cfg.max_range_m, |(free, _, _)| free)
     }
 
     /// What ends the corridor along `heading_rad`: its free distance (as
-    /// [`Self::corridor_free_distance`]) and the obstacle point, robot frame,
-    /// that bounds it; `None` when no point does within the sensing range.
-    pub fn corridor_blocker(&self, heading_rad: f32) -> Option<(f32, Vec2)> {
+    /// [`Self::corridor_free_distance`]), the obstacle point, robot frame,
+    /// that bounds it, and what gave that point; `None` when no point does
+    /// within the sensing range.
+    pub fn corridor_blocker(&self, heading_rad: f32) -> Option<(f32, Vec2, PointSource)> {
         let dir = Vec2::from_angle(heading_rad);
         let half = self.body_radius_m + self.cfg.clearance_margin_m;
         let mut best = self.cfg.max_range_m;
         let mut blocker = None;
-        for p in &self.points {
+        for (p, source) in self.points.iter().zip(&self.point_sources) {
             let along = p.dot(dir);
             if along <= 0.0 {
                 continue;
@@ -943,11 +1008,11 @@ impl FreeSpacePlanner {
                 let free = free.max(0.0);
                 if free < best {
                     best = free;
-                    blocker = Some(*p);
+                    blocker = Some((*p, *source));
                 }
             }
         }
-        blocker.map(|p| (best, p))
+        blocker.map(|(p, source)| (best, p, source))
     }
 
     /// Smallest distance from the body's edge to any obstacle point.

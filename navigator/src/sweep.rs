@@ -10,7 +10,7 @@
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
-use crate::freespace::{FreeDirection, FreeSpacePlanner};
+use crate::freespace::{FreeDirection, FreeSpacePlanner, PointSource};
 use crate::geometry::{CameraModel, Pose2, wrap_angle};
 use crate::grid::{CostField, GridConfig, OccupancyGrid, lookahead};
 use crate::perception::{Detection, LitterClass};
@@ -249,6 +249,8 @@ pub enum SweepEvent {
         free_m: f64,
         needed_m: f64,
         obstacle_odom: Option<[f64; 2]>,
+        /// What gave that point (depth, a floor edge, a box's feet...).
+        obstacle_source: Option<PointSource>,
     },
 }
 
@@ -353,9 +355,18 @@ fn path_length_m(path: &[[f64; 2]]) -> f64 {
 
 /// The obstacle point (odometry frame) that ends the corridor along
 /// `heading_rad` (robot frame), for [`SweepEvent::PathBlocked`].
-fn blocker_odom(free: &FreeSpacePlanner, odom_from_robot: &Pose2, heading_rad: f32) -> Option<[f64; 2]> {
+fn blocker_odom(
+    free: &FreeSpacePlanner,
+    odom_from_robot: &Pose2,
+    heading_rad: f32,
+) -> (Option<[f64; 2]>, Option<PointSource>) {
     free.corridor_blocker(heading_rad)
-        .map(|(_, p)| odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)]))
+        .map_or((None, None), |(_, p, source)| {
+            (
+                Some(odom_from_robot.transform_point([f64::from(p.x), f64::from(p.y)])),
+                Some(source),
+            )
+        })
 }
 
 fn xorshift(state: &mut u64) -> f64 {
@@ -958,11 +969,13 @@ impl SweepBehavior {
                     let free = f64::from(input.free.corridor_free_distance(bearing as f32));
                     let reach = dist - f64::from(input.intake_max.x);
                     if free + 0.05 < reach && input.free.in_view(bearing as f32) {
+                        let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &pose, bearing as f32);
                         self.events.push(SweepEvent::PathBlocked {
                             track: Some(track),
                             free_m: free,
                             needed_m: reach - 0.05,
-                            obstacle_odom: blocker_odom(input.free, &pose, bearing as f32),
+                            obstacle_odom,
+                            obstacle_source,
                         });
                         let toward = |b: f32| 1.0 / (1.0 + 2.0 * (b - bearing as f32).abs());
                         let fd = input.free.choose(input.superpixels, &input.camera, &toward);
@@ -1093,11 +1106,14 @@ impl SweepBehavior {
                         decision.w_radps = w;
                     }
                     _ => {
+                        let (obstacle_odom, obstacle_source) =
+                            fd.map_or((None, None), |f| blocker_odom(input.free, &pose, f.bearing_rad));
                         self.events.push(SweepEvent::PathBlocked {
                             track: None,
                             free_m: fd.map_or(0.0, |f| f64::from(f.free_distance_m)),
                             needed_m: EXPLORE_MIN_FREE_M,
-                            obstacle_odom: fd.and_then(|f| blocker_odom(input.free, &pose, f.bearing_rad)),
+                            obstacle_odom,
+                            obstacle_source,
                         });
                         let profile = input.free.profile();
                         let (l, r): (f32, f32) =

@@ -109,7 +109,8 @@ fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     let cam = turtlebot_camera();
     let depth = depth_of(&cam, Some(4.0), &[BOX_AHEAD]);
     let (free, _) = plan(&cam, &depth);
-    let (free_m, p) = free.corridor_blocker(0.0).expect("the box ends the corridor");
+    let (free_m, p, source) = free.corridor_blocker(0.0).expect("the box ends the corridor");
+    assert_eq!(source, navigator::freespace::PointSource::Depth);
     assert_eq!(free_m, free.corridor_free_distance(0.0));
     // The free distance is the least over every obstacle point in the corridor.
     let half = 0.176 + 0.04;

@@ -378,6 +378,19 @@ fn run(args: &RunArgs) -> Result<u8> {
             b.unreachable_after_litter,
             b.unreachable_after_phantom
         );
+        if !b.phantom_sources.is_empty() {
+            let by: Vec<String> = b
+                .phantom_sources
+                .iter()
+                .map(|(source, n)| {
+                    format!(
+                        "{n} {}",
+                        serde_json::to_value(source).unwrap_or_default().as_str().unwrap_or("?")
+                    )
+                })
+                .collect();
+            eprintln!("  phantom points that blocked a way came from: {}", by.join(", "));
+        }
     }
     if let Some(m) = &report.map {
         eprintln!(

@@ -227,11 +227,13 @@ pub const LITTER_BLOCK_DISTANCE_M: f32 = 0.12;
 
 /// A sweep's `path_blocked` events by what ended them (see
 /// [`EventRecord::blocked_by`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct BlockReport {
     pub path_blocked: usize,
     pub by_litter: usize,
     pub by_phantom: usize,
+    /// The phantom blocks by what gave the navigator their point.
+    pub phantom_sources: std::collections::BTreeMap<navigator::freespace::PointSource, usize>,
     /// Targets given up as unreachable, and those whose last block was by a
     /// litter item or a phantom point.
     pub targets_unreachable: usize,
@@ -403,7 +405,7 @@ impl SeedRow {
             litter_collected: r.litter.as_ref().map(|l| l.collected),
             litter_total: r.litter.as_ref().map(|l| l.total),
             litter_missed: r.litter.as_ref().map(|l| l.missed),
-            blocks: r.blocks,
+            blocks: r.blocks.clone(),
             contacts: r.collisions.len(),
             first_contact_secs: r.collisions.first().map(|c| c.time_secs),
             touched,
@@ -451,8 +453,9 @@ pub fn seeds_markdown(scenario: &str, rows: &[SeedRow]) -> String {
                 .map(|m| format!("{} / {} / {}", m.never_in_view, m.never_detected, m.not_collected))),
             opt(r
                 .blocks
+                .as_ref()
                 .map(|b| format!("{} ({} / {})", b.path_blocked, b.by_litter, b.by_phantom))),
-            opt(r.blocks.map(|b| format!(
+            opt(r.blocks.as_ref().map(|b| format!(
                 "{} ({} / {})",
                 b.targets_unreachable, b.unreachable_after_litter, b.unreachable_after_phantom
             ))),

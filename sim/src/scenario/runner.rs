@@ -256,10 +256,17 @@ struct BlockTally {
 impl BlockTally {
     fn add(&mut self, e: &SweepEvent, cause: Option<BlockCause>) {
         match e {
-            SweepEvent::PathBlocked { track, .. } => {
+            SweepEvent::PathBlocked {
+                track, obstacle_source, ..
+            } => {
                 self.report.path_blocked += 1;
                 self.report.by_litter += usize::from(cause == Some(BlockCause::Litter));
                 self.report.by_phantom += usize::from(cause == Some(BlockCause::Phantom));
+                if cause == Some(BlockCause::Phantom)
+                    && let Some(source) = obstacle_source
+                {
+                    *self.report.phantom_sources.entry(*source).or_insert(0) += 1;
+                }
                 if let Some(t) = track {
                     self.last_block.insert(*t, cause);
                 }
@@ -1183,6 +1190,7 @@ mod tests {
             free_m: 0.1,
             needed_m: 0.5,
             obstacle_odom: Some([1.0, 0.0]),
+            obstacle_source: Some(navigator::freespace::PointSource::FloorEdge),
         }
     }
 
@@ -1215,6 +1223,7 @@ mod tests {
                 path_blocked: 7,
                 by_litter: 1,
                 by_phantom: 4,
+                phantom_sources: [(navigator::freespace::PointSource::FloorEdge, 4)].into(),
                 targets_unreachable: 5,
                 unreachable_after_litter: 1,
                 unreachable_after_phantom: 1,
