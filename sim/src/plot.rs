@@ -7,7 +7,7 @@ use crate::draw::{self, Canvas, Rgb};
 use crate::physics::{CollisionEvent, LitterState};
 use crate::scenario::report::{AlertRecord, WallFollowReport};
 use crate::scenario::runner::TrajectorySample;
-use crate::scenario::sightings::MissReason;
+use crate::scenario::scoring::MissReason;
 use crate::world::World;
 use crate::world::geom2::Footprint;
 

@@ -8,7 +8,7 @@
 
 pub mod report;
 pub mod runner;
-pub mod sightings;
+pub mod scoring;
 
 use std::path::{Path, PathBuf};
 

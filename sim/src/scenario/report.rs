@@ -3,7 +3,7 @@
 use serde::Serialize;
 
 use crate::physics::CollisionEvent;
-use crate::scenario::sightings::{LitterSightings, MissReason, MissedLitter};
+use crate::scenario::scoring::{LitterSightings, MissReason, MissedLitter};
 
 /// One pass criterion with its measured value and bound.
 #[derive(Clone, Debug, PartialEq, Serialize)]

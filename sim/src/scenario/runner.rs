@@ -9,14 +9,13 @@ use std::time::Instant;
 
 use glam::Vec2;
 use navigator::perception::SensorDepth;
-use navigator::sweep::SweepEvent;
 use navigator::wallfollow::Side;
 use navigator::{Frame, Navigator, Perception, RobotModel, SensorInput, Task, WheelCommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::report::*;
-use super::sightings::{MissedLitter, SightingsTracker};
+use super::scoring::{MissedLitter, SweepScoring};
 use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
 use crate::oracle::{self, SharedTruth};
@@ -207,78 +206,6 @@ pub fn map_report(
         },
         phantom_distance_m: f64::from(PHANTOM_DISTANCE_M),
         free_inside_obstacle_cells: free_inside,
-    }
-}
-
-/// How near a litter track's position must an item lie for the track to be
-/// that item's, for a track `range_m` from the robot: a box a few pixels
-/// tall, far away, places its item on the floor a metre off.
-fn track_item_tolerance_m(range_m: f32) -> f32 {
-    TRACK_ITEM_DISTANCE_M + TRACK_ITEM_DISTANCE_PER_M * range_m
-}
-
-/// The track an event names.
-fn event_track(e: &SweepEvent) -> Option<u32> {
-    match e {
-        SweepEvent::LitterSeen { track, .. }
-        | SweepEvent::TargetChosen { track }
-        | SweepEvent::LitterCollected { track }
-        | SweepEvent::TargetLost { track }
-        | SweepEvent::TargetUnreachable { track } => Some(*track),
-        SweepEvent::PathBlocked { track, .. } => *track,
-    }
-}
-
-impl TargetHistory {
-    fn add(&mut self, e: &SweepEvent, cause: Option<BlockCause>) {
-        match e {
-            SweepEvent::LitterSeen { .. } => self.tracks += 1,
-            SweepEvent::TargetChosen { .. } => self.chosen += 1,
-            SweepEvent::TargetLost { .. } => self.lost += 1,
-            SweepEvent::TargetUnreachable { .. } => self.unreachable += 1,
-            SweepEvent::PathBlocked { .. } => {
-                self.blocked += 1;
-                self.last_blocked_by = cause;
-            }
-            SweepEvent::LitterCollected { .. } => {}
-        }
-    }
-}
-
-/// Counts `path_blocked` events as they come, remembering per target what
-/// ended its last block.
-#[derive(Default)]
-struct BlockTally {
-    report: BlockReport,
-    last_block: std::collections::HashMap<u32, Option<BlockCause>>,
-}
-
-impl BlockTally {
-    fn add(&mut self, e: &SweepEvent, cause: Option<BlockCause>) {
-        match e {
-            SweepEvent::PathBlocked {
-                track, obstacle_source, ..
-            } => {
-                self.report.path_blocked += 1;
-                self.report.by_litter += usize::from(cause == Some(BlockCause::Litter));
-                self.report.by_phantom += usize::from(cause == Some(BlockCause::Phantom));
-                if cause == Some(BlockCause::Phantom)
-                    && let Some(source) = obstacle_source
-                {
-                    *self.report.phantom_sources.entry(*source).or_insert(0) += 1;
-                }
-                if let Some(t) = track {
-                    self.last_block.insert(*t, cause);
-                }
-            }
-            SweepEvent::TargetUnreachable { track } => {
-                self.report.targets_unreachable += 1;
-                let last = self.last_block.get(track).copied().flatten();
-                self.report.unreachable_after_litter += usize::from(last == Some(BlockCause::Litter));
-                self.report.unreachable_after_phantom += usize::from(last == Some(BlockCause::Phantom));
-            }
-            _ => {}
-        }
     }
 }
 
@@ -665,18 +592,7 @@ fn run_loop(
     let loop_start = Instant::now();
     let setup_secs = (loop_start - wall_start).as_secs_f64();
     let mut dump_render = crate::render::RenderedFrame::default();
-    let litter_task = matches!(sc.task, Task::Sweep(_));
-    let blockers = if litter_task {
-        world.blocking_footprints()
-    } else {
-        Vec::new()
-    };
-    let mut blocks = BlockTally::default();
-    let mut track_item: std::collections::HashMap<u32, u32> = std::collections::HashMap::new();
-    let litter_index: std::collections::HashMap<u32, usize> =
-        sim.litter().iter().enumerate().map(|(k, l)| (l.instance, k)).collect();
-    let mut targeted = vec![TargetHistory::default(); sim.litter().len()];
-    let mut sightings = SightingsTracker::new(sim.litter(), sc.perception.oracle_litter_min_pixels);
+    let mut scoring = SweepScoring::new(world, sim.litter(), sc.perception.oracle_litter_min_pixels);
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
@@ -750,80 +666,15 @@ fn run_loop(
                 });
             }
             let dbg = nav.debug();
-            if litter_task {
-                sightings.update(
-                    t,
-                    (pose.x_m, pose.y_m),
-                    sim.litter(),
-                    &crate::oracle::lock(&truth).frame.boxes,
-                    &dbg.litter,
-                );
-            }
-            let odom_from_robot = nav.odometry().odom_from_robot;
-            if let Some(sw) = nav.sweep() {
-                // Each track's item: the nearest within reach of where the
-                // navigator believes the track lies, relative to the true robot.
-                for tr in sw.tracker().tracks() {
-                    let in_robot = odom_from_robot.inverse_transform_point(tr.position());
-                    let range_m = in_robot[0].hypot(in_robot[1]) as f32;
-                    let q = pose.transform_point(in_robot);
-                    let q = Vec2::new(q[0] as f32, q[1] as f32);
-                    let nearest = sim
-                        .litter()
-                        .iter()
-                        .map(|l| (l.instance, Vec2::new(l.x_m, l.y_m).distance(q)))
-                        .filter(|(_, d)| *d <= track_item_tolerance_m(range_m))
-                        .min_by(|a, b| a.1.total_cmp(&b.1));
-                    match nearest {
-                        Some((i, _)) => track_item.insert(tr.id, i),
-                        None => track_item.remove(&tr.id),
-                    };
-                }
-            }
-            for e in &dbg.sweep_events {
-                let mut record = EventRecord {
-                    time_secs: t,
-                    event: serde_json::to_value(e).unwrap_or_default(),
-                    obstacle_truth_distance_m: None,
-                    obstacle_world: None,
-                    blocked_by: None,
-                    item: event_track(e).and_then(|t| track_item.get(&t).copied()),
-                };
-                if let SweepEvent::PathBlocked {
-                    obstacle_odom: Some(p), ..
-                } = e
-                {
-                    let q = pose.transform_point(odom_from_robot.inverse_transform_point(*p));
-                    record.obstacle_world = Some(q);
-                    let q = Vec2::new(q[0] as f32, q[1] as f32);
-                    let d = blockers
-                        .iter()
-                        .map(|b| b.signed_distance(q))
-                        .fold(f32::INFINITY, f32::min);
-                    let near_litter = sim
-                        .litter()
-                        .iter()
-                        .filter(|l| l.collected_at_secs.is_none())
-                        .any(|l| Vec2::new(l.x_m, l.y_m).distance(q) <= LITTER_BLOCK_DISTANCE_M);
-                    record.obstacle_truth_distance_m = Some(f64::from(d));
-                    record.blocked_by = Some(if d <= PHANTOM_DISTANCE_M {
-                        BlockCause::Standing
-                    } else if near_litter {
-                        BlockCause::Litter
-                    } else {
-                        BlockCause::Phantom
-                    });
-                }
-                blocks.add(e, record.blocked_by);
-                if let Some(h) = record
-                    .item
-                    .and_then(|i| litter_index.get(&i))
-                    .and_then(|&k| targeted.get_mut(k))
-                {
-                    h.add(e, record.blocked_by);
-                }
-                report.events.push(record);
-            }
+            report.events.extend(scoring.frame(
+                t,
+                &pose,
+                &odom,
+                sim.litter(),
+                &crate::oracle::lock(&truth).frame.boxes,
+                dbg,
+                nav.sweep().map(|s| s.tracker()),
+            ));
             if let Some((side, _)) = side {
                 let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
                 let f = dbg.follow.as_ref();
@@ -985,8 +836,8 @@ fn run_loop(
             (last.truth.x_m - last.odom_in_world.x_m).hypot(last.truth.y_m - last.odom_in_world.y_m);
     }
     let mut criteria = Vec::new();
+    let (sightings, targeted, blocks) = scoring.finish();
     if matches!(sc.task, Task::Sweep(_)) {
-        let sightings = sightings.into_sightings();
         let items: Vec<LitterItem> = sim
             .litter()
             .iter()
@@ -1036,7 +887,7 @@ fn run_loop(
         });
     }
     if let Some(sweep) = nav.sweep() {
-        report.blocks = Some(blocks.report);
+        report.blocks = Some(blocks);
         report.map = Some(map_report(world, sweep.map(), &world_from_odom));
     }
     if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
@@ -1178,56 +1029,4 @@ fn run_loop(
     };
     write_report(opts, report)?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn blocked(track: Option<u32>) -> SweepEvent {
-        SweepEvent::PathBlocked {
-            track,
-            free_m: 0.1,
-            needed_m: 0.5,
-            obstacle_odom: Some([1.0, 0.0]),
-            obstacle_source: Some(navigator::freespace::PointSource::FloorEdge),
-        }
-    }
-
-    #[test]
-    fn a_target_given_up_counts_against_its_last_block() {
-        use BlockCause::{Litter, Phantom, Standing};
-        let mut t = BlockTally::default();
-        // Target 1: blocked by a phantom, then by something standing, then
-        // given up.
-        t.add(&blocked(Some(1)), Some(Phantom));
-        t.add(&blocked(Some(1)), Some(Standing));
-        t.add(&SweepEvent::TargetUnreachable { track: 1 }, None);
-        // Target 2: blocked by a phantom, then with no obstacle point, and
-        // given up. A block while exploring (no target) counts as a block
-        // only. Target 3's last block was a phantom, target 4's a litter item.
-        t.add(&blocked(Some(2)), Some(Phantom));
-        t.add(&blocked(None), Some(Phantom));
-        t.add(&blocked(Some(2)), None);
-        t.add(&SweepEvent::TargetUnreachable { track: 2 }, None);
-        t.add(&blocked(Some(3)), Some(Phantom));
-        t.add(&SweepEvent::TargetUnreachable { track: 3 }, None);
-        t.add(&blocked(Some(4)), Some(Litter));
-        t.add(&SweepEvent::TargetUnreachable { track: 4 }, None);
-        // Target 5 was never blocked.
-        t.add(&SweepEvent::TargetUnreachable { track: 5 }, None);
-        t.add(&SweepEvent::TargetLost { track: 6 }, None);
-        assert_eq!(
-            t.report,
-            BlockReport {
-                path_blocked: 7,
-                by_litter: 1,
-                by_phantom: 4,
-                phantom_sources: [(navigator::freespace::PointSource::FloorEdge, 4)].into(),
-                targets_unreachable: 5,
-                unreachable_after_litter: 1,
-                unreachable_after_phantom: 1,
-            }
-        );
-    }
 }
