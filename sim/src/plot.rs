@@ -5,7 +5,7 @@ use navigator::wallfollow::Side;
 
 use crate::draw::{self, Canvas, Rgb};
 use crate::physics::{CollisionEvent, LitterState};
-use crate::scenario::report::{AlertRecord, WallFollowReport};
+use crate::scenario::report::{AlertRecord, BlockCause, EventRecord, WallFollowReport};
 use crate::scenario::runner::TrajectorySample;
 use crate::scenario::scoring::MissReason;
 use crate::world::World;
@@ -59,6 +59,9 @@ fn legend<S: AsRef<str>>(c: &mut Canvas<'_>, mut x: f32, y: f32, items: impl Int
     }
 }
 
+/// Where a phantom obstacle point blocked a way (a plus).
+const PHANTOM: Rgb = [0, 170, 190];
+
 /// A missed item's colour on the map: red when the navigator had detected
 /// it, violet when the camera showed it but the detector never reported it,
 /// brown when it never came into view.
@@ -74,9 +77,9 @@ fn lighten(c: [f32; 3], k: f32) -> Rgb {
     c.map(|v| ((v + (1.0 - v) * k).clamp(0.0, 1.0) * 255.0) as u8)
 }
 
-/// Top-down map: floors, walls, fixtures, obstacles, litter (collected or
-/// missed), the true path and the odometry path, start and end, collisions
-/// and alerts.
+/// Top-down map: floors, walls, fixtures, obstacles, litter (collected, or
+/// missed and why), the true path and the odometry path, start and end,
+/// collisions, alerts, and where phantom obstacle points blocked a way.
 pub fn map(
     world: &World,
     trajectory: &[TrajectorySample],
@@ -85,6 +88,7 @@ pub fn map(
     missed: &[Option<MissReason>],
     collisions: &[CollisionEvent],
     alerts: &[AlertRecord],
+    events: &[EventRecord],
     side: Option<Side>,
 ) -> RgbImage {
     let (f, mut img) = MapFrame::page(world, 64.0);
@@ -175,6 +179,17 @@ pub fn map(
             c.line(x - 7.0, y + 7.0, x + 7.0, y - 7.0, draw::RED, 3.0);
         }
     }
+    // Where phantom obstacle points blocked a way.
+    let phantoms: Vec<[f64; 2]> = events
+        .iter()
+        .filter(|e| e.blocked_by == Some(BlockCause::Phantom))
+        .filter_map(|e| e.obstacle_world)
+        .collect();
+    for p in &phantoms {
+        let (x, y) = f.px(p[0] as f32, p[1] as f32);
+        c.line(x - 3.5, y, x + 3.5, y, PHANTOM, 2.0);
+        c.line(x, y - 3.5, x, y + 3.5, PHANTOM, 2.0);
+    }
     for a in alerts {
         if let Some(s) = at_time(a.time_secs) {
             let (x, y) = f.px(s.truth.x_m as f32, s.truth.y_m as f32);
@@ -223,6 +238,9 @@ pub fn map(
         }
         if !alerts.is_empty() {
             v.push((draw::MAGENTA, "alert".into()));
+        }
+        if !phantoms.is_empty() {
+            v.push((PHANTOM, format!("phantom block x{}", phantoms.len())));
         }
         if !collisions.is_empty() {
             v.push((draw::RED, format!("collision x{}", collisions.len())));

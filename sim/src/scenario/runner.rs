@@ -997,6 +997,7 @@ fn run_loop(
         &missed,
         sim.collisions(),
         &report.alerts,
+        &report.events,
         side.map(|s| s.0),
     );
     dump::save_rgb(&opts.out_dir.join("map.png"), &map)?;
