@@ -203,7 +203,7 @@ impl TargetHistory {
 #[derive(Debug, Default)]
 struct BlockTally {
     report: BlockReport,
-    last_block: std::collections::HashMap<u32, Option<BlockCause>>,
+    last_block: HashMap<u32, Option<BlockCause>>,
 }
 
 impl BlockTally {
