@@ -302,11 +302,6 @@ impl ObstacleMemory {
         self.detected.clear();
     }
 
-    /// Remembered obstacle points in the odometry frame.
-    pub fn points_in_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
-        self.cells.values().map(|(p, _, _, _)| *p)
-    }
-
     /// Remembered cells with what keeps them, for debugging pictures.
     pub fn cells(&self) -> impl Iterator<Item = RememberedCell> + '_ {
         self.cells
@@ -348,7 +343,7 @@ pub enum PointSource {
     /// Where the segmented floor ends below something (`extra_obstacles`).
     FloorEdge,
     /// The bottom edge of a detected box standing on nothing the
-    /// segmentation shows (`baseless_boxes_block`).
+    /// segmentation shows (`set_baseless_feet`).
     BaselessBox,
     /// A base inside a detected floor obstacle's box (`set_boxed_bases`).
     BoxedBase,
@@ -398,9 +393,6 @@ pub struct FreeSpacePlanner {
     /// what gave each.
     points: Vec<Vec2>,
     point_sources: Vec<PointSource>,
-    /// How many of the next update's `extra_obstacles`, at their end, are
-    /// baseless boxes' edges (for [`PointSource`] only).
-    baseless_tail: usize,
     profile: CorridorProfile,
     /// Per-frame obstacle points: (cell, squared range, odometry position,
     /// a boxed base).
@@ -426,6 +418,9 @@ pub struct FreeSpacePlanner {
     /// Where the segmented floor ends inside a detected floor obstacle's box,
     /// on the frame the next update sees (robot frame).
     boxed_bases: Vec<Vec2>,
+    /// The bottom edges of detected boxes standing on nothing the
+    /// segmentation shows, on the frame the next update sees (robot frame).
+    baseless_feet: Vec<Vec2>,
     /// With `cut_off_feet_reach_the_body`: when floor was last seen in each
     /// memory cell (odometry frame).
     floor_seen: BTreeMap<(i32, i32), f64>,
@@ -445,7 +440,7 @@ impl FreeSpacePlanner {
             profile: CorridorProfile::default(),
             scratch: Vec::new(),
             point_sources: Vec::new(),
-            baseless_tail: 0,
+            baseless_feet: Vec::new(),
             floor: Vec::new(),
             run_top: Vec::new(),
             wall_base_m: Vec::new(),
@@ -501,11 +496,14 @@ impl FreeSpacePlanner {
         self.boxed_bases.extend(points);
     }
 
-    /// The last `n` of the next update's `extra_obstacles` are baseless
-    /// boxes' bottom edges, not floor edges: this labels their
-    /// [`PointSource`] and changes nothing else.
-    pub fn set_baseless_tail(&mut self, n: usize) {
-        self.baseless_tail = n;
+    /// Points (robot frame) along the bottom edge of a detected box that
+    /// stands on nothing the segmentation shows
+    /// (`FreeSpaceConfig::baseless_boxes_block`), on the frame the next
+    /// update sees: plain obstacles like its `extra_obstacles`. Then it
+    /// forgets them.
+    pub fn set_baseless_feet(&mut self, points: impl IntoIterator<Item = Vec2>) {
+        self.baseless_feet.clear();
+        self.baseless_feet.extend(points);
     }
 
     pub fn body_radius_m(&self) -> f32 {
@@ -701,17 +699,17 @@ impl FreeSpacePlanner {
             hidden_feet.clear();
         }
         let boxed_bases = std::mem::take(&mut self.boxed_bases);
+        let baseless_feet = std::mem::take(&mut self.baseless_feet);
         // Without the setting (or a segmentation to clear them) boxed bases
         // are plain extra obstacles.
         let bases = cfg.boxed_bases_clear_only_on_floor && floor_px.is_some();
-        let plain = extra_obstacles.len() + boxed_bases.len();
+        let first_boxed = extra_obstacles.len() + baseless_feet.len();
+        let plain = first_boxed + boxed_bases.len();
         let first_solid = plain + detected.len() + hidden_feet.len();
-        let first_baseless = extra_obstacles.len().saturating_sub(self.baseless_tail);
-        self.baseless_tail = 0;
         let source_of = |i: usize| {
-            if i < first_baseless {
+            if i < extra_obstacles.len() {
                 PointSource::FloorEdge
-            } else if i < extra_obstacles.len() {
+            } else if i < first_boxed {
                 PointSource::BaselessBox
             } else if i < plain {
                 PointSource::BoxedBase
@@ -725,6 +723,7 @@ impl FreeSpacePlanner {
         };
         for (i, p) in extra_obstacles
             .iter()
+            .chain(&baseless_feet)
             .chain(&boxed_bases)
             .chain(detected)
             .chain(&hidden_feet)
@@ -732,7 +731,7 @@ impl FreeSpacePlanner {
             .enumerate()
         {
             let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-            let base = bases && i >= extra_obstacles.len() && i < plain;
+            let base = bases && i >= first_boxed && i < plain;
             self.scratch.push((key(q), p.length_squared(), q, base, source_of(i)));
             if remember_detections && i >= plain {
                 let range_m = (*p - eye_xy).length();
@@ -775,6 +774,8 @@ impl FreeSpacePlanner {
         self.hidden_feet.clear();
         self.boxed_bases = boxed_bases;
         self.boxed_bases.clear();
+        self.baseless_feet = baseless_feet;
+        self.baseless_feet.clear();
         // Clear remembered cells the camera now sees through; forget old or far ones.
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();

@@ -430,8 +430,7 @@ impl Navigator {
             );
         }
         // Feet of boxes standing on nothing the segmentation sees are plain points too.
-        self.edge_obstacles.extend_from_slice(&self.baseless_feet);
-        self.free.set_baseless_tail(self.baseless_feet.len());
+        self.free.set_baseless_feet(self.baseless_feet.iter().copied());
         self.free.set_boxed_bases(self.boxed_bases.iter().copied());
         self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
         self.free.set_solid_feet(self.solid_feet.iter().copied());
