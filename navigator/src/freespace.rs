@@ -141,6 +141,18 @@ pub struct FreeSpaceConfig {
     /// through in view (assets/models/README.md, "Chair legs the depth
     /// network misses").
     pub band_keeps_cells: bool,
+    /// A remembered cell is judged seen through by the depth this frame's
+    /// own obstacle points believe, not by the raw depth map: a sample the
+    /// segmentation calls floor, within the floor that runs up its column
+    /// from the image bottom, lies where its ray meets the floor plane (the
+    /// frame draws no obstacle there, whatever the depth map says), and,
+    /// with `wall_base_bound`, a sample it calls wall lies no nearer than
+    /// that floor's end. Without it a cell that monocular depth once read
+    /// short stays while the same depth map, read short again, keeps it,
+    /// though every frame since has shown floor there: such cells, left
+    /// 0.5-0.6 m ahead, block every heading of a robot facing open floor.
+    /// Needs the segmentation; false by default.
+    pub clearing_trusts_segmentation: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
     /// With a wall/floor segmentation, a pixel segmented as wall is placed
@@ -180,6 +192,7 @@ impl Default for FreeSpaceConfig {
             baseless_boxes_block: false,
             segmented_objects_keep_cells: false,
             band_keeps_cells: false,
+            clearing_trusts_segmentation: false,
             min_superpixel_share: 0.002,
             wall_base_bound: true,
             litter_max_height_m: 0.0,
@@ -789,6 +802,46 @@ impl FreeSpacePlanner {
         let bases_need_floor = cfg.boxed_bases_clear_only_on_floor;
         let other_keeps = cfg.segmented_objects_keep_cells;
         let band_keeps = cfg.band_keeps_cells;
+        // With `clearing_trusts_segmentation`: whether a sample the
+        // segmentation calls floor, within its column's floor run, shows the
+        // floor beyond the cell's point (its horizontal range from the eye),
+        // and the depth a sample it calls wall is believed at.
+        let trusted = floor_px.filter(|_| cfg.clearing_trusts_segmentation && !self.run_top.is_empty());
+        let (run_top, wall_base_m) = (&self.run_top, &self.wall_base_m);
+        let label_at = |u: f32, v: f32| {
+            let (ui, vi) = (u as u32, v as u32);
+            let col = (ui / step) as usize;
+            trusted.and_then(|px| px.get((vi * w + ui) as usize)).map(|&label| {
+                let in_run = run_top.get(col).is_some_and(|&top| vi >= top + margin_rows);
+                (label, in_run, col)
+            })
+        };
+        let floor_beyond_cell = |u: f32, v: f32, cell_range_m: f32| {
+            label_at(u, v).is_some_and(|(label, in_run, _)| {
+                label == SegClass::Floor
+                    && in_run
+                    && camera
+                        .floor_point(u, v)
+                        .is_some_and(|f| (f - eye_xy).length() > cell_range_m)
+            })
+        };
+        let believed_depth = |u: f32, v: f32, measured: f32| -> f32 {
+            match label_at(u, v) {
+                // Floor outside the floor run is the rows floor bleeds up a
+                // wall's base: the wall's, bounded like it.
+                Some((SegClass::Wall | SegClass::Floor, _, col)) if cfg.wall_base_bound && measured > 0.0 => {
+                    let base_m = wall_base_m.get(col).copied().unwrap_or(0.0);
+                    let p = camera.point_in_robot(u, v, measured);
+                    let across_m = (p - glam::Vec3::from(eye)).truncate().length();
+                    if base_m > 0.0 && across_m > 0.0 && across_m < base_m {
+                        measured * base_m / across_m
+                    } else {
+                        measured
+                    }
+                }
+                _ => measured,
+            }
+        };
         self.memory.cells.retain(|key, (c, last, base, _)| {
             if *last == stamp_secs {
                 return true;
@@ -840,6 +893,7 @@ impl FreeSpacePlanner {
                     continue;
                 };
                 let cam_depth = view.depth_m;
+                let cell_range_m = (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length();
                 let base_level = z < cfg.floor_tolerance_m + 0.05;
                 if !view.inside(k.width_px, k.height_px) {
                     // With `band_keeps_cells`, a cell whose base lies below the
@@ -850,7 +904,7 @@ impl FreeSpacePlanner {
                     continue;
                 }
                 let blocked = view.samples().any(|(u, v)| {
-                    let measured = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
+                    let measured = believed_depth(u, v, depth.get(u as u32, v as u32).copied().unwrap_or(0.0));
                     // Depth that lands on boxed litter (valid, and lower than
                     // `litter_max_height_m`) does not keep the cell.
                     let on_litter = || {
@@ -877,7 +931,11 @@ impl FreeSpacePlanner {
                                     > (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length()
                         }
                     };
-                    (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond()) || object()
+                    (measured <= cam_depth + 0.15
+                        && !on_litter()
+                        && !floor_beyond()
+                        && !floor_beyond_cell(u, v, cell_range_m))
+                        || object()
                 });
                 if blocked {
                     return true;

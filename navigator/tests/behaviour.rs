@@ -1046,6 +1046,95 @@ fn a_cell_whose_base_is_below_the_view_is_kept_with_band_keeps_cells() {
 }
 
 #[test]
+fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it() {
+    // The depth network put a 0.2 m tall phantom 1 m ahead on open floor,
+    // in pixels the segmentation labelled neither floor nor wall. The next
+    // frame's depth map reads the same phantom (the network's errors are
+    // systematic: the same view reads the same), while its segmentation
+    // sees floor there.
+    let cam = turtlebot_camera();
+    let phantom = Aabb {
+        lo: Vec3::new(1.0, -0.1, 0.0),
+        hi: Vec3::new(1.1, 0.1, 0.2),
+    };
+    let (short, with_phantom) = view_of(&cam, &Pose2::IDENTITY, &[phantom]);
+    let (truth, floor_only) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let later = |cfg: FreeSpaceConfig, depth: &DepthImage, mask: &SegMask| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&short, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&with_phantom));
+        let first = free.corridor_free_distance(0.0);
+        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(mask));
+        (first, free.corridor_free_distance(0.0))
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.clearing_trusts_segmentation, "opt-in");
+    let on = FreeSpaceConfig {
+        clearing_trusts_segmentation: true,
+        ..off
+    };
+    let (first, kept) = later(off, &short, &floor_only);
+    assert!(first < 0.9, "the phantom blocks the way: {first} m");
+    assert_eq!(kept, first, "off: the depth map, read short again, keeps it");
+    // Off, even true depth keeps it: the floor just behind the cell's base
+    // is within the see-through margin.
+    assert_eq!(later(off, &truth, &floor_only).1, first);
+    let (_, cleared) = later(on, &short, &floor_only);
+    assert!(cleared > 2.0, "on: floor seen through it clears it: {cleared} m");
+    // Something the segmentation sees standing there keeps its cell.
+    assert_eq!(later(on, &short, &with_phantom).1, first);
+    // Without a segmentation the setting changes nothing.
+    let no_mask = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update(&short, &cam, &Pose2::IDENTITY, 0.0);
+        free.update(&short, &cam, &Pose2::IDENTITY, 0.1);
+        free.corridor_free_distance(0.0)
+    };
+    assert_eq!(no_mask(on), no_mask(off));
+
+    // A wall 2 m ahead, a phantom point remembered 1.6 m ahead, and a frame
+    // whose depth map reads the wall 20 % short (at 1.6 m) above floor the
+    // segmentation sees running up to the wall's base: the frame's own wall
+    // points lie no nearer than that base (`wall_base_bound`), and with the
+    // setting the phantom is judged by the same belief.
+    let wall = depth_of(&cam, Some(2.0), &[]);
+    let k = cam.intrinsics;
+    let mut mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
+    for v in 0..k.height_px {
+        for u in 0..k.width_px {
+            let d = wall.get(u, v).copied().unwrap_or(0.0);
+            if d > 0.0 && cam.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d).z < 1e-3 {
+                mask.pixels_mut()[(v * k.width_px + u) as usize] = SegClass::Floor;
+            }
+        }
+    }
+    let mut wall_short = wall.clone();
+    for d in wall_short.pixels_mut() {
+        *d *= 0.8;
+    }
+    let before_wall = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(
+            &wall,
+            &cam,
+            &Pose2::IDENTITY,
+            0.0,
+            &[Vec2::new(1.6, 0.0)],
+            &[],
+            Some(&mask),
+        );
+        free.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&mask));
+        free.corridor_free_distance(0.0)
+    };
+    let (kept, cleared) = (before_wall(off), before_wall(on));
+    let mut alone = FreeSpacePlanner::new(on, 0.176);
+    alone.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&mask));
+    let wall_alone = alone.corridor_free_distance(0.0);
+    assert!(kept < 1.45, "off: the short wall keeps the phantom: {kept} m");
+    assert_eq!(cleared, wall_alone, "on: only this frame's wall bounds the way");
+    assert!(cleared > kept + 0.15, "{cleared} m against {kept} m");
+}
+
+#[test]
 fn a_tight_spot_is_left_the_way_the_robot_came_in() {
     // An item at (1.3, 0) lies beside a box whose near face runs along
     // y = 0.3 from x = 0.6 to 1.6 (odometry frame): 0.12 m from the body's
