@@ -151,7 +151,12 @@ pub struct FreeSpaceConfig {
     /// short stays while the same depth map, read short again, keeps it,
     /// though every frame since has shown floor there: such cells, left
     /// 0.5-0.6 m ahead, block every heading of a robot facing open floor.
-    /// Needs the segmentation; false by default.
+    /// Only cells that depth or the segmentation put there are judged so; a
+    /// detector's feet stand where the segmentation may see floor (a
+    /// baseless chair box's light legs) and keep the depth map's judgement.
+    /// Needs the segmentation. False by default; the simulator turns it on
+    /// for learned sweeps (assets/models/README.md, "Clearing the memory by
+    /// what the segmentation sees").
     pub clearing_trusts_segmentation: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
@@ -842,7 +847,7 @@ impl FreeSpacePlanner {
                 _ => measured,
             }
         };
-        self.memory.cells.retain(|key, (c, last, base, _)| {
+        self.memory.cells.retain(|key, (c, last, base, source)| {
             if *last == stamp_secs {
                 return true;
             }
@@ -874,6 +879,11 @@ impl FreeSpacePlanner {
                     .all(|(u, v)| px[(v as u32 * w + u as u32) as usize] == SegClass::Floor);
                 return !floor_throughout;
             }
+            // The segmentation's word clears only what depth or the
+            // segmentation itself put there, never what a detector saw where
+            // the segmentation sees floor (a baseless box's feet: light chair
+            // legs).
+            let by_segmentation = matches!(source, PointSource::Depth | PointSource::FloorEdge);
             // A cell is cleared only when the camera sees past all of it: its
             // projection (two cells wide, at mid obstacle height and just above
             // the floor) lies inside the image and every depth sample there is
@@ -904,7 +914,12 @@ impl FreeSpacePlanner {
                     continue;
                 }
                 let blocked = view.samples().any(|(u, v)| {
-                    let measured = believed_depth(u, v, depth.get(u as u32, v as u32).copied().unwrap_or(0.0));
+                    let raw = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
+                    let measured = if by_segmentation {
+                        believed_depth(u, v, raw)
+                    } else {
+                        raw
+                    };
                     // Depth that lands on boxed litter (valid, and lower than
                     // `litter_max_height_m`) does not keep the cell.
                     let on_litter = || {
@@ -931,10 +946,10 @@ impl FreeSpacePlanner {
                                     > (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length()
                         }
                     };
-                    (measured <= cam_depth + 0.15
-                        && !on_litter()
-                        && !floor_beyond()
-                        && !floor_beyond_cell(u, v, cell_range_m))
+                    // With `clearing_trusts_segmentation`, a sample the
+                    // segmentation calls floor shows the floor beyond the cell.
+                    let floor_seen_beyond = || by_segmentation && floor_beyond_cell(u, v, cell_range_m);
+                    (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond() && !floor_seen_beyond())
                         || object()
                 });
                 if blocked {

@@ -1082,6 +1082,20 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
     assert!(cleared > 2.0, "on: floor seen through it clears it: {cleared} m");
     // Something the segmentation sees standing there keeps its cell.
     assert_eq!(later(on, &short, &with_phantom).1, first);
+    // A detector's foot where the segmentation sees floor (a baseless
+    // chair box: light legs) is not the segmentation's to clear.
+    let foot = |cfg: FreeSpaceConfig| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.set_baseless_feet([Vec2::new(1.0, 0.0)]);
+        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&floor_only));
+        let first = free.corridor_free_distance(0.0);
+        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&floor_only));
+        (first, free.corridor_free_distance(0.0))
+    };
+    let (first_foot, kept_foot) = foot(on);
+    assert!(first_foot < 0.9, "the foot blocks the way: {first_foot} m");
+    assert_eq!((first_foot, kept_foot), foot(off));
+    assert_eq!(kept_foot, first_foot, "on, the foot stays");
     // Without a segmentation the setting changes nothing.
     let no_mask = |cfg: FreeSpaceConfig| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
