@@ -586,22 +586,18 @@ fn learned_sweeps_retrace_and_block_baseless_boxes_unless_the_file_says() {
     let path = root().join("scenarios/dim_room_sweep.toml");
     let file = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
     assert!(!retrace(&file) && !file.navigator.free_space.baseless_boxes_block);
-    assert!(!file.navigator.free_space.clearing_trusts_segmentation);
     let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
-    let fs = learned.navigator.free_space;
-    assert!(retrace(&learned) && fs.baseless_boxes_block && fs.clearing_trusts_segmentation);
+    assert!(retrace(&learned) && learned.navigator.free_space.baseless_boxes_block);
     let off = file
         .with_overrides(&[
             "task.retrace_tight_spots=false".into(),
             "navigator.free_space.baseless_boxes_block=false".into(),
-            "navigator.free_space.clearing_trusts_segmentation=false".into(),
         ])
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    let fs = off.navigator.free_space;
-    assert!(!retrace(&off) && !fs.baseless_boxes_block && !fs.clearing_trusts_segmentation);
+    assert!(!retrace(&off) && !off.navigator.free_space.baseless_boxes_block);
     let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml"))
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert!(!wall.navigator.free_space.baseless_boxes_block && !wall.navigator.free_space.clearing_trusts_segmentation);
+    assert!(!wall.navigator.free_space.baseless_boxes_block);
 }

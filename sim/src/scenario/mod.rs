@@ -743,8 +743,7 @@ impl Scenario {
     /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
     /// `navigator.obstacle_boxes`), with the depth network and the
     /// segmenter on a second thread (`navigator.parallel_perception`), and
-    /// turns on `navigator.free_space.baseless_boxes_block`,
-    /// `navigator.free_space.clearing_trusts_segmentation` and
+    /// turns on `navigator.free_space.baseless_boxes_block` and
     /// `task.retrace_tight_spots` where the file does not set them. Judged
     /// by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
@@ -799,13 +798,6 @@ impl Scenario {
             let in_file = |path: &[&str]| path.iter().try_fold(&doc, |v, k| v.get(*k)).is_some();
             if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
                 sc.navigator.free_space.baseless_boxes_block = true;
-            }
-            // And the obstacle memory is cleared by what the segmentation
-            // sees, as each frame's own points are (`clearing_trusts_segmentation`):
-            // the depth network's phantoms, read short again in every frame
-            // of the same view, no longer outlive the floor seen through them.
-            if !in_file(&["navigator", "free_space", "clearing_trusts_segmentation"]) {
-                sc.navigator.free_space.clearing_trusts_segmentation = true;
             }
             if let Task::Sweep(cfg) = &mut sc.task
                 && !in_file(&["task", "retrace_tight_spots"])
