@@ -144,10 +144,11 @@ pub struct FreeSpaceConfig {
     /// A remembered cell is judged seen through by the depth this frame's
     /// own obstacle points believe, not by the raw depth map: a sample the
     /// segmentation calls floor, within the floor that runs up its column
-    /// from the image bottom, lies where its ray meets the floor plane (the
-    /// frame draws no obstacle there, whatever the depth map says), and,
-    /// with `wall_base_bound`, a sample it calls wall lies no nearer than
-    /// that floor's end. Without it a cell that monocular depth once read
+    /// from the image bottom, sees past the cell when its ray meets the
+    /// floor plane beyond the cell's point (the frame draws no obstacle on
+    /// segmented floor, whatever the depth map says), and, with
+    /// `wall_base_bound`, a sample it calls wall lies no nearer than that
+    /// floor's end. Without it a cell that monocular depth once read
     /// short stays while the same depth map, read short again, keeps it,
     /// though every frame since has shown floor there: such cells, left
     /// 0.5-0.6 m ahead, block every heading of a robot facing open floor.
