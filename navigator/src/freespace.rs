@@ -51,6 +51,18 @@ pub struct FreeSpaceConfig {
     pub cell_m: f32,
     pub memory_secs: f64,
     pub memory_radius_m: f32,
+    /// The memory's lifetime (`memory_secs`) counts only the time the robot
+    /// moves (its odometry pose changes between frames): a cell beside or
+    /// behind a robot that stands still, where the camera cannot look, is
+    /// kept however long it waits. Forgetting stands in for odometry drift,
+    /// which grows only while the robot moves, and for things that have
+    /// moved away, which a camera that looks there sees through anyway.
+    /// Without it, a chair beside a robot held for half a minute by what it
+    /// sees ahead is forgotten all at once, and the robot's next turn meets
+    /// its legs. False by default (the lifetime is wall-clock time); the
+    /// simulator turns it on for learned sweeps (assets/models/README.md,
+    /// "A robot that waits forgets nothing").
+    pub memory_pauses_while_still: bool,
     /// How long a cell holding a detected obstacle's foot (`update_with`'s
     /// `detected`) is kept even when the depth map seems to see through it:
     /// monocular depth misses thin chair legs, so it must not erase what the
@@ -193,6 +205,7 @@ impl Default for FreeSpaceConfig {
             cell_m: 0.05,
             memory_secs: 30.0,
             memory_radius_m: 3.0,
+            memory_pauses_while_still: false,
             detection_memory_secs: 10.0,
             nearer_view_replaces_feet: false,
             cut_off_feet_reach_the_body: false,
@@ -232,6 +245,17 @@ pub(crate) fn floor_run_top(px: &[SegClass], w: u32, h: u32, u: u32) -> u32 {
         v -= 1;
     }
     top as u32
+}
+
+/// How far a point `p_robot` the segmentation calls wall must move out
+/// along its ray from the eye (`eye_robot`) to lie no nearer than its
+/// column's wall base, `base_m` horizontally from the eye: the factor that
+/// scales its depth, or `None` when it already lies there (or the column
+/// has no base, `base_m` 0). Walls stand on the floor and do not overhang
+/// it (`FreeSpaceConfig::wall_base_bound`).
+fn wall_base_factor(base_m: f32, p_robot: glam::Vec3, eye_robot: glam::Vec3A) -> Option<f32> {
+    let across_m = (p_robot - glam::Vec3::from(eye_robot)).truncate().length();
+    (base_m > 0.0 && across_m > 0.0 && across_m < base_m).then(|| base_m / across_m)
 }
 
 /// Whether pixel coordinates `(u, v)` lie inside any of `boxes` or within
@@ -304,6 +328,11 @@ impl CellView {
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), MemoryCell>,
+    /// The clock cells age by: the frames' stamps, or with
+    /// `memory_pauses_while_still` only the time the robot moved.
+    age_clock_secs: f64,
+    /// The previous frame's stamp and odometry pose, to advance the clock.
+    last_frame: Option<(f64, Pose2)>,
     /// When a detected obstacle last fell in a cell, its horizontal range
     /// from the camera then, and whether it was a solid-based object's foot.
     detected: BTreeMap<(i32, i32), (f64, f32, bool)>,
@@ -323,17 +352,32 @@ impl ObstacleMemory {
         self.detected.clear();
     }
 
+    /// Advances the ageing clock to a frame at `stamp_secs`, the robot at
+    /// `odom_from_robot`: by the time since the previous frame, or, when
+    /// `pause_while_still`, only if the robot moved since (more than a
+    /// millimetre or a milliradian).
+    fn advance_clock(&mut self, stamp_secs: f64, odom_from_robot: &Pose2, pause_while_still: bool) {
+        if let Some((last_secs, last_pose)) = self.last_frame {
+            let dt_secs = (stamp_secs - last_secs).max(0.0);
+            let moved = (odom_from_robot.x_m - last_pose.x_m).hypot(odom_from_robot.y_m - last_pose.y_m) > 1e-3
+                || crate::geometry::wrap_angle(odom_from_robot.yaw_rad - last_pose.yaw_rad).abs() > 1e-3;
+            if moved || !pause_while_still {
+                self.age_clock_secs += dt_secs;
+            }
+        }
+        self.last_frame = Some((stamp_secs, *odom_from_robot));
+    }
+
     /// Remembered cells with what keeps them, for debugging pictures.
     pub fn cells(&self) -> impl Iterator<Item = RememberedCell> + '_ {
-        self.cells
-            .iter()
-            .map(|(key, &(point_odom, last_secs, base, source))| RememberedCell {
-                point_odom,
-                last_secs,
-                detected: self.detected.contains_key(key),
-                base,
-                source,
-            })
+        self.cells.iter().map(|(key, c)| RememberedCell {
+            point_odom: c.point_odom,
+            last_secs: c.last_secs,
+            age_secs: self.age_clock_secs - c.seen_clock_secs,
+            detected: self.detected.contains_key(key),
+            base: c.base,
+            source: c.source,
+        })
     }
 }
 
@@ -344,6 +388,10 @@ pub struct RememberedCell {
     pub point_odom: [f64; 2],
     /// When something last fell in it.
     pub last_secs: f64,
+    /// How long it has aged since then: `memory_secs` forgets it (the time
+    /// since `last_secs`, less the time the robot stood still with
+    /// `memory_pauses_while_still`).
+    pub age_secs: f64,
     /// A detected foot keeps it whatever the depth map sees
     /// (`detection_memory_secs`).
     pub detected: bool,
@@ -376,9 +424,20 @@ pub enum PointSource {
     SolidFeet,
 }
 
-/// A remembered cell: its bounding point (odometry frame), when something
-/// last fell in it, whether it is a boxed base, and what gave the point.
-type MemoryCell = ([f64; 2], f64, bool, PointSource);
+/// A remembered cell.
+#[derive(Clone, Copy, Debug)]
+struct MemoryCell {
+    /// Its bounding point, odometry frame.
+    point_odom: [f64; 2],
+    /// When something last fell in it (the frame's stamp).
+    last_secs: f64,
+    /// The memory's ageing clock then (`ObstacleMemory::age_clock_secs`).
+    seen_clock_secs: f64,
+    /// Whether it is a boxed base.
+    base: bool,
+    /// What gave the point.
+    source: PointSource,
+}
 
 /// One obstacle point of a frame: its memory cell, squared range from the
 /// robot, odometry position, whether it is a boxed base, and its source.
@@ -677,9 +736,7 @@ impl FreeSpacePlanner {
                 if cfg.wall_base_bound && label == Some(SegClass::Wall) {
                     // Out along the ray from the eye to the wall's base.
                     let base_m = self.wall_base_m.get((u / step) as usize).copied().unwrap_or(0.0);
-                    let across_m = (p - glam::Vec3::from(eye)).truncate().length();
-                    if base_m > 0.0 && across_m > 0.0 && across_m < base_m {
-                        let f = base_m / across_m;
+                    if let Some(f) = wall_base_factor(base_m, p, eye) {
                         if d * f > cfg.max_range_m {
                             continue;
                         }
@@ -777,9 +834,21 @@ impl FreeSpacePlanner {
             }
         }
         self.scratch.dedup_by_key(|e| e.0);
+        self.memory
+            .advance_clock(stamp_secs, odom_from_robot, cfg.memory_pauses_while_still);
+        let now_clock_secs = self.memory.age_clock_secs;
         for &(k, _, q, base, source) in &self.scratch {
             // Keep the point nearest to the robot within a cell: it bounds the free space.
-            self.memory.cells.insert(k, (q, stamp_secs, base, source));
+            self.memory.cells.insert(
+                k,
+                MemoryCell {
+                    point_odom: q,
+                    last_secs: stamp_secs,
+                    seen_clock_secs: now_clock_secs,
+                    base,
+                    source,
+                },
+            );
         }
         if cfg.nearer_view_replaces_feet
             && remember_detections
@@ -840,24 +909,20 @@ impl FreeSpacePlanner {
                 Some((SegClass::Wall | SegClass::Floor, _, col)) if cfg.wall_base_bound && measured > 0.0 => {
                     let base_m = wall_base_m.get(col).copied().unwrap_or(0.0);
                     let p = camera.point_in_robot(u, v, measured);
-                    let across_m = (p - glam::Vec3::from(eye)).truncate().length();
-                    if base_m > 0.0 && across_m > 0.0 && across_m < base_m {
-                        measured * base_m / across_m
-                    } else {
-                        measured
-                    }
+                    wall_base_factor(base_m, p, eye).map_or(measured, |f| measured * f)
                 }
                 _ => measured,
             }
         };
-        self.memory.cells.retain(|key, (c, last, base, source)| {
-            if *last == stamp_secs {
+        self.memory.cells.retain(|key, remembered| {
+            let (c, base, source) = (remembered.point_odom, remembered.base, remembered.source);
+            if remembered.last_secs == stamp_secs {
                 return true;
             }
-            if stamp_secs - *last > cfg.memory_secs {
+            if now_clock_secs - remembered.seen_clock_secs > cfg.memory_secs {
                 return false;
             }
-            let r = to_robot.apply(*c);
+            let r = to_robot.apply(c);
             if r[0] * r[0] + r[1] * r[1] > radius2 {
                 return false;
             }
@@ -865,7 +930,7 @@ impl FreeSpacePlanner {
                 return true;
             }
             if bases_need_floor
-                && *base
+                && base
                 && let Some(px) = floor_px
             {
                 // Where the segmentation saw an object's base, only its seeing
@@ -964,10 +1029,10 @@ impl FreeSpacePlanner {
         });
         self.points.clear();
         self.point_sources.clear();
-        for &(c, _, _, source) in self.memory.cells.values() {
-            let r = to_robot.apply(c);
+        for cell in self.memory.cells.values() {
+            let r = to_robot.apply(cell.point_odom);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
-            self.point_sources.push(source);
+            self.point_sources.push(cell.source);
         }
         // Corridor profile over the field of view.
         self.fov_half_rad = 0.5 * k.hfov_rad();
@@ -1022,7 +1087,12 @@ impl FreeSpacePlanner {
             if !solid || seen_secs == stamp_secs {
                 continue;
             }
-            let Some(&(c, last, _, _)) = self.memory.cells.get(key) else {
+            let Some(&MemoryCell {
+                point_odom: c,
+                last_secs: last,
+                ..
+            }) = self.memory.cells.get(key)
+            else {
                 continue;
             };
             if last == stamp_secs {

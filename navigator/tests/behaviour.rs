@@ -1149,6 +1149,50 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
 }
 
 #[test]
+fn a_robot_that_stands_still_forgets_nothing_beside_it_when_the_memory_pauses() {
+    // A chair leg 0.3 m to the robot's left, out of the camera's view, was
+    // remembered at t = 0. The robot then stands still (one frame a second,
+    // open floor ahead) for longer than the memory lasts, then drives on.
+    let cam = turtlebot_camera();
+    let leg = Vec2::new(0.0, 0.3);
+    let (depth, mask) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let frames = |cfg: FreeSpaceConfig, still_secs: u32, then_moving_secs: u32| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[leg], &[], Some(&mask));
+        assert!(free.nearest_obstacle_m() < 0.15, "remembered beside the body");
+        for t in 1..=still_secs {
+            free.update_with(&depth, &cam, &Pose2::IDENTITY, f64::from(t), &[], &[], Some(&mask));
+        }
+        for i in 1..=then_moving_secs {
+            // 2 cm a second forwards: the leg falls behind, still out of view.
+            let pose = Pose2::new(0.02 * f64::from(i), 0.0, 0.0);
+            let stamp_secs = f64::from(still_secs + i);
+            free.update_with(&depth, &cam, &pose, stamp_secs, &[], &[], Some(&mask));
+        }
+        free.memory()
+            .cells()
+            .map(|c| c.age_secs)
+            .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))))
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.memory_pauses_while_still, "opt-in");
+    let on = FreeSpaceConfig {
+        memory_pauses_while_still: true,
+        ..off
+    };
+    let wait = off.memory_secs as u32 + 5;
+    // Off, waiting forgets the leg.
+    assert_eq!(frames(off, wait, 0), None, "off: forgotten while waiting");
+    // On, the leg outlasts the wait and has not aged.
+    assert_eq!(frames(on, wait, 0), Some(0.0), "on: kept, unaged");
+    // On, driving ages it: it goes once the robot has moved for as long as
+    // the memory lasts.
+    let moving = off.memory_secs as u32;
+    assert_eq!(frames(on, wait, moving - 2), Some(f64::from(moving - 2)));
+    assert_eq!(frames(on, wait, moving + 1), None, "on: forgotten after driving on");
+}
+
+#[test]
 fn a_tight_spot_is_left_the_way_the_robot_came_in() {
     // An item at (1.3, 0) lies beside a box whose near face runs along
     // y = 0.3 from x = 0.6 to 1.6 (odometry frame): 0.12 m from the body's
