@@ -103,6 +103,17 @@ pub struct SweepConfig {
     /// How often the map's cost field is recomputed from the robot's position.
     pub replan_every_secs: f64,
     pub path_lookahead_m: f64,
+    /// An approach whose forward command has not moved the robot for this
+    /// long is a blocked approach: the robot detours or gives the target up
+    /// (for `retry_after_secs`) as when the corridor towards the target is
+    /// blocked. The safety filter holds the robot on the corridor straight
+    /// ahead and the one it turns to, which the check towards the target
+    /// does not see whole: a remembered cell just beside the target's
+    /// bearing, or the target itself once it is within reach. Without it (0,
+    /// the default) a held robot waits for `target_timeout_secs`; the
+    /// simulator sets 3 s for learned sweeps (assets/models/README.md, "A
+    /// robot that waits forgets nothing").
+    pub approach_held_secs: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -159,6 +170,7 @@ impl Default for SweepConfig {
             map: GridConfig::default(),
             replan_every_secs: 0.5,
             path_lookahead_m: 0.8,
+            approach_held_secs: 0.0,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -316,6 +328,11 @@ pub struct SweepBehavior {
     revisit_goal: Option<[f64; 2]>,
     rng: u64,
     last_pose: Option<Pose2>,
+    /// How long the current approach's forward commands have not moved the
+    /// robot (`approach_held_secs`), the last step's stamp and whether it
+    /// commanded the robot forwards.
+    held_secs: f64,
+    last_step: Option<(f64, bool)>,
     /// Where the body has been (odometry frame), oldest first, a point every
     /// `TRAIL_SPACING_M`, at most `TRAIL_POINTS` of them
     /// (`retrace_tight_spots`).
@@ -409,6 +426,8 @@ impl SweepBehavior {
             revisit_goal: None,
             rng,
             last_pose: None,
+            held_secs: 0.0,
+            last_step: None,
             trail: std::collections::VecDeque::new(),
             events: Vec::new(),
             collected: 0,
@@ -738,6 +757,15 @@ impl SweepBehavior {
             .map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m))
             .unwrap_or(0.0);
         self.last_pose = Some(pose);
+        // An approach held still: the last step drove forwards, and the robot
+        // has not moved since (turning towards the target, it may still turn:
+        // that frees no corridor; `approach_held_secs`).
+        let pushed = self.last_step.is_some_and(|(_, forward)| forward);
+        if matches!(self.state, SweepState::Approach { .. }) && pushed && moved < 1e-3 {
+            self.held_secs += self.last_step.map_or(0.0, |(t, _)| (input.stamp_secs - t).max(0.0));
+        } else {
+            self.held_secs = 0.0;
+        }
         if self.cfg.retrace_tight_spots {
             let here = |p: &[f64; 2]| (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
             if matches!(self.state, SweepState::Retrace { .. }) {
@@ -968,11 +996,15 @@ impl SweepBehavior {
                     // Is the corridor towards the litter clear up to it?
                     let free = f64::from(input.free.corridor_free_distance(bearing as f32));
                     let reach = dist - f64::from(input.intake_max.x);
-                    if free + 0.05 < reach && input.free.in_view(bearing as f32) {
-                        let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &pose, bearing as f32);
+                    let blocked_towards = free + 0.05 < reach && input.free.in_view(bearing as f32);
+                    // Held by the safety filter: what ends the corridor straight ahead holds it.
+                    let held = self.cfg.approach_held_secs > 0.0 && self.held_secs >= self.cfg.approach_held_secs;
+                    if blocked_towards || held {
+                        let along_rad = if blocked_towards { bearing as f32 } else { 0.0 };
+                        let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &pose, along_rad);
                         self.events.push(SweepEvent::PathBlocked {
                             track: Some(track),
-                            free_m: free,
+                            free_m: f64::from(input.free.corridor_free_distance(along_rad)),
                             needed_m: reach - 0.05,
                             obstacle_odom,
                             obstacle_source,
@@ -1209,6 +1241,8 @@ impl SweepBehavior {
                 }
             }
         }
+        let forward = decision.v_mps > 0.0 && matches!(self.state, SweepState::Approach { .. });
+        self.last_step = Some((input.stamp_secs, forward));
         decision
     }
 }

@@ -471,6 +471,68 @@ fn sweep_state_machine_follows_scripted_detections() {
 }
 
 #[test]
+fn an_approach_the_safety_filter_holds_is_a_blocked_approach_with_approach_held_secs() {
+    // Litter 1.2 m straight ahead on open floor. The robot approaches it,
+    // but something only the safety filter heeds holds it: from the first
+    // approach frame on, its forward commands move it nowhere.
+    let cam = turtlebot_camera();
+    let sp = open_ahead(&cam);
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update(&DepthImage::filled(160, 120, 0.0), &cam, &Pose2::IDENTITY, 0.0);
+    let litter = [1.2, 0.0];
+    let dt = 0.1;
+    // The first approach frame, the first blocked way (time, free metres)
+    // and the state then.
+    let run = |held_secs: f64| {
+        let mut b = SweepBehavior::new(SweepConfig {
+            approach_held_secs: held_secs,
+            ..SweepConfig::default()
+        });
+        let mut pose = Pose2::IDENTITY;
+        let mut approach_from = None;
+        for frame in 0..200 {
+            let stamp_secs = f64::from(frame) * dt;
+            let dets: Vec<_> = detection_at(&cam, &pose, litter).into_iter().collect();
+            let d = b.step(&SweepInput {
+                stamp_secs,
+                odom_from_robot: pose,
+                camera: cam,
+                detections: &dets,
+                depth: None,
+                superpixels: &sp,
+                free: &free,
+                intake_min: Vec2::new(-0.1, -0.13),
+                intake_max: Vec2::new(0.14, 0.13),
+            });
+            if let Some(SweepEvent::PathBlocked { free_m, .. }) =
+                b.events().iter().find(|e| matches!(e, SweepEvent::PathBlocked { .. }))
+            {
+                return (approach_from, Some((stamp_secs, *free_m)), b.state().name());
+            }
+            let held = matches!(b.state(), SweepState::Approach { .. });
+            if held && approach_from.is_none() {
+                approach_from = Some(stamp_secs);
+            }
+            let v_mps = if held { 0.0 } else { d.v_mps };
+            pose = pose.compose(&Pose2::new(v_mps * dt, 0.0, d.w_radps * dt));
+        }
+        (approach_from, None, b.state().name())
+    };
+    assert_eq!(SweepConfig::default().approach_held_secs, 0.0, "opt-in");
+    // Off: 20 s held, and still approaching.
+    let (from, blocked, state) = run(0.0);
+    assert!(from.is_some(), "it approaches");
+    assert_eq!((blocked, state), (None, "approach"));
+    // On: blocked once held for 3 s (the corridor itself is open), then a detour.
+    let (from, blocked, state) = run(3.0);
+    let (from_secs, (at_secs, free_m)) = (from.expect("it approaches"), blocked.expect("blocked"));
+    let held_secs = at_secs - from_secs;
+    assert!((3.0..3.35).contains(&held_secs), "blocked after {held_secs} s held");
+    assert!(free_m > 1.0, "{free_m} m");
+    assert_eq!(state, "detour");
+}
+
+#[test]
 fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     // A detector put a chair's feet 0.8 m ahead; the depth map (like a
     // monocular network missing thin legs and misjudging the floor) reads
