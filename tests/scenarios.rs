@@ -574,30 +574,52 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
     assert_eq!(without_timing(&plain), without_timing(&report));
 }
 
-/// A learned sweep on a depth network leaves tight spots the way in and
-/// lets the detector's baseless furniture boxes block, unless its file says
+/// A learned sweep on a depth network leaves tight spots the way in, lets
+/// the detector's baseless furniture boxes block, clears its obstacle memory
+/// by what the segmentation sees, keeps that memory while it stands still
+/// and takes an approach held for 3 s as blocked, unless its file says
 /// otherwise; oracle runs and wall following are untouched.
 #[test]
-fn learned_sweeps_retrace_and_block_baseless_boxes_unless_the_file_says() {
+fn learned_sweeps_retrace_block_baseless_boxes_and_trust_the_segmentation_unless_the_file_says() {
     let retrace = |sc: &Scenario| match &sc.task {
         navigator::Task::Sweep(cfg) => cfg.retrace_tight_spots,
         _ => false,
     };
+    let held_secs = |sc: &Scenario| match &sc.task {
+        navigator::Task::Sweep(cfg) => cfg.approach_held_secs,
+        _ => 0.0,
+    };
     let path = root().join("scenarios/dim_room_sweep.toml");
     let file = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    assert!(!retrace(&file) && !file.navigator.free_space.baseless_boxes_block);
+    // The learned sweep's own rules, all off in the file.
+    let rules = |sc: &Scenario| {
+        let fs = sc.navigator.free_space;
+        [
+            retrace(sc),
+            fs.baseless_boxes_block,
+            fs.clearing_trusts_segmentation,
+            fs.memory_pauses_while_still,
+        ]
+    };
+    assert_eq!(rules(&file), [false; 4]);
+    assert_eq!(held_secs(&file), 0.0);
     let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
-    assert!(retrace(&learned) && learned.navigator.free_space.baseless_boxes_block);
+    assert_eq!(rules(&learned), [true; 4]);
+    assert_eq!(held_secs(&learned), 3.0);
     let off = file
         .with_overrides(&[
             "task.retrace_tight_spots=false".into(),
             "navigator.free_space.baseless_boxes_block=false".into(),
+            "navigator.free_space.clearing_trusts_segmentation=false".into(),
+            "navigator.free_space.memory_pauses_while_still=false".into(),
+            "task.approach_held_secs=0.0".into(),
         ])
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert!(!retrace(&off) && !off.navigator.free_space.baseless_boxes_block);
+    assert_eq!(rules(&off), [false; 4], "the file's word stands");
+    assert_eq!(held_secs(&off), 0.0);
     let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml"))
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert!(!wall.navigator.free_space.baseless_boxes_block);
+    assert_eq!(rules(&wall)[1..], [false; 3], "wall following keeps its memory rules");
 }

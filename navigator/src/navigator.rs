@@ -30,6 +30,9 @@ pub struct RobotModel {
 /// The mission and its parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "task", rename_all = "snake_case")]
+// One per run, read once when the behaviour is built: its size costs nothing,
+// and boxing the sweep's settings would only complicate every caller.
+#[allow(clippy::large_enum_variant)]
 pub enum Task {
     Sweep(SweepConfig),
     WallFollow(WallFollowConfig),

@@ -111,6 +111,8 @@ struct RawScenario {
 
 #[derive(Debug, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+// Parsed once per scenario file, like `navigator::Task`.
+#[allow(clippy::large_enum_variant)]
 enum RawTask {
     Sweep(SweepConfig),
     WallFollow(WallFollowConfig),
@@ -743,10 +745,15 @@ impl Scenario {
     /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
     /// `navigator.obstacle_boxes`), with the depth network and the
     /// segmenter on a second thread (`navigator.parallel_perception`), and
-    /// turns on `navigator.free_space.baseless_boxes_block` and
-    /// `task.retrace_tight_spots` where the file does not set them. Judged
+    /// turns on `navigator.free_space.baseless_boxes_block`,
+    /// `navigator.free_space.clearing_trusts_segmentation`,
+    /// `navigator.free_space.memory_pauses_while_still` and
+    /// `task.retrace_tight_spots` where the file does not set them, and sets
+    /// `task.approach_held_secs` to 3 s where it does not. Judged
     /// by `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
+        /// `task.approach_held_secs` for learned sweeps.
+        const LEARNED_APPROACH_HELD_SECS: f64 = 3.0;
         let mut sc = self.clone();
         let sweep = matches!(sc.task, Task::Sweep(_));
         let p = &mut sc.perception;
@@ -799,10 +806,31 @@ impl Scenario {
             if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
                 sc.navigator.free_space.baseless_boxes_block = true;
             }
-            if let Task::Sweep(cfg) = &mut sc.task
-                && !in_file(&["task", "retrace_tight_spots"])
-            {
-                cfg.retrace_tight_spots = true;
+            // And the obstacle memory is cleared by what the segmentation
+            // sees, as each frame's own points are
+            // (`clearing_trusts_segmentation`): the depth network's phantoms,
+            // read short again in every frame of the same view, no longer
+            // outlive the floor seen through them. The freer courses pass
+            // nearer to furniture, so what stands beside a robot that waits
+            // is not forgotten while it waits (`memory_pauses_while_still`).
+            // Together they collect more litter with fewer contacts
+            // (assets/models/README.md, "A robot that waits forgets nothing").
+            let free_space = &mut sc.navigator.free_space;
+            if !in_file(&["navigator", "free_space", "clearing_trusts_segmentation"]) {
+                free_space.clearing_trusts_segmentation = true;
+            }
+            if !in_file(&["navigator", "free_space", "memory_pauses_while_still"]) {
+                free_space.memory_pauses_while_still = true;
+            }
+            if let Task::Sweep(cfg) = &mut sc.task {
+                if !in_file(&["task", "retrace_tight_spots"]) {
+                    cfg.retrace_tight_spots = true;
+                }
+                // A robot that forgets nothing while it waits must not wait
+                // long: an approach held still for 3 s is a blocked one.
+                if !in_file(&["task", "approach_held_secs"]) {
+                    cfg.approach_held_secs = LEARNED_APPROACH_HELD_SECS;
+                }
             }
         }
         // Wall following on two networks: the detector beside the segmenter.
