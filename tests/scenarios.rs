@@ -193,11 +193,13 @@ macro_rules! learned {
 }
 
 // The office sweep is not in this list: on the shipped networks it does not
-// yet meet its criteria (12 of 15 items on its own seed; 110 of 120 over
-// seeds 1-8; see assets/models/README.md). The dim room meets them on its
-// own seed (10 of 10, no contact; 5 of seeds 1-8 pass, none touches
-// anything) since learned sweeps retrace tight spots and block on baseless
-// chair boxes (9 of 10 before). The flat meets them on its own seed (23 of
+// yet meet its criteria (14 of 15 items on its own seed, and it touches a
+// chair no network reports; 113 of 120 over seeds 1-8; see
+// assets/models/README.md). The dim room meets them on its own seed (10 of
+// 10, no contact; 7 of seeds 1-8 pass, none touches anything) since learned
+// sweeps retrace tight spots and block on baseless chair boxes (9 of 10
+// before); with stop 31's memory rules but without `approach_held_secs` it
+// collected 9. The flat meets them on its own seed (23 of
 // 24, no contact; 24 before those two rules) since lines of sight see over
 // opaque map cells (`GridConfig::see_over_m`): before that the map closed
 // the first doorway and the robot never left the living room.

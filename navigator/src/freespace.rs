@@ -167,11 +167,12 @@ pub struct FreeSpaceConfig {
     /// Only cells that depth or the segmentation put there are judged so; a
     /// detector's feet stand where the segmentation may see floor (a
     /// baseless chair box's light legs) and keep the depth map's judgement.
-    /// Needs the segmentation. False by default: on the learned sweeps it
-    /// collects more litter (dim room 78 of 80 over seeds 1-8, 75 without)
-    /// but two of the office's eight runs touch a chair (one without), see
-    /// assets/models/README.md, "Clearing the memory by what the
-    /// segmentation sees".
+    /// Needs the segmentation. False by default; the simulator turns it on
+    /// for learned sweeps, with `memory_pauses_while_still`: the freer
+    /// courses it opens pass nearer to furniture, and alone it let a chair
+    /// beside a waiting robot be forgotten (assets/models/README.md,
+    /// "Clearing the memory by what the segmentation sees" and "A robot
+    /// that waits forgets nothing").
     pub clearing_trusts_segmentation: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,

@@ -404,6 +404,29 @@ fn detection_at(camera: &CameraModel, pose: &Pose2, litter_odom: [f64; 2]) -> Op
     })
 }
 
+/// What a TurtleBot2's sweep gets in a frame without a depth map: its
+/// intake spans 0.24 m x 0.26 m under the body.
+fn turtlebot_sweep_input<'a>(
+    stamp_secs: f64,
+    odom_from_robot: Pose2,
+    camera: CameraModel,
+    detections: &'a [Detection<LitterClass>],
+    superpixels: &'a Superpixels,
+    free: &'a FreeSpacePlanner,
+) -> SweepInput<'a> {
+    SweepInput {
+        stamp_secs,
+        odom_from_robot,
+        camera,
+        detections,
+        depth: None,
+        superpixels,
+        free,
+        intake_min: Vec2::new(-0.1, -0.13),
+        intake_max: Vec2::new(0.14, 0.13),
+    }
+}
+
 #[test]
 fn sweep_state_machine_follows_scripted_detections() {
     let cam = turtlebot_camera();
@@ -424,17 +447,7 @@ fn sweep_state_machine_follows_scripted_detections() {
             litter = Some([pose.x_m + 1.2 * a.cos(), pose.y_m + 1.2 * a.sin()]);
         }
         let dets: Vec<_> = litter.and_then(|l| detection_at(&cam, &pose, l)).into_iter().collect();
-        let d = b.step(&SweepInput {
-            stamp_secs: frame as f64 * dt,
-            odom_from_robot: pose,
-            camera: cam,
-            detections: &dets,
-            depth: None,
-            superpixels: &sp,
-            free: &free,
-            intake_min: Vec2::new(-0.1, -0.13),
-            intake_max: Vec2::new(0.14, 0.13),
-        });
+        let d = b.step(&turtlebot_sweep_input(frame as f64 * dt, pose, cam, &dets, &sp, &free));
         let name = b.state().name();
         if states.last() != Some(&name) {
             states.push(name);
@@ -493,17 +506,7 @@ fn an_approach_the_safety_filter_holds_is_a_blocked_approach_with_approach_held_
         for frame in 0..200 {
             let stamp_secs = f64::from(frame) * dt;
             let dets: Vec<_> = detection_at(&cam, &pose, litter).into_iter().collect();
-            let d = b.step(&SweepInput {
-                stamp_secs,
-                odom_from_robot: pose,
-                camera: cam,
-                detections: &dets,
-                depth: None,
-                superpixels: &sp,
-                free: &free,
-                intake_min: Vec2::new(-0.1, -0.13),
-                intake_max: Vec2::new(0.14, 0.13),
-            });
+            let d = b.step(&turtlebot_sweep_input(stamp_secs, pose, cam, &dets, &sp, &free));
             if let Some(SweepEvent::PathBlocked { free_m, .. }) =
                 b.events().iter().find(|e| matches!(e, SweepEvent::PathBlocked { .. }))
             {
@@ -840,17 +843,14 @@ fn a_target_lost_from_afar_is_looked_at_again_from_nearer() {
             } else {
                 Vec::new()
             };
-            let d = b.step(&SweepInput {
-                stamp_secs: f64::from(frame) * dt,
-                odom_from_robot: pose,
-                camera: cam,
-                detections: &dets,
-                depth: None,
-                superpixels: &sp,
-                free: &free,
-                intake_min: Vec2::new(-0.1, -0.13),
-                intake_max: Vec2::new(0.14, 0.13),
-            });
+            let d = b.step(&turtlebot_sweep_input(
+                f64::from(frame) * dt,
+                pose,
+                cam,
+                &dets,
+                &sp,
+                &free,
+            ));
             if lost_at.is_none() && b.events().iter().any(|e| matches!(e, SweepEvent::TargetLost { .. })) {
                 lost_at = Some((item[0] - pose.x_m).hypot(item[1] - pose.y_m));
             }
@@ -1292,17 +1292,7 @@ fn a_tight_spot_is_left_the_way_the_robot_came_in() {
             } else {
                 Vec::new()
             };
-            let d = b.step(&SweepInput {
-                stamp_secs,
-                odom_from_robot: pose,
-                camera: cam,
-                detections: &dets,
-                depth: None,
-                superpixels: &sp,
-                free: &free,
-                intake_min: Vec2::new(-0.1, -0.13),
-                intake_max: Vec2::new(0.14, 0.13),
-            });
+            let d = b.step(&turtlebot_sweep_input(stamp_secs, pose, cam, &dets, &sp, &free));
             if collected_at.is_none() && b.collected() > 0 {
                 collected_at = Some((poses.len(), pose));
             }
