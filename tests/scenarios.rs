@@ -279,8 +279,9 @@ fn learned_office_sweep_touches_nothing() {
         "odometry drifted {} m",
         r.final_odometry_error_m
     );
-    // The map's walls stand where the walls are: 13 % of its occupied cells
-    // lie on empty floor after 200 s (9 % before baseless chair boxes
+    // The map's walls stand where the walls are: 8 % of its occupied cells
+    // lie on empty floor after 200 s since stop 31's memory rules (13 %
+    // before; 9 % before baseless chair boxes
     // blocked and tight spots were retraced, stop 28); 20 % when opaque cells end every line
     // of sight (`[task.map] see_over_m` at the camera's height), so that phantoms in front of a
     // wall, once opaque, stay; 51 % on top of that when wall pixels take the

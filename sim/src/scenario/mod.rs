@@ -545,6 +545,12 @@ impl Scenario {
                         format!("must lie in 0..2 m, got {}", s.tight_spot_clearance_m),
                     ));
                 }
+                if !(s.approach_held_secs >= 0.0 && s.approach_held_secs.is_finite()) {
+                    return Err(err(
+                        "task.approach_held_secs",
+                        format!("must be a duration of 0 s (off) or more, got {}", s.approach_held_secs),
+                    ));
+                }
                 if !(s.retrace_m > 0.0 && s.retrace_m <= 5.0) {
                     return Err(err(
                         "task.retrace_m",
