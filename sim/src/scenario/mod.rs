@@ -819,7 +819,8 @@ impl Scenario {
             // outlive the floor seen through them. The freer courses pass
             // nearer to furniture, so what stands beside a robot that waits
             // is not forgotten while it waits (`memory_pauses_while_still`).
-            // Together they collect more litter with fewer contacts
+            // Together with the held approach below they collect more litter
+            // (306 of 320 over 21 runs, 285 before) with no more contacts
             // (assets/models/README.md, "A robot that waits forgets nothing").
             let free_space = &mut sc.navigator.free_space;
             if !in_file(&["navigator", "free_space", "clearing_trusts_segmentation"]) {
