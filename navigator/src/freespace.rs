@@ -107,6 +107,26 @@ pub struct FreeSpaceConfig {
     /// band point is kept. False by default (see
     /// assets/models/README.md, "Boxes cut off by the image's bottom edge").
     pub cut_off_feet_reach_the_body: bool,
+    /// A column whose bottom pixel the segmentation calls wall or something
+    /// standing (not floor, not inside a litter box) shows something nearer
+    /// than the nearest floor the camera sees: its base lies in the band
+    /// below the view, between that floor and the body. Without this the
+    /// column gives one point, at that nearest floor (0.52 m from the
+    /// TurtleBot2's centre, 0.35 m beyond its bumper), and a wall's end seen
+    /// edge-on in a doorway, a few centimetres beyond the bumper, is
+    /// believed that far and driven into as the robot turns past it. With
+    /// it the column's points run along its ground ray from that floor
+    /// back to the body (see [`FreeSpacePlanner::set_covered_bases`]), as
+    /// `cut_off_feet_reach_the_body` does for boxes. They are kept only in
+    /// cells where the segmentation has not labelled floor within
+    /// `memory_secs`, in the cell and on its four sides (floor seen there
+    /// from farther back, the way the robot came, stays open; a wall's end
+    /// seen from the side shares its cell with the floor beside it, not
+    /// with floor all round), then like detected feet, for
+    /// `detection_memory_secs`, and below the view until the memory forgets
+    /// them. Needs the segmentation. False by default (assets/models/README.md,
+    /// "A wall's end below the view").
+    pub covered_columns_reach_the_body: bool,
     /// A remembered cell where the segmented floor ended inside a detected
     /// floor obstacle's box (see [`FreeSpacePlanner::set_boxed_bases`]: a
     /// chair leg's foot, seen by both the segmentation and the detector) is
@@ -210,6 +230,7 @@ impl Default for FreeSpaceConfig {
             detection_memory_secs: 10.0,
             nearer_view_replaces_feet: false,
             cut_off_feet_reach_the_body: false,
+            covered_columns_reach_the_body: false,
             boxed_bases_clear_only_on_floor: false,
             baseless_boxes_block: false,
             segmented_objects_keep_cells: false,
@@ -421,6 +442,9 @@ pub enum PointSource {
     BoxFeet,
     /// Where a box cut off by the image's bottom edge may stand (`set_hidden_feet`).
     HiddenFeet,
+    /// Where what covers a column's bottom pixel may stand, below the view
+    /// (`set_covered_bases`).
+    CoveredBase,
     /// The feet of a solid-based obstacle's box (`set_solid_feet`).
     SolidFeet,
 }
@@ -502,8 +526,11 @@ pub struct FreeSpacePlanner {
     /// The bottom edges of detected boxes standing on nothing the
     /// segmentation shows, on the frame the next update sees (robot frame).
     baseless_feet: Vec<Vec2>,
-    /// With `cut_off_feet_reach_the_body`: when floor was last seen in each
-    /// memory cell (odometry frame).
+    /// Where what covers a column's bottom pixel may stand, on the frame the
+    /// next update sees (robot frame).
+    covered_bases: Vec<Vec2>,
+    /// With `cut_off_feet_reach_the_body` or `covered_columns_reach_the_body`:
+    /// when floor was last seen in each memory cell (odometry frame).
     floor_seen: BTreeMap<(i32, i32), f64>,
     /// This frame's solid feet as (bearing, horizontal range) from the
     /// camera, and the remembered feet they replace.
@@ -530,6 +557,7 @@ impl FreeSpacePlanner {
             litter_boxes: Vec::new(),
             solid_feet: Vec::new(),
             hidden_feet: Vec::new(),
+            covered_bases: Vec::new(),
             boxed_bases: Vec::new(),
             floor_seen: BTreeMap::new(),
             feet_polar: Vec::new(),
@@ -563,6 +591,16 @@ impl FreeSpacePlanner {
     pub fn set_hidden_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
         self.hidden_feet.clear();
         self.hidden_feet.extend(feet);
+    }
+
+    /// Points (robot frame) where something that covers a column's bottom
+    /// pixel may stand, below the view, on the frame the next update sees.
+    /// With `FreeSpaceConfig::covered_columns_reach_the_body` that update
+    /// treats those in cells where no floor was seen within `memory_secs`
+    /// as detected feet; without it, it ignores them. Then it forgets them.
+    pub fn set_covered_bases(&mut self, points: impl IntoIterator<Item = Vec2>) {
+        self.covered_bases.clear();
+        self.covered_bases.extend(points);
     }
 
     /// Points (robot frame) where the segmented floor ends below something
@@ -712,7 +750,7 @@ impl FreeSpacePlanner {
                     {
                         let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                         self.floor.push(q);
-                        if cfg.cut_off_feet_reach_the_body {
+                        if cfg.cut_off_feet_reach_the_body || cfg.covered_columns_reach_the_body {
                             // Only floor the segmentation labels: where monocular
                             // depth puts an object's pixel at floor height, that
                             // is no sign of free floor behind its face.
@@ -770,12 +808,29 @@ impl FreeSpacePlanner {
         let eye_xy = Vec2::new(eye.x, eye.y);
         let solid_feet = std::mem::take(&mut self.solid_feet);
         let mut hidden_feet = std::mem::take(&mut self.hidden_feet);
-        if cfg.cut_off_feet_reach_the_body {
+        let mut covered_bases = std::mem::take(&mut self.covered_bases);
+        if cfg.cut_off_feet_reach_the_body || cfg.covered_columns_reach_the_body {
             self.floor_seen.retain(|_, t| stamp_secs - *t <= cfg.memory_secs);
-            let floor_seen = &self.floor_seen;
-            hidden_feet.retain(|p| !floor_seen.contains_key(&key(to_odom.apply([f64::from(p.x), f64::from(p.y)]))));
+        }
+        let floor_seen = &self.floor_seen;
+        let unseen_floor = |p: &Vec2| !floor_seen.contains_key(&key(to_odom.apply([f64::from(p.x), f64::from(p.y)])));
+        if cfg.cut_off_feet_reach_the_body {
+            hidden_feet.retain(unseen_floor);
         } else {
             hidden_feet.clear();
+        }
+        if cfg.covered_columns_reach_the_body {
+            // Floor seen around the cell too: a wall's end seen from the side
+            // shares its cell with the floor beside it, not with the floor
+            // on all four sides.
+            covered_bases.retain(|p| {
+                let (i, j) = key(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
+                ![(i, j), (i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)]
+                    .iter()
+                    .all(|k| floor_seen.contains_key(k))
+            });
+        } else {
+            covered_bases.clear();
         }
         let boxed_bases = std::mem::take(&mut self.boxed_bases);
         let baseless_feet = std::mem::take(&mut self.baseless_feet);
@@ -784,7 +839,8 @@ impl FreeSpacePlanner {
         let bases = cfg.boxed_bases_clear_only_on_floor && floor_px.is_some();
         let first_boxed = extra_obstacles.len() + baseless_feet.len();
         let plain = first_boxed + boxed_bases.len();
-        let first_solid = plain + detected.len() + hidden_feet.len();
+        let first_covered = plain + detected.len() + hidden_feet.len();
+        let first_solid = first_covered + covered_bases.len();
         let source_of = |i: usize| {
             if i < extra_obstacles.len() {
                 PointSource::FloorEdge
@@ -794,8 +850,10 @@ impl FreeSpacePlanner {
                 PointSource::BoxedBase
             } else if i < plain + detected.len() {
                 PointSource::BoxFeet
-            } else if i < first_solid {
+            } else if i < first_covered {
                 PointSource::HiddenFeet
+            } else if i < first_solid {
+                PointSource::CoveredBase
             } else {
                 PointSource::SolidFeet
             }
@@ -806,6 +864,7 @@ impl FreeSpacePlanner {
             .chain(&boxed_bases)
             .chain(detected)
             .chain(&hidden_feet)
+            .chain(&covered_bases)
             .chain(&solid_feet)
             .enumerate()
         {
@@ -863,6 +922,8 @@ impl FreeSpacePlanner {
         self.solid_feet.clear();
         self.hidden_feet = hidden_feet;
         self.hidden_feet.clear();
+        self.covered_bases = covered_bases;
+        self.covered_bases.clear();
         self.boxed_bases = boxed_bases;
         self.boxed_bases.clear();
         self.baseless_feet = baseless_feet;

@@ -176,6 +176,7 @@ pub struct Navigator {
     solid_feet: Vec<Vec2>,
     /// Where objects cut off by the image's bottom edge may stand unseen (robot frame).
     hidden_feet: Vec<Vec2>,
+    covered_bases: Vec<Vec2>,
     edge_obstacles: Vec<Vec2>,
     /// This frame's floor obstacle boxes (furniture, dustbins, plant pots),
     /// and the floor's edge points inside them.
@@ -242,6 +243,7 @@ impl Navigator {
             box_obstacles: Vec::new(),
             solid_feet: Vec::new(),
             hidden_feet: Vec::new(),
+            covered_bases: Vec::new(),
             edge_obstacles: Vec::new(),
             floor_obstacle_boxes: Vec::new(),
             boxed_bases: Vec::new(),
@@ -423,13 +425,19 @@ impl Navigator {
         }
         self.edge_obstacles.clear();
         self.boxed_bases.clear();
+        self.covered_bases.clear();
         if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
+            // With `covered_columns_reach_the_body`, where what covers a
+            // column's bottom pixel may stand below the view.
+            let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
+            let covered = self.cfg.free_space.covered_columns_reach_the_body;
             floor_edge_points(
                 seg,
                 &litter,
                 &camera,
                 &mut self.edge_obstacles,
                 Some((&self.floor_obstacle_boxes, &mut self.boxed_bases)),
+                covered.then_some((body_m, &mut self.covered_bases)),
             );
         }
         // Feet of boxes standing on nothing the segmentation sees are plain points too.
@@ -438,6 +446,7 @@ impl Navigator {
         self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
         self.free.set_solid_feet(self.solid_feet.iter().copied());
         self.free.set_hidden_feet(self.hidden_feet.iter().copied());
+        self.free.set_covered_bases(self.covered_bases.iter().copied());
         self.free.update_with(
             &self.debug.depth,
             &camera,
@@ -721,22 +730,29 @@ fn obstacle_feet<'a>(
             {
                 out.push(p);
                 if cut_off && let Some((body_m, band)) = hidden.as_mut() {
-                    // Along the ground ray towards the camera, 2.5 cm at a time,
-                    // down to a cell outside the body (or the camera's foot).
-                    let ray = eye_xy - p;
-                    let len = ray.length();
-                    let n = (len / 0.025).floor() as usize;
-                    for i in 1..=n {
-                        let q = p + ray * (0.025 * i as f32 / len);
-                        if q.length() < *body_m {
-                            break;
-                        }
-                        band.push(q);
-                    }
+                    ground_ray_to_body(p, eye_xy, *body_m, band);
                 }
             }
             u += step as f32;
         }
+    }
+}
+
+/// Points along the ground ray from `p` (robot frame) towards the camera's
+/// foot `eye_xy`, 2.5 cm apart, down to a cell outside the body (`body_m`
+/// from the robot's centre) or the camera's foot: where something seen
+/// standing at or nearer than `p`, whose base the view does not show, may
+/// stand.
+fn ground_ray_to_body(p: Vec2, eye_xy: Vec2, body_m: f32, band: &mut Vec<Vec2>) {
+    let ray = eye_xy - p;
+    let len = ray.length();
+    let n = (len / 0.025).floor() as usize;
+    for i in 1..=n {
+        let q = p + ray * (0.025 * i as f32 / len);
+        if q.length() < body_m {
+            break;
+        }
+        band.push(q);
     }
 }
 
@@ -746,13 +762,17 @@ fn obstacle_feet<'a>(
 /// the robot frame, within 4 m. A column whose bottom pixel is not floor
 /// gives the image's nearest floor point (the obstacle is at least that near).
 /// With `boxed`, a foot (floor seen below it) inside one of its boxes, or a
-/// few rows below one, goes to its points instead of `out`.
+/// few rows below one, goes to its points instead of `out`. With `covered`
+/// (`(body_m, points)`), a column whose bottom pixel is not floor also gives
+/// points along its ground ray from that nearest floor back to the body
+/// (`FreeSpaceConfig::covered_columns_reach_the_body`).
 fn floor_edge_points(
     seg: &SegMask,
     litter: &[Detection<LitterClass>],
     camera: &crate::geometry::CameraModel,
     out: &mut Vec<Vec2>,
     mut boxed: Option<(&[BoundingBox], &mut Vec<Vec2>)>,
+    mut covered: Option<(f32, &mut Vec<Vec2>)>,
 ) {
     let (w, h) = seg.dimensions();
     if w == 0 || h < 8 {
@@ -764,6 +784,8 @@ fn floor_edge_points(
     let rise = (h / 12).max(3) as i64;
     let px = seg.pixels();
     let floor = |u: u32, v: i64| px[v as usize * w as usize + u as usize] == SegClass::Floor;
+    let eye = camera.robot_from_camera.translation;
+    let eye_xy = Vec2::new(eye.x, eye.y);
     for u in (0..w).step_by(step as usize) {
         let mut v = h as i64 - 1;
         while v >= 0 && floor(u, v) {
@@ -801,6 +823,9 @@ fn floor_edge_points(
                     bases.push(p);
                 }
                 _ => out.push(p),
+            }
+            if !foot_in_view && let Some((body_m, band)) = covered.as_mut() {
+                ground_ray_to_body(p, eye_xy, *body_m, band);
             }
         }
     }
@@ -878,7 +903,7 @@ mod tests {
     fn floor_edge_points_lie_on_the_wall_base() {
         let cam = camera();
         let mut out = Vec::new();
-        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out, None);
+        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out, None, None);
         assert_eq!(out.len(), 80, "one point per sampled column");
         let expect = cam.floor_point(80.5, 70.0).expect("floor");
         for p in &out {
@@ -896,7 +921,7 @@ mod tests {
             score: 0.9,
         }];
         out.clear();
-        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out, None);
+        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out, None, None);
         assert_eq!(out.len(), 60);
     }
 
@@ -905,9 +930,9 @@ mod tests {
         let cam = camera();
         let edges = |mask: &SegMask, b: BoundingBox| {
             let (mut out, mut bases) = (Vec::new(), Vec::new());
-            floor_edge_points(mask, &[], &cam, &mut out, Some((&[b], &mut bases)));
+            floor_edge_points(mask, &[], &cam, &mut out, Some((&[b], &mut bases)), None);
             let mut plain = Vec::new();
-            floor_edge_points(mask, &[], &cam, &mut plain, None);
+            floor_edge_points(mask, &[], &cam, &mut plain, None, None);
             assert_eq!(out.len() + bases.len(), plain.len(), "each point goes one way");
             (out.len(), bases.len())
         };
@@ -929,11 +954,61 @@ mod tests {
     }
 
     #[test]
+    fn a_column_whose_bottom_pixel_is_wall_reaches_the_body_when_asked() {
+        let cam = camera();
+        // A wall's end in the left quarter of the view comes down past the
+        // bottom row; floor to row 70 elsewhere.
+        let mut m = wall_at_row(70);
+        for (i, p) in m.pixels_mut().iter_mut().enumerate() {
+            if i as u32 % 160 < 40 {
+                *p = SegClass::Wall;
+            }
+        }
+        let body_m = 0.25;
+        let (mut out, mut covered) = (Vec::new(), Vec::new());
+        floor_edge_points(&m, &[], &cam, &mut out, None, Some((body_m, &mut covered)));
+        let mut without = Vec::new();
+        floor_edge_points(&m, &[], &cam, &mut without, None, None);
+        assert_eq!(out, without, "the single points are the same either way");
+        // Columns 0, 2, .., 38 are covered: each gives its nearest floor point
+        // in view and the ray from there back to the body.
+        let nearest = cam.floor_point(0.5, 119.5).expect("floor").length();
+        assert!(nearest > 0.45, "the bottom row sees the floor {nearest} m away");
+        assert!(!covered.is_empty());
+        let eye = cam.robot_from_camera.translation;
+        for q in &covered {
+            assert!(q.length() >= body_m && q.length() < nearest, "{q:?}");
+            // Left of the camera's axis, where the covered columns look.
+            assert!(q.y > 0.0 && (q.y / (q.x - eye.x)) > 0.25, "{q:?}");
+        }
+        let nearest_covered = covered.iter().map(|q| q.length()).fold(f32::MAX, f32::min);
+        assert!(nearest_covered < body_m + 0.03, "reaches the body: {nearest_covered}");
+        // Columns that see floor at the bottom row give none.
+        let (mut out, mut covered) = (Vec::new(), Vec::new());
+        floor_edge_points(
+            &wall_at_row(70),
+            &[],
+            &cam,
+            &mut out,
+            None,
+            Some((body_m, &mut covered)),
+        );
+        assert!(covered.is_empty());
+    }
+
+    #[test]
     fn flat_blobs_on_the_floor_and_floor_to_the_horizon_give_no_points() {
         let cam = camera();
         let mut out = Vec::new();
         // All floor: nothing stands anywhere.
-        floor_edge_points(&SegMask::filled(160, 120, SegClass::Floor), &[], &cam, &mut out, None);
+        floor_edge_points(
+            &SegMask::filled(160, 120, SegClass::Floor),
+            &[],
+            &cam,
+            &mut out,
+            None,
+            None,
+        );
         assert!(out.is_empty());
         // A two-row stripe of "other" inside the floor (a rug edge, a stain)
         // does not rise: floor continues right above it.
@@ -943,7 +1018,7 @@ mod tests {
                 *p = SegClass::Other;
             }
         }
-        floor_edge_points(&m, &[], &cam, &mut out, None);
+        floor_edge_points(&m, &[], &cam, &mut out, None, None);
         let near = cam.floor_point(80.5, 92.0).expect("floor");
         assert!(
             out.iter().all(|p| p.x > near.x + 0.2),

@@ -2,7 +2,7 @@
 //! inputs: analytic depth maps, noisy segmentation masks, scripted detections.
 
 use glam::{Vec2, Vec3};
-use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner};
+use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner, PointSource};
 use navigator::geometry::{CameraIntrinsics, CameraModel, Pose2, robot_from_camera_pan_tilt};
 use navigator::image::{DepthImage, Image};
 use navigator::perception::{BoundingBox, Detection, LitterClass, SegClass, SegMask};
@@ -932,6 +932,107 @@ fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
     free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
     free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
     assert!(free.corridor_free_distance(0.0) < 0.1, "forgotten on the next frame");
+}
+
+#[test]
+fn where_a_covered_column_may_stand_blocks_only_floor_not_seen_lately() {
+    // A wall's end seen edge-on comes down past the image's bottom row: it
+    // stands in the band below the view, somewhere along that column's
+    // ground ray, here 0.24 m ahead. The robot has driven 0.5 m along open
+    // floor to get there.
+    let cam = turtlebot_camera();
+    let start = Pose2::IDENTITY;
+    let there = Pose2::new(0.5, 0.0, 0.0);
+    let covered: Vec<Vec2> = (0..8).map(|i| Vec2::new(0.24 + 0.025 * i as f32, 0.0)).collect();
+    let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        if let Some(t) = earlier {
+            let (depth, mask) = view_of(&cam, &start, &[]);
+            free.update_with(&depth, &cam, &start, t, &[], &[], Some(&mask));
+        }
+        let (depth, mask) = view_of(&cam, &there, &[]);
+        free.set_covered_bases(covered.iter().copied());
+        free.update_with(&depth, &cam, &there, now_secs, &[], &[], Some(&mask));
+        (
+            free.corridor_free_distance(0.0),
+            free.corridor_blocker(0.0).map(|(_, _, source)| source),
+        )
+    };
+    let off = FreeSpaceConfig::default();
+    assert!(!off.covered_columns_reach_the_body, "opt-in");
+    let on = FreeSpaceConfig {
+        covered_columns_reach_the_body: true,
+        ..off
+    };
+    // Off, and with only the cut-off boxes' rule on, the points are ignored.
+    let (open, _) = corridor(off, None, 0.5);
+    assert!(open > 1.0, "open floor ahead: {open} m");
+    let boxes_only = FreeSpaceConfig {
+        cut_off_feet_reach_the_body: true,
+        ..off
+    };
+    assert_eq!(corridor(boxes_only, None, 0.5).0, open);
+    // On, floor never seen there: what covers the column may stand there.
+    let (shut, source) = corridor(on, None, 0.5);
+    assert!(shut < 0.1, "{shut} m");
+    assert_eq!(source, Some(PointSource::CoveredBase));
+    // On, that floor seen from the start 0.5 s ago: nothing stands there.
+    assert_eq!(corridor(on, Some(0.0), 0.5).0, open);
+    // On, seen longer ago than the memory lasts: shut again.
+    let (stale, _) = corridor(on, Some(0.0), on.memory_secs + 1.0);
+    assert!(stale < 0.1, "{stale} m");
+    // What was shut stays like a detected foot, for the detection memory,
+    // though the depth map sees open floor over it.
+    let mut free = FreeSpacePlanner::new(on, 0.176);
+    let (depth, mask) = view_of(&cam, &there, &[]);
+    free.set_covered_bases(covered.iter().copied());
+    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
+    free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
+    assert!(free.corridor_free_distance(0.0) < 0.1, "kept on the next frame");
+    // Below the view, nothing sees through it after that: the memory's
+    // lifetime ends it.
+    free.update_with(
+        &depth,
+        &cam,
+        &there,
+        0.6 + on.detection_memory_secs + 0.1,
+        &[],
+        &[],
+        Some(&mask),
+    );
+    assert!(
+        free.corridor_free_distance(0.0) < 0.1,
+        "kept in the band below the view"
+    );
+    free.update_with(&depth, &cam, &there, 0.5 + on.memory_secs + 0.1, &[], &[], Some(&mask));
+    assert!(free.corridor_free_distance(0.0) > 1.0, "forgotten with the memory");
+
+    // Floor seen in a cell is not enough: floor must have been seen on its
+    // four sides too. From the start, the left half of the view is a wall
+    // down to the bottom row, so floor was seen only right of the axis.
+    let (depth, mut mask) = view_of(&cam, &start, &[]);
+    let k = cam.intrinsics;
+    for (i, p) in mask.pixels_mut().iter_mut().enumerate() {
+        if (i as u32 % k.width_px) < k.width_px / 2 {
+            *p = SegClass::Wall;
+        }
+    }
+    let mut free = FreeSpacePlanner::new(on, 0.176);
+    free.update_with(&depth, &cam, &start, 0.0, &[], &[], Some(&mask));
+    let (depth, mask) = view_of(&cam, &there, &[]);
+    // 0.3 m ahead of `there`, in the band below its view: one point in the
+    // cell just right of the axis (its floor seen, its left neighbour's
+    // not), one well inside the floor seen.
+    free.set_covered_bases([Vec2::new(0.3, -0.01), Vec2::new(0.3, -0.2)]);
+    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
+    let kept: Vec<[f64; 2]> = free
+        .memory()
+        .cells()
+        .filter(|c| c.source == PointSource::CoveredBase)
+        .map(|c| c.point_odom)
+        .collect();
+    assert_eq!(kept.len(), 1, "{kept:?}");
+    assert!((kept[0][1] + 0.01).abs() < 1e-6, "the one beside the wall: {kept:?}");
 }
 
 #[test]
