@@ -107,10 +107,11 @@ pub struct FreeSpaceConfig {
     /// band point is kept. False by default (see
     /// assets/models/README.md, "Boxes cut off by the image's bottom edge").
     pub cut_off_feet_reach_the_body: bool,
-    /// A column whose bottom pixel the segmentation calls wall or something
-    /// standing (not floor, not inside a litter box) shows something nearer
-    /// than the nearest floor the camera sees: its base lies in the band
-    /// below the view, between that floor and the body. Without this the
+    /// A column whose bottom pixel the segmentation calls wall (not inside a
+    /// litter box) shows a wall nearer than the nearest floor the camera
+    /// sees: its base lies in the band below the view, between that floor
+    /// and the body. (Litter the detector lost at the bottom edge, and
+    /// furniture, are "other": the rule leaves them to their own.) Without this the
     /// column gives one point, at that nearest floor (0.52 m from the
     /// TurtleBot2's centre, 0.35 m beyond its bumper), and a wall's end seen
     /// edge-on in a doorway, a few centimetres beyond the bumper, is
@@ -442,8 +443,8 @@ pub enum PointSource {
     BoxFeet,
     /// Where a box cut off by the image's bottom edge may stand (`set_hidden_feet`).
     HiddenFeet,
-    /// Where what covers a column's bottom pixel may stand, below the view
-    /// (`set_covered_bases`).
+    /// Where a wall that covers a column's bottom pixel may stand, below
+    /// the view (`set_covered_bases`).
     CoveredBase,
     /// The feet of a solid-based obstacle's box (`set_solid_feet`).
     SolidFeet,

@@ -763,7 +763,7 @@ fn ground_ray_to_body(p: Vec2, eye_xy: Vec2, body_m: f32, band: &mut Vec<Vec2>) 
 /// gives the image's nearest floor point (the obstacle is at least that near).
 /// With `boxed`, a foot (floor seen below it) inside one of its boxes, or a
 /// few rows below one, goes to its points instead of `out`. With `covered`
-/// (`(body_m, points)`), a column whose bottom pixel is not floor also gives
+/// (`(body_m, points)`), a column whose bottom pixel is wall also gives
 /// points along its ground ray from that nearest floor back to the body
 /// (`FreeSpaceConfig::covered_columns_reach_the_body`).
 fn floor_edge_points(
@@ -824,7 +824,12 @@ fn floor_edge_points(
                 }
                 _ => out.push(p),
             }
-            if !foot_in_view && let Some((body_m, band)) = covered.as_mut() {
+            // Wall only: litter the detector lost at the bottom edge, and
+            // furniture, are "other", and their boxes have rules of their own.
+            if !foot_in_view
+                && px[v as usize * w as usize + u as usize] == SegClass::Wall
+                && let Some((body_m, band)) = covered.as_mut()
+            {
                 ground_ray_to_body(p, eye_xy, *body_m, band);
             }
         }
@@ -994,6 +999,17 @@ mod tests {
             Some((body_m, &mut covered)),
         );
         assert!(covered.is_empty());
+        // Nor do columns whose bottom pixel is something other than wall
+        // (litter the detector lost at the bottom edge, furniture).
+        for p in m.pixels_mut() {
+            if *p == SegClass::Wall {
+                *p = SegClass::Other;
+            }
+        }
+        let (mut out, mut covered) = (Vec::new(), Vec::new());
+        floor_edge_points(&m, &[], &cam, &mut out, None, Some((body_m, &mut covered)));
+        assert!(covered.is_empty());
+        assert!(!out.is_empty(), "they still give their nearest floor points");
     }
 
     #[test]
