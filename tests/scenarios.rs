@@ -602,13 +602,12 @@ fn learned_sweeps_retrace_block_baseless_boxes_and_trust_the_segmentation_unless
             fs.baseless_boxes_block,
             fs.clearing_trusts_segmentation,
             fs.memory_pauses_while_still,
-            fs.covered_columns_reach_the_body,
         ]
     };
-    assert_eq!(rules(&file), [false; 5]);
+    assert_eq!(rules(&file), [false; 4]);
     assert_eq!(held_secs(&file), 0.0);
     let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&learned), [true; 5]);
+    assert_eq!(rules(&learned), [true; 4]);
     assert_eq!(held_secs(&learned), 3.0);
     let off = file
         .with_overrides(&[
@@ -616,15 +615,14 @@ fn learned_sweeps_retrace_block_baseless_boxes_and_trust_the_segmentation_unless
             "navigator.free_space.baseless_boxes_block=false".into(),
             "navigator.free_space.clearing_trusts_segmentation=false".into(),
             "navigator.free_space.memory_pauses_while_still=false".into(),
-            "navigator.free_space.covered_columns_reach_the_body=false".into(),
             "task.approach_held_secs=0.0".into(),
         ])
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&off), [false; 5], "the file's word stands");
+    assert_eq!(rules(&off), [false; 4], "the file's word stands");
     assert_eq!(held_secs(&off), 0.0);
     let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml"))
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&wall)[1..], [false; 4], "wall following keeps its memory rules");
+    assert_eq!(rules(&wall)[1..], [false; 3], "wall following keeps its memory rules");
 }

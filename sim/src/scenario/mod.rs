@@ -829,13 +829,6 @@ impl Scenario {
             if !in_file(&["navigator", "free_space", "memory_pauses_while_still"]) {
                 free_space.memory_pauses_while_still = true;
             }
-            // What covers a column's bottom pixel, a wall's end seen edge-on
-            // in a doorway, stands somewhere in the band below the view
-            // (`covered_columns_reach_the_body`; assets/models/README.md,
-            // "A wall's end below the view").
-            if !in_file(&["navigator", "free_space", "covered_columns_reach_the_body"]) {
-                free_space.covered_columns_reach_the_body = true;
-            }
             if let Task::Sweep(cfg) = &mut sc.task {
                 if !in_file(&["task", "retrace_tight_spots"]) {
                     cfg.retrace_tight_spots = true;
