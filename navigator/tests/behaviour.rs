@@ -879,6 +879,26 @@ fn a_target_lost_from_afar_is_looked_at_again_from_nearer() {
     assert_eq!((goal_at, collected), (None, 0));
 }
 
+/// A planner (0.176 m body) that saw open floor from `first` at its time, if
+/// any, then from `then`, with what `set` gives it just before that update.
+fn open_floor_then(
+    cfg: FreeSpaceConfig,
+    cam: &CameraModel,
+    first: (&Pose2, Option<f64>),
+    then: (&Pose2, f64),
+    set: impl FnOnce(&mut FreeSpacePlanner),
+) -> FreeSpacePlanner {
+    let mut free = FreeSpacePlanner::new(cfg, 0.176);
+    if let (pose, Some(t)) = first {
+        let (depth, mask) = view_of(cam, pose, &[]);
+        free.update_with(&depth, cam, pose, t, &[], &[], Some(&mask));
+    }
+    let (depth, mask) = view_of(cam, then.0, &[]);
+    set(&mut free);
+    free.update_with(&depth, cam, then.0, then.1, &[], &[], Some(&mask));
+    free
+}
+
 #[test]
 fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
     // The robot drives 0.5 m along open floor. Then a box cut off by the
@@ -897,15 +917,10 @@ fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
         "the test needs a band below the view: {nearest_seen_m:?}"
     );
     let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        if let Some(t) = earlier {
-            // From the start, that floor (0.74 m ahead) was in view.
-            let (depth, mask) = view_of(&cam, &start, &[]);
-            free.update_with(&depth, &cam, &start, t, &[], &[], Some(&mask));
-        }
-        let (depth, mask) = view_of(&cam, &there, &[]);
-        free.set_hidden_feet(hidden);
-        free.update_with(&depth, &cam, &there, now_secs, &[], &[], Some(&mask));
+        // From the start, that floor (0.74 m ahead) was in view.
+        let free = open_floor_then(cfg, &cam, (&start, earlier), (&there, now_secs), |f| {
+            f.set_hidden_feet(hidden)
+        });
         free.corridor_free_distance(0.0)
     };
     let off = FreeSpaceConfig::default();
@@ -945,14 +960,9 @@ fn where_a_covered_column_may_stand_blocks_only_floor_not_seen_lately() {
     let there = Pose2::new(0.5, 0.0, 0.0);
     let covered: Vec<Vec2> = (0..8).map(|i| Vec2::new(0.24 + 0.025 * i as f32, 0.0)).collect();
     let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        if let Some(t) = earlier {
-            let (depth, mask) = view_of(&cam, &start, &[]);
-            free.update_with(&depth, &cam, &start, t, &[], &[], Some(&mask));
-        }
-        let (depth, mask) = view_of(&cam, &there, &[]);
-        free.set_covered_bases(covered.iter().copied());
-        free.update_with(&depth, &cam, &there, now_secs, &[], &[], Some(&mask));
+        let free = open_floor_then(cfg, &cam, (&start, earlier), (&there, now_secs), |f| {
+            f.set_covered_bases(covered.iter().copied())
+        });
         (
             free.corridor_free_distance(0.0),
             free.corridor_blocker(0.0).map(|(_, _, source)| source),
