@@ -176,6 +176,7 @@ pub struct Navigator {
     solid_feet: Vec<Vec2>,
     /// Where objects cut off by the image's bottom edge may stand unseen (robot frame).
     hidden_feet: Vec<Vec2>,
+    /// Where walls covering the image's bottom row may stand unseen (robot frame).
     covered_bases: Vec<Vec2>,
     edge_obstacles: Vec<Vec2>,
     /// This frame's floor obstacle boxes (furniture, dustbins, plant pots),
@@ -393,12 +394,13 @@ impl Navigator {
         self.floor_obstacle_boxes.clear();
         self.baseless_feet.clear();
         let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
+        // Band points (what may stand below the view) stop a cell outside the body.
+        let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
         if let Some(objects) = objects {
             // Dustbins and plant pots stand on a solid base the camera sees;
             // furniture may stand on thin legs (see `nearer_view_replaces_feet`).
             let solid = |o: &&Detection<WallObjectClass>| o.class == WallObjectClass::DustbinPlantPot;
             // With `cut_off_feet_reach_the_body`, where a cut-off box's object may stand unseen.
-            let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
             let reach = self.cfg.free_space.cut_off_feet_reach_the_body;
             let baseless = self.cfg.free_space.baseless_boxes_block;
             obstacle_feet(
@@ -427,9 +429,8 @@ impl Navigator {
         self.boxed_bases.clear();
         self.covered_bases.clear();
         if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
-            // With `covered_columns_reach_the_body`, where what covers a
-            // column's bottom pixel may stand below the view.
-            let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
+            // With `covered_columns_reach_the_body`, where a wall that covers
+            // a column's bottom pixel may stand below the view.
             let covered = self.cfg.free_space.covered_columns_reach_the_body;
             floor_edge_points(
                 seg,
