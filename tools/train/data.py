@@ -103,6 +103,28 @@ def floor_below(seg, rows=2):
     return out
 
 
+def thin_runs(mask, max_run=4):
+    """Pixels of `mask` in a horizontal run of at most `max_run` mask pixels.
+
+    mask: bool [..., H, W] -> bool [..., H, W]. Of an obstacle's pixels,
+    these are its legs and posts, and its edges seen from afar
+    (`train.py segmenter --thin-weight`, `seg_bases.py`).
+    """
+    mask = np.asarray(mask, bool)
+    w = mask.shape[-1]
+    left = np.zeros(mask.shape, np.int32)   # run length up to and including x
+    right = np.zeros(mask.shape, np.int32)  # run length from x on
+    run = np.zeros(mask.shape[:-1], np.int32)
+    for x in range(w):
+        run = np.where(mask[..., x], run + 1, 0)
+        left[..., x] = run
+    run = np.zeros(mask.shape[:-1], np.int32)
+    for x in range(w - 1, -1, -1):
+        run = np.where(mask[..., x], run + 1, 0)
+        right[..., x] = run
+    return mask & (left + right - 1 <= max_run)
+
+
 def dataset_spec(root):
     with open(os.path.join(root, "dataset.json")) as f:
         return json.load(f)

@@ -90,11 +90,18 @@ class Encoder(nn.Module):
 class Segmenter(nn.Module):
     """FCN8-like: stride-32 context upsampled by ConvTranspose and fused (added) with
     projected stride-16 and stride-8 features (skip=True), then upsampled x8 to full size.
-    skip=False: same layers minus the two skip projections (FCN32-like)."""
+    skip=False: same layers minus the two skip projections (FCN32-like).
+    fine_skips=True (with skip): also the stride-4 and stride-2 features, projected and
+    added after the x2 upsamplings to those strides (FCN2-like), so that structures a few
+    pixels wide (chair legs) reach the output. `zero_fine_skips()` makes the two new
+    projections output zero: the network then computes exactly the FCN8-like one."""
 
-    def __init__(self, skip=True, widths=(16, 24, 48, 64, 96), num_classes=3):
+    def __init__(self, skip=True, widths=(16, 24, 48, 64, 96), num_classes=3, fine_skips=False):
         super().__init__()
+        if fine_skips and not skip:
+            raise ValueError("fine_skips needs skip")
         self.skip = skip
+        self.fine_skips = fine_skips
         self.enc = Encoder(3, widths)
         w = widths
         self.up32 = up(w[4], w[3])            # 4x5 -> 8x10
@@ -107,7 +114,20 @@ class Segmenter(nn.Module):
         self.up8 = up(w[2], 24)               # 15x20 -> 30x40
         self.dec4 = DWSep(24, 24)
         self.up4 = up(24, 16)                 # -> 60x80
+        if fine_skips:
+            self.skip4 = conv_bn(w[1], 24, 1, act=False)
+            self.skip2 = conv_bn(w[0], 16, 1, act=False)
         self.head = nn.ConvTranspose2d(16, num_classes, 4, 2, 1)  # -> 120x160
+
+    def zero_fine_skips(self):
+        with torch.no_grad():
+            for s in (self.skip4, self.skip2):
+                conv, bn = s[0], s[1]
+                conv.weight.zero_()
+                bn.weight.fill_(1.0)
+                bn.bias.zero_()
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
 
     def forward(self, x):
         f = self.enc(x)
@@ -119,8 +139,13 @@ class Segmenter(nn.Module):
         if self.skip:
             y = y + self.skip8(f[2])
         y = self.dec8(y)
-        y = self.dec4(self.up8(y))
-        return self.head(self.up4(y))
+        y = self.up8(y)
+        if self.fine_skips:
+            y = y + self.skip4(f[1])
+        y = self.up4(self.dec4(y))
+        if self.fine_skips:
+            y = y + self.skip2(f[0])
+        return self.head(y)
 
 
 class DepthNet(nn.Module):

@@ -157,6 +157,9 @@ def main():
     ap.add_argument("--model", default="litter_ssd", choices=sorted(BUILDERS))
     ap.add_argument("--models", default=os.path.join(REPO, "assets", "models"))
     ap.add_argument("--anchors", default="shipped", choices=["shipped", "subpixel"])
+    ap.add_argument("--fine-skips", action="store_true",
+                    help="a segmenter: write the network with stride-4 and stride-2 skips too (train.py segmenter_fine), "
+                         "their projections zero, so it computes exactly the imported one")
     ap.add_argument("--check-data", default=None, help="a dataset whose test frames check the import (default: zeros and noise)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
@@ -182,6 +185,19 @@ def main():
     if diff > 1e-3:
         raise SystemExit("the imported network does not reproduce the file")
     out_model = model
+    if args.fine_skips:
+        if not isinstance(model, models.Segmenter) or not model.skip:
+            raise SystemExit(f"--fine-skips: {args.model} is not an FCN8-like segmenter")
+        out_model = models.Segmenter(skip=True, fine_skips=True)
+        missing, unexpected = out_model.load_state_dict(model.state_dict(), strict=False)
+        if unexpected or any(not k.startswith(("skip4.", "skip2.")) for k in missing):
+            raise SystemExit(f"--fine-skips: unexpected tensors {unexpected}, missing {missing}")
+        out_model.zero_fine_skips()
+        out_model.eval()
+        diff_fine = max_diff(out_model, path, x)
+        print(f"fine skips start at zero: max |torch - ONNX Runtime| {diff_fine:.2e}")
+        if diff_fine > 1e-3:
+            raise SystemExit("the network with fine skips does not start from the imported one")
     if args.anchors == "subpixel":
         anchors = train.SUBPIXEL_ANCHORS[args.model]
         out_model = models.SSD(len(spec["classes"]), anchors)

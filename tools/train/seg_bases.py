@@ -38,22 +38,6 @@ OBSTACLES = ["chair", "rack", "shoe_rack", "dustbin", "plant_pot", "box"]
 KINDS = ["pixels", "thin", "base"]
 
 
-def thin_mask(mask, max_run=4):
-    """Pixels of `mask` in a horizontal run of at most `max_run` mask pixels."""
-    h, w = mask.shape
-    m = np.zeros((h, w + 2), bool)
-    m[:, 1:-1] = mask
-    d = np.diff(m.astype(np.int8), axis=1)
-    out = np.zeros_like(mask)
-    for r in range(h):
-        starts = np.flatnonzero(d[r] == 1)
-        ends = np.flatnonzero(d[r] == -1)
-        for s, e in zip(starts, ends):
-            if e - s <= max_run:
-                out[r, s:e] = True
-    return out
-
-
 def score(model, root, split, limit):
     s = data.Split(root, split)
     sess = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
@@ -73,7 +57,7 @@ def score(model, root, split, limit):
         below = data.floor_below(s.seg[i])
         for iid, cls in objs:
             m = inst == iid
-            for k, mk in (("pixels", m), ("thin", thin_mask(m)), ("base", m & below)):
+            for k, mk in (("pixels", m), ("thin", data.thin_runs(m)), ("base", m & below)):
                 counts[cls][k][0] += int(mk.sum())
                 counts[cls][k][1] += int((mk & floor).sum())
     return frames, counts

@@ -53,6 +53,9 @@ SUBPIXEL_ANCHORS = {
 
 CONFIGS = {
     "segmenter": dict(file="wall_floor_fcn.onnx", name="wall_floor_fcn", task="segmenter", epochs=25, batch=16, lr=3e-3),
+    # The sweeps' segmenter with stride-4 and stride-2 skips as well (stop 33; fine-tuned from the
+    # shipped `wall_floor_fcn_doorways` through `onnx_init.py --fine-skips`).
+    "segmenter_fine": dict(file="wall_floor_fcn_doorways.onnx", name="wall_floor_fcn_doorways", task="segmenter", epochs=25, batch=16, lr=3e-3),
     "segmenter_noskip": dict(file="wall_floor_noskip.onnx", name="wall_floor_noskip", task="segmenter", epochs=25, batch=16, lr=3e-3),
     "litter": dict(file="litter_ssd.onnx", name="litter_ssd", task="litter_detector", epochs=30, batch=32, lr=3e-3),
     "wall_objects": dict(file="wall_objects_ssd.onnx", name="wall_objects_ssd", task="wall_object_detector", epochs=30, batch=32, lr=3e-3),
@@ -133,7 +136,8 @@ class SegTask(Task):
     curve_metrics = ["val_pixel_acc", "val_wall_iou", "val_floor_iou", "val_miou"]
 
     def build(self):
-        return models.Segmenter(skip=self.args.model == "segmenter")
+        return models.Segmenter(skip=self.args.model != "segmenter_noskip",
+                                fine_skips=self.args.model == "segmenter_fine")
 
     def step(self, model, train, idx, flips, rng):
         x = color_augment(make_input(train, idx, flips, 3), rng)
@@ -142,7 +146,7 @@ class SegTask(Task):
         logits = model(torch.from_numpy(x))
         target = torch.from_numpy(y.astype(np.int64))
         a = self.args
-        if a.other_weight == 1.0 and a.base_weight == 1.0:
+        if a.other_weight == 1.0 and a.base_weight == 1.0 and a.thin_weight == 1.0:
             loss = F.cross_entropy(logits, target)
         else:
             loss = F.cross_entropy(logits, target, reduction="none")
@@ -150,6 +154,8 @@ class SegTask(Task):
             other = y == 0
             w[other] = a.other_weight
             w[other & data.floor_below(y)] *= a.base_weight
+            if a.thin_weight != 1.0:
+                w[data.thin_runs(other)] *= a.thin_weight
             wt = torch.from_numpy(w)
             loss = (loss * wt).sum() / wt.sum()
         return loss, {"loss": loss.item()}
@@ -562,6 +568,9 @@ def finish(args, task, history, seconds, best_epoch, val_split):
         entry["architecture"] = ("FCN8-like: MobileNet-style depthwise-separable encoder to stride 32, ConvTranspose "
                                  "decoder fusing stride-16 and stride-8 features (1x1 projections, added), ConvTranspose x8 to full size"
                                  if args.model == "segmenter" else
+                                 "wall_floor_fcn's network with stride-4 and stride-2 skips as well (1x1 projections added after the "
+                                 "decoder's x2 upsamplings to those strides; FCN2-like)"
+                                 if args.model == "segmenter_fine" else
                                  "same encoder/decoder as wall_floor_fcn without the stride-16/stride-8 skip fusions (FCN32-like)")
     elif isinstance(task, DepthTask):
         entry["units"] = "metres"
@@ -602,6 +611,8 @@ def finish(args, task, history, seconds, best_epoch, val_split):
         base += f" --other-weight {args.other_weight:g}"
     if args.base_weight != 1.0:
         base += f" --base-weight {args.base_weight:g}"
+    if args.thin_weight != 1.0:
+        base += f" --thin-weight {args.thin_weight:g}"
     if restarts:
         # Reproduce the first schedule, then each warm restart in turn (exact
         # when the first schedule ran to its end before the restart).
@@ -680,6 +691,9 @@ def main():
                     help="keep batch normalisation in eval mode while training (for --init from onnx_init.py)")
     ap.add_argument("--other-weight", type=float, default=1.0,
                     help="segmenters: loss weight of pixels labelled other (obstacles, litter) against wall and floor")
+    ap.add_argument("--thin-weight", type=float, default=1.0,
+                    help="segmenters: pixels labelled other in a horizontal run of at most 4 such pixels (legs, posts) "
+                         "count this many times more in the loss (stop 33)")
     ap.add_argument("--base-weight", type=float, default=1.0,
                     help="segmenters: further loss weight of other pixels with floor in the two rows below (obstacle bases)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")
