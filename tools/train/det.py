@@ -108,7 +108,7 @@ def ssd_loss(cls_logits, box_deltas, labels, targets, neg_ratio=3, min_neg_per_i
     num_neg = max(neg_ratio * npos, min_neg_per_image * B)
     num_neg = min(num_neg, int(neg_cand.sum()))
     flat = mined.view(-1)
-    neg_idx = torch.topk(flat, num_neg).indices if num_neg > 0 else torch.zeros(0, dtype=torch.long)
+    neg_idx = torch.topk(flat, num_neg).indices if num_neg > 0 else torch.zeros(0, dtype=torch.long, device=flat.device)
     ce_pos = -logp[pos].gather(1, labels[pos].unsqueeze(1)).sum() if npos > 0 else cls_logits.sum() * 0
     ce_neg = bg_loss.view(-1)[neg_idx].sum()
     norm = max(npos, 1)

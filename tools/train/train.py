@@ -64,6 +64,22 @@ CONFIGS = {
 }
 
 
+# Where the networks train: `--device` (auto: CUDA when torch sees a GPU, else
+# the CPU). Batches are built on the CPU with numpy and moved there; exports
+# and evaluations under ONNX Runtime run on the CPU either way.
+DEVICE = torch.device("cpu")
+
+
+def dev(a):
+    """A numpy array as a tensor on DEVICE."""
+    return torch.from_numpy(np.ascontiguousarray(a)).to(DEVICE)
+
+
+def to_cpu(out):
+    """A network's output (a tensor or a tuple of them) back on the CPU."""
+    return tuple(o.cpu() for o in out) if isinstance(out, (tuple, list)) else out.cpu()
+
+
 # ---------------------------------------------------------------- inputs
 def make_input(split, idx, flips, in_ch):
     """uint8 frames -> float32 NCHW in 0..1 (+ Delta channel), flipped where flips[i]."""
@@ -123,7 +139,7 @@ class Task:
         with torch.no_grad():
             for s in range(0, len(split), bs):
                 idx = np.arange(s, min(s + bs, len(split)))
-                outs.append(self.forward_eval(model, torch.from_numpy(make_input(split, idx, None, self.in_ch))))
+                outs.append(to_cpu(self.forward_eval(model, dev(make_input(split, idx, None, self.in_ch)))))
         return outs
 
     def forward_eval(self, model, x):
@@ -143,8 +159,8 @@ class SegTask(Task):
         x = color_augment(make_input(train, idx, flips, 3), rng)
         y = train.seg[idx].copy()
         y[flips] = y[flips][:, :, ::-1]
-        logits = model(torch.from_numpy(x))
-        target = torch.from_numpy(y.astype(np.int64))
+        logits = model(dev(x))
+        target = dev(y.astype(np.int64))
         a = self.args
         if a.other_weight == 1.0 and a.base_weight == 1.0 and a.thin_weight == 1.0:
             loss = F.cross_entropy(logits, target)
@@ -156,7 +172,7 @@ class SegTask(Task):
             w[other & data.floor_below(y)] *= a.base_weight
             if a.thin_weight != 1.0:
                 w[data.thin_runs(other)] *= a.thin_weight
-            wt = torch.from_numpy(w)
+            wt = dev(w)
             loss = (loss * wt).sum() / wt.sum()
         return loss, {"loss": loss.item()}
 
@@ -214,9 +230,9 @@ class DepthTask(Task):
         x = color_augment(x, rng)
         g = train.depth[idx].astype(np.float32) / 1000.0
         g[flips] = g[flips][:, :, ::-1]
-        g = torch.from_numpy(np.ascontiguousarray(g))[:, None]
+        g = dev(g)[:, None]
         valid = (g > 0) & (g <= self.CAP)
-        logp = torch.clamp(model.log_depth(torch.from_numpy(x)), -3.0, 2.5)
+        logp = torch.clamp(model.log_depth(dev(x)), -3.0, 2.5)
         d = logp - torch.log(g.clamp(min=1e-3))
         vf = valid.float()
         l1 = (d.abs() * vf).sum() / vf.sum().clamp(min=1)
@@ -349,7 +365,8 @@ class DetTask(Task):
             b = boxes[i]
             gts.append(torch.from_numpy(flip_boxes(b) if f and len(b) else b))
         labels, targets = det.match(self.anchors_cxcywh, self.anchors_xyxy, gts)
-        cls, box = model(torch.from_numpy(x))
+        labels, targets = labels.to(DEVICE), targets.to(DEVICE)
+        cls, box = model(dev(x))
         lc, ll = det.ssd_loss(cls, box, labels, targets)
         loss = lc + ll
         return loss, {"loss": loss.item(), "cls": lc.item(), "loc": ll.item()}
@@ -431,7 +448,7 @@ def train(args, task, train_split, val_split):
     last_path = os.path.join(ckdir, "last.pt")
     best_path = os.path.join(ckdir, "best.pt")
     common.seed_all(args.seed)
-    model = task.build()
+    model = task.build().to(DEVICE)
     lr = args.lr or cfg["lr"]
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=args.wd)
     start_epoch, best, best_epoch, history, seconds, restarts = 0, -np.inf, -1, [], 0.0, []
@@ -439,11 +456,11 @@ def train(args, task, train_split, val_split):
     resuming = args.resume and os.path.exists(last_path)
     if args.init and not resuming:
         # Fine-tuning: the weights of another run, a fresh optimiser and schedule.
-        model.load_state_dict(torch.load(args.init, weights_only=False)["model"])
+        model.load_state_dict(torch.load(args.init, weights_only=False, map_location="cpu")["model"])
         init_val = task.evaluate_val(model, val_split)
         print(f"initialised from {args.init}: " + " ".join(f"{k} {v:.4f}" for k, v in init_val.items()), flush=True)
     if resuming:
-        ck = torch.load(last_path, weights_only=False)
+        ck = torch.load(last_path, weights_only=False, map_location="cpu")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         common.set_rng_state(ck["rng"])
@@ -482,7 +499,7 @@ def train(args, task, train_split, val_split):
         sums, n = {}, 0
         probe = {}  # --threads auto: time 1 and 2 threads on a few steps, keep the faster for the epoch
         for b in range(nb):
-            if args.threads == "auto":
+            if args.threads == "auto" and DEVICE.type == "cpu":
                 if b in (0, 12):
                     torch.set_num_threads(2 if b == 0 else 1)
                     tp = time.time()
@@ -545,10 +562,10 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     best_path = os.path.join(args.ckpt, args.model, "best.pt")
     last_path = os.path.join(args.ckpt, args.model, "last.pt")
     model = task.build()
-    ck = torch.load(best_path, weights_only=False)
+    ck = torch.load(best_path, weights_only=False, map_location="cpu")
     model.load_state_dict(ck["model"])
     model.eval()
-    lk = torch.load(last_path, weights_only=False) if os.path.exists(last_path) else {}
+    lk = torch.load(last_path, weights_only=False, map_location="cpu") if os.path.exists(last_path) else {}
     if not history and lk:
         history, seconds, best_epoch = lk["history"], lk["seconds"], lk["best_epoch"]
     # Warm restarts, as the last checkpoint of this run recorded them.
@@ -627,7 +644,7 @@ def finish(args, task, history, seconds, best_epoch, val_split):
                          "schedule": "1 epoch warm-up, cosine" + "".join(
                              f"; warm restart after epoch {r['after_epoch']}: the cosine re-spans "
                              f"{r['epochs_total_after']} epochs instead of {r['epochs_total_before']}" for r in restarts),
-                         "hardware": "2 CPU cores shared with cargo builds; torch threads " + str(args.threads) + " (auto: per epoch the faster of 1 and 2)",
+                         "hardware": hardware(args),
                          "init_val": lk.get("init_val"),
                          "final_val": {k: v for k, v in history[-1].items() if k.startswith("val_")} if history else {},
                          "best_val": {k: v for k, v in history[best_epoch].items() if k.startswith("val_")} if history else {}}
@@ -650,6 +667,13 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     if history:
         common.plot_curves(os.path.join(args.out, f"{args.model}_curves.png"), f"{args.model} ({cfg['name']})",
                            history, task.loss_keys, task.curve_metrics)
+
+
+def hardware(args):
+    """What the manifest records the run trained on."""
+    if args.device_used == "cuda":
+        return f"CUDA: {torch.cuda.get_device_name(0)}"
+    return "2 CPU cores shared with cargo builds; torch threads " + str(args.threads) + " (auto: per epoch the faster of 1 and 2)"
 
 
 def summary(entry):
@@ -700,9 +724,20 @@ def main():
     ap.add_argument("--patience", type=int, default=8, help="stop after this many epochs without val improvement (0: never)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--wd", type=float, default=1e-4)
+    ap.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"],
+                    help="where to train (auto: CUDA when torch sees a GPU, else the CPU); export and ONNX Runtime "
+                         "evaluation run on the CPU either way")
     ap.add_argument("--threads", default="auto", help="torch threads: 1, 2 or auto (per epoch, the faster of 1 and 2)")
     ap.add_argument("--limit", type=int, default=None, help=argparse.SUPPRESS)  # debugging: first N frames per split
     args = ap.parse_args()
+    global DEVICE
+    cuda = torch.cuda.is_available()
+    if args.device == "cuda" and not cuda:
+        raise SystemExit("--device cuda: torch sees no GPU (torch.cuda.is_available() is False); "
+                         "PyPI's torch is the CUDA build, so check the driver (nvidia-smi)")
+    args.device_used = "cuda" if args.device == "cuda" or (args.device == "auto" and cuda) else "cpu"
+    DEVICE = torch.device(args.device_used)
+    print(f"training on {hardware(args)}", flush=True)
     torch.set_num_threads(2 if args.threads == "auto" else int(args.threads))
     os.makedirs(args.out, exist_ok=True)
     task = make_task(args)
