@@ -589,21 +589,54 @@ impl Navigator {
     /// not allowed: the camera cannot see behind. `front_m` is this frame's
     /// free distance straight ahead.
     fn safety_limit(&self, v: f64, w: f64, margin_m: f64, front_m: f32) -> (f64, Option<f64>) {
-        if v <= 0.0 {
-            return (0.0, (v < 0.0).then_some(0.0));
-        }
-        let horizon = 2.0 * self.frame_period_secs;
-        let heading = (0.5 * w * horizon.max(0.5)) as f32;
-        // A turning robot sweeps the corridors of both its current heading and
-        // the one it turns to (something beside the body on the outside of
-        // the turn lies in the first only).
-        let clearance = f64::from(self.free.corridor_free_distance(heading).min(front_m));
-        let a = self.robot.drive.max_wheel_accel_radps2 * self.robot.drive.wheel_radius_m * self.cfg.braking_share;
-        let room = (clearance - margin_m).max(0.0);
-        // v^2 / 2a + v * horizon <= room
-        let v_max = (-a * horizon + ((a * horizon).powi(2) + 2.0 * a * room).sqrt()).max(0.0);
-        if v > v_max { (v_max, Some(v_max)) } else { (v, None) }
+        let decel_mps2 =
+            self.robot.drive.max_wheel_accel_radps2 * self.robot.drive.wheel_radius_m * self.cfg.braking_share;
+        safe_forward_speed(
+            |heading_rad| self.free.corridor_free_distance(heading_rad),
+            v,
+            w,
+            margin_m,
+            front_m,
+            decel_mps2,
+            2.0 * self.frame_period_secs,
+        )
     }
+}
+
+/// [`Navigator::safety_limit`] over any corridor: `corridor_free_m(heading_rad)`
+/// is the free distance of the corridor the body sweeps along that heading
+/// (robot frame), `front_m` this frame's straight ahead, `decel_mps2` the
+/// braking deceleration and `horizon_secs` the time until the next command
+/// can act. Returns the speed and, when it had to cap it, the cap.
+///
+/// A turning robot is checked along two corridors: its current heading and
+/// the heading it turns to in `max(horizon, 0.5 s)` / 2 (something beside
+/// the body on the outside of the turn lies in the first only). For a round
+/// body at the speeds and turn rates the sweep commands, that catches every
+/// point the body would touch on its arc before it stops; the unit test
+/// `the_safety_limit_stops_short_of_any_point_the_turning_body_would_meet`
+/// checks it against the true arcs. Faster and tighter (0.7 m/s at 0.4
+/// rad/s and more) it does not, and an arc-swept check would be needed.
+fn safe_forward_speed(
+    corridor_free_m: impl Fn(f32) -> f32,
+    v: f64,
+    w: f64,
+    margin_m: f64,
+    front_m: f32,
+    decel_mps2: f64,
+    horizon_secs: f64,
+) -> (f64, Option<f64>) {
+    if v <= 0.0 {
+        return (0.0, (v < 0.0).then_some(0.0));
+    }
+    let heading = (0.5 * w * horizon_secs.max(0.5)) as f32;
+    let clearance = f64::from(corridor_free_m(heading).min(front_m));
+    let a = decel_mps2;
+    let horizon = horizon_secs;
+    let room = (clearance - margin_m).max(0.0);
+    // v^2 / 2a + v * horizon <= room
+    let v_max = (-a * horizon + ((a * horizon).powi(2) + 2.0 * a * room).sqrt()).max(0.0);
+    if v > v_max { (v_max, Some(v_max)) } else { (v, None) }
 }
 
 /// Block mean of the valid depth pixels (`0.0` when a block has none).
@@ -843,6 +876,69 @@ mod tests {
     use crate::geometry::{CameraIntrinsics, CameraModel, robot_from_camera_pan_tilt};
     use crate::perception::BoundingBox;
     use glam::Vec3;
+
+    #[test]
+    fn the_safety_limit_stops_short_of_any_point_the_turning_body_would_meet() {
+        // TurtleBot2 (assets/robots/turtlebot2.toml): body radius, wheel
+        // radius and wheel acceleration; the navigator's braking share and
+        // the corridor's margin; commands up to the sweep's fastest.
+        let body_m = 0.176f32;
+        let half = body_m + FreeSpaceConfig::default().clearance_margin_m;
+        let decel = 28.6 * 0.035 * NavigatorConfig::default().braking_share;
+        let horizon = 0.2;
+        let sweep = SweepConfig::default();
+        let v_top = sweep.cruise_speed_mps.max(sweep.approach_speed_mps);
+        let w_top = sweep.turn_rate_radps.max(sweep.inspect_turn_rate_radps).max(1.5);
+        // One obstacle point: the free distance of the corridor along a heading,
+        // as the planner measures it.
+        let corridor = |p: Vec2, heading: f32| {
+            let dir = Vec2::from_angle(heading);
+            let (along, cross) = (p.dot(dir), p.perp_dot(dir).abs());
+            if along <= 0.0 || cross >= half {
+                4.0
+            } else {
+                (along - (half * half - cross * cross).sqrt()).max(0.0)
+            }
+        };
+        let mut checked = 0;
+        for margin in [sweep.stop_margin_m, sweep.creep_margin_m, 0.0] {
+            for iv in 1..=6 {
+                let v = v_top * f64::from(iv) / 6.0;
+                for iw in -10..=10 {
+                    let w = w_top * f64::from(iw) / 10.0;
+                    for ix in -32..=32 {
+                        for iy in -32..=32 {
+                            let p = Vec2::new(ix as f32 * 0.025, iy as f32 * 0.025);
+                            if p.length() <= body_m + 0.005 {
+                                continue;
+                            }
+                            let (v_safe, _) =
+                                safe_forward_speed(|h| corridor(p, h), v, w, margin, corridor(p, 0.0), decel, horizon);
+                            // The arc the body then drives before it can stop.
+                            let travel = v_safe * v_safe / (2.0 * decel) + v_safe * horizon;
+                            for k in 0..=40 {
+                                let s = travel * f64::from(k) / 40.0;
+                                let centre = if w.abs() < 1e-9 || v_safe <= 0.0 {
+                                    Vec2::new(s as f32, 0.0)
+                                } else {
+                                    let r = v_safe / w;
+                                    let th = s / r;
+                                    Vec2::new((r * th.sin()) as f32, (r * (1.0 - th.cos())) as f32)
+                                };
+                                assert!(
+                                    centre.distance(p) >= body_m,
+                                    "v {v:.3} -> {v_safe:.3} m/s at w {w:+.2} rad/s (stop margin {margin} m): \
+                                     the body meets {p:?} after {s:.3} m"
+                                );
+                            }
+                            checked += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 100_000, "{checked}");
+    }
 
     #[test]
     fn depth_downsampling_matches_the_per_block_mean_bit_for_bit() {
