@@ -631,8 +631,7 @@ fn safe_forward_speed(
     }
     let heading = (0.5 * w * horizon_secs.max(0.5)) as f32;
     let clearance = f64::from(corridor_free_m(heading).min(front_m));
-    let a = decel_mps2;
-    let horizon = horizon_secs;
+    let (a, horizon) = (decel_mps2, horizon_secs);
     let room = (clearance - margin_m).max(0.0);
     // v^2 / 2a + v * horizon <= room
     let v_max = (-a * horizon + ((a * horizon).powi(2) + 2.0 * a * room).sqrt()).max(0.0);

@@ -671,7 +671,7 @@ def finish(args, task, history, seconds, best_epoch, val_split):
 
 def hardware(args):
     """What the manifest records the run trained on."""
-    if args.device_used == "cuda":
+    if DEVICE.type == "cuda":
         return f"CUDA: {torch.cuda.get_device_name(0)}"
     return "2 CPU cores shared with cargo builds; torch threads " + str(args.threads) + " (auto: per epoch the faster of 1 and 2)"
 
@@ -735,8 +735,7 @@ def main():
     if args.device == "cuda" and not cuda:
         raise SystemExit("--device cuda: torch sees no GPU (torch.cuda.is_available() is False); "
                          "PyPI's torch is the CUDA build, so check the driver (nvidia-smi)")
-    args.device_used = "cuda" if args.device == "cuda" or (args.device == "auto" and cuda) else "cpu"
-    DEVICE = torch.device(args.device_used)
+    DEVICE = torch.device("cuda" if args.device == "cuda" or (args.device == "auto" and cuda) else "cpu")
     print(f"training on {hardware(args)}", flush=True)
     torch.set_num_threads(2 if args.threads == "auto" else int(args.threads))
     os.makedirs(args.out, exist_ok=True)
