@@ -1,5 +1,5 @@
 //! Every shipped scenario, headless, with oracle perception, must meet its
-//! criteria and the bounds; every shipped wall-following scenario on
+//! criteria and the project's fixed bounds; every shipped wall-following scenario on
 //! the shipped networks must meet its `[learned_criteria]`, and so must the
 //! flat and dim-room sweeps (the office does not yet, but must touch nothing
 //! over its first 200 s); one scenario run
@@ -37,7 +37,7 @@ fn check_shipped(name: &str) {
     let report = run_scenario(&sc, &out_dir(name));
     let failed: Vec<_> = report.criteria.iter().filter(|c| !c.passed).collect();
     assert!(report.passed, "{name} failed: {failed:#?}");
-    // The bounds, whatever the scenario file says.
+    // The project's fixed bounds, whatever the scenario file says.
     assert!(
         report.collisions.is_empty(),
         "{name}: collisions {:?}",
@@ -193,16 +193,8 @@ macro_rules! learned {
 }
 
 // The office sweep is not in this list: on the shipped networks it does not
-// yet meet its criteria (14 of 15 items on its own seed, and it touches a
-// chair no network reports; 113 of 120 over seeds 1-8; see
-// assets/models/README.md). The dim room meets them on its own seed (10 of
-// 10, no contact; 7 of seeds 1-8 pass, none touches anything) since learned
-// sweeps retrace tight spots and block on baseless chair boxes (9 of 10
-// before); with stop 31's memory rules but without `approach_held_secs` it
-// collected 9. The flat meets them on its own seed (23 of
-// 24, no contact; 24 before those two rules) since lines of sight see over
-// opaque map cells (`GridConfig::see_over_m`): before that the map closed
-// the first doorway and the robot never left the living room.
+// yet meet its criteria (the model cards in assets/models/README.md give its
+// figures); `learned_office_sweep_touches_nothing` bounds what it may do.
 // `learned_sweep_runs_are_deterministic` runs a sweep twice.
 learned! {
     flat_sweep_learned => "flat_sweep",
@@ -260,9 +252,8 @@ fn learned_sweep_runs_are_deterministic() {
 }
 
 /// The learned office sweep does not yet collect enough litter, but it must
-/// not touch anything: over its first 200 s the robot collects litter beside
-/// a chair whose legs the depth network does not show (before detected
-/// furniture was kept in the obstacle memory it hit them from 125 s on).
+/// not touch anything over its first 200 s, in which the robot collects
+/// litter beside a chair whose legs the depth network does not show.
 #[test]
 fn learned_office_sweep_touches_nothing() {
     let path = root().join("scenarios/office_sweep.toml");
@@ -279,13 +270,9 @@ fn learned_office_sweep_touches_nothing() {
         "odometry drifted {} m",
         r.final_odometry_error_m
     );
-    // The map's walls stand where the walls are: 8 % of its occupied cells
-    // lie on empty floor after 200 s since stop 31's memory rules (13 %
-    // before; 9 % before baseless chair boxes
-    // blocked and tight spots were retraced, stop 28); 20 % when opaque cells end every line
-    // of sight (`[task.map] see_over_m` at the camera's height), so that phantoms in front of a
-    // wall, once opaque, stay; 51 % on top of that when wall pixels take the
-    // depth network's short readings (`free_space.wall_base_bound = false`).
+    // The map's walls stand where the walls are: few of its occupied cells
+    // lie on empty floor (docs/decisions: the map's lines of sight see over
+    // opaque cells, and wall pixels are bounded by the wall's base).
     let map = r.map.expect("a sweep reports its map");
     assert!(map.occupied_cells > 100, "{map:?}");
     assert!(map.phantom_share < 0.15, "phantom obstacles on the map: {map:?}");

@@ -60,8 +60,8 @@ pub struct FreeSpaceConfig {
     /// Without it, a chair beside a robot held for half a minute by what it
     /// sees ahead is forgotten all at once, and the robot's next turn meets
     /// its legs. False by default (the lifetime is wall-clock time); the
-    /// simulator turns it on for learned sweeps (assets/models/README.md,
-    /// "A robot that waits forgets nothing").
+    /// simulator turns it on for learned sweeps
+    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
     pub memory_pauses_while_still: bool,
     /// How long a cell holding a detected obstacle's foot (`update_with`'s
     /// `detected`) is kept even when the depth map seems to see through it:
@@ -83,11 +83,7 @@ pub struct FreeSpaceConfig {
     /// its legs (they leave the image, or the box shrinks to the seat) and
     /// put its feet behind them, and the segmentation does not see thin legs
     /// to object. Needs the segmentation; false (the default) keeps every
-    /// foot for its whole memory. Opt-in: on the learned dim room it
-    /// collects the item by the plant pot (10 of 10 on seeds 1 to 4, 9 on
-    /// two of them without), but the changed courses touch a box (dim room
-    /// seed 1) and a chair (office seed 2), see assets/models/README.md,
-    /// "A nearer view of a plant pot".
+    /// foot for its whole memory.
     pub nearer_view_replaces_feet: bool,
     /// A floor obstacle's box (furniture, a dustbin, a plant pot) that
     /// reaches the image's bottom edge hides where the object stands: it
@@ -104,8 +100,7 @@ pub struct FreeSpaceConfig {
     /// the segmentation has not labelled floor within `memory_secs`: the
     /// world holds still, so floor seen there from farther back (the way to
     /// litter beside the object) stays open; without a segmentation every
-    /// band point is kept. False by default (see
-    /// assets/models/README.md, "Boxes cut off by the image's bottom edge").
+    /// band point is kept. False by default.
     pub cut_off_feet_reach_the_body: bool,
     /// A column whose bottom pixel the segmentation calls wall (not inside a
     /// litter box) shows a wall nearer than the nearest floor the camera
@@ -125,8 +120,7 @@ pub struct FreeSpaceConfig {
     /// seen from the side shares its cell with the floor beside it, not
     /// with floor all round), then like detected feet, for
     /// `detection_memory_secs`, and below the view until the memory forgets
-    /// them. Needs the segmentation. False by default (assets/models/README.md,
-    /// "A wall's end below the view").
+    /// them. Needs the segmentation. False by default.
     pub covered_columns_reach_the_body: bool,
     /// A remembered cell where the segmented floor ended inside a detected
     /// floor obstacle's box (see [`FreeSpacePlanner::set_boxed_bases`]: a
@@ -136,10 +130,7 @@ pub struct FreeSpaceConfig {
     /// depth map sees past it. Monocular depth misses thin chair legs that
     /// the segmentation sees, and a leg whose cell the depth map has cleared
     /// is driven into once it is in the band below the view (the
-    /// TurtleBot2's camera sees the floor from 0.52 m). False by default:
-    /// it ends one chair contact on the learned office and opens courses
-    /// that meet another chair, whose legs no network sees
-    /// (assets/models/README.md, "Chair legs the depth network misses").
+    /// TurtleBot2's camera sees the floor from 0.52 m). False by default.
     pub boxed_bases_clear_only_on_floor: bool,
     /// A floor obstacle's box (furniture, a dustbin, a plant pot) whose
     /// bottom edge the segmentation sees as floor in every column, which
@@ -152,15 +143,13 @@ pub struct FreeSpaceConfig {
     /// box at the detector's threshold overlaps a real floor obstacle, on
     /// `train_v3`'s test split 84 % (87 % of the boxes that stand on
     /// something). Needs the segmentation. False by default; the simulator
-    /// turns it on for learned sweeps (assets/models/README.md, "Leaving
-    /// tight spots the way in").
+    /// turns it on for learned sweeps
+    /// (docs/decisions/0011-retrace-tight-spots-and-baseless-boxes.md).
     pub baseless_boxes_block: bool,
     /// A remembered cell is not seen through where the segmentation calls a
     /// pixel of its projection neither floor nor wall (something standing
     /// there, a chair leg the depth map misses), whatever the depth map says.
-    /// False by default: on the learned sweeps it ends every chair contact
-    /// of the other two settings but costs litter everywhere (the same
-    /// README section).
+    /// False by default.
     pub segmented_objects_keep_cells: bool,
     /// A remembered cell is cleared by what the camera sees at its base: it
     /// is kept while its base (its projection just above the floor) lies
@@ -169,10 +158,7 @@ pub struct FreeSpaceConfig {
     /// beyond its point. Without it the floor just behind a cell is within
     /// the see-through margin, so cells are cleared almost only in the band
     /// below the view, where a thin leg or a wall's end the depth map misses
-    /// is then driven into. False by default: on the learned sweeps it
-    /// loses litter and touches chairs whose legs the depth network reads
-    /// through in view (assets/models/README.md, "Chair legs the depth
-    /// network misses").
+    /// is then driven into. False by default.
     pub band_keeps_cells: bool,
     /// A remembered cell is judged seen through by the depth this frame's
     /// own obstacle points believe, not by the raw depth map: a sample the
@@ -189,11 +175,9 @@ pub struct FreeSpaceConfig {
     /// detector's feet stand where the segmentation may see floor (a
     /// baseless chair box's light legs) and keep the depth map's judgement.
     /// Needs the segmentation. False by default; the simulator turns it on
-    /// for learned sweeps, with `memory_pauses_while_still`: the freer
-    /// courses it opens pass nearer to furniture, and alone it let a chair
-    /// beside a waiting robot be forgotten (assets/models/README.md,
-    /// "Clearing the memory by what the segmentation sees" and "A robot
-    /// that waits forgets nothing").
+    /// for learned sweeps, with `memory_pauses_while_still`, whose kept
+    /// memory guards the nearer courses it opens
+    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
     pub clearing_trusts_segmentation: bool,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
@@ -209,10 +193,7 @@ pub struct FreeSpaceConfig {
     /// view lands on such litter counts as seen through. What stands taller
     /// inside a litter box (a chair leg taken for litter) still blocks above
     /// this height. Set it no higher than what the robot can drive over. 0
-    /// (the default) treats litter like anything else: at 0.12 the flat's
-    /// oracle run collects its last item at 537 s instead of 957 s, but the
-    /// near-sighted office test double its last at 572 s instead of 384 s
-    /// (assets/models/README.md, "Driving over the litter it has found").
+    /// (the default) treats litter like anything else.
     pub litter_max_height_m: f32,
 }
 

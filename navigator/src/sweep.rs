@@ -63,10 +63,8 @@ pub struct SweepConfig {
     /// coverage cell as inspected.
     /// Without this such floor is only seen from wherever exploration
     /// happens to pass, and a detector that misses small items from afar
-    /// does not find litter by the walls. Off by default: on the shipped
-    /// networks it takes the robot close to chair legs that monocular depth
-    /// does not show (assets/models/README.md, "Inspecting the floor by the
-    /// walls").
+    /// does not find litter by the walls. Off by default: it takes the
+    /// robot close to chair legs that monocular depth does not show.
     pub inspect_near_obstacles: bool,
     /// Footprint of a typical litter item: with `inspect_item_px`, where a
     /// detector is taken to find it every frame. Used by the inspection and
@@ -91,8 +89,7 @@ pub struct SweepConfig {
     /// times out like a frontier. A detector that misses small
     /// items far away drops such a target as it turns to it, and nothing
     /// would bring the robot back. Each spot is revisited once. Off by
-    /// default (assets/models/README.md, "Looking again at a target lost
-    /// from afar").
+    /// default.
     pub revisit_lost_targets: bool,
     /// Reach frontiers along shortest paths over the occupancy map
     /// ([`crate::grid`]) instead of heading straight for them: rank them by
@@ -111,8 +108,8 @@ pub struct SweepConfig {
     /// does not see whole: a remembered cell just beside the target's
     /// bearing, or the target itself once it is within reach. Without it (0,
     /// the default) a held robot waits for `target_timeout_secs`; the
-    /// simulator sets 3 s for learned sweeps (assets/models/README.md, "A
-    /// robot that waits forgets nothing").
+    /// simulator sets 3 s for learned sweeps
+    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
     pub approach_held_secs: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
@@ -133,8 +130,8 @@ pub struct SweepConfig {
     /// beside the body after a turn lies in the band the camera cannot see
     /// (0.35 m beyond the TurtleBot2's bumper). Periodic inspection turns
     /// wait until the spot is no longer tight. Off by default; the
-    /// simulator turns it on for learned sweeps (assets/models/README.md,
-    /// "Leaving tight spots the way in").
+    /// simulator turns it on for learned sweeps
+    /// (docs/decisions/0011-retrace-tight-spots-and-baseless-boxes.md).
     pub retrace_tight_spots: bool,
     /// See `retrace_tight_spots`.
     pub tight_spot_clearance_m: f64,

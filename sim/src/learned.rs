@@ -1,8 +1,8 @@
 //! Loading the shipped networks for the navigator's learned perception, and
 //! choosing the inference backend.
 //!
-//! Models live in a folder (`assets/models/` by default, or
-//! `CLEANBOT_MODELS`) with a `manifest.json` (see
+//! Models live in a folder (`models/` in the asset folder found by
+//! [`crate::assets`], or `CLEANBOT_MODELS`) with a `manifest.json` (see
 //! `tools/train/CONTRACT.md`). Every file is checked against the sha256 in
 //! the manifest before it is handed to the navigator, which then checks its
 //! shapes and classes. The backend is `tract` (pure Rust) unless
@@ -37,10 +37,11 @@ pub const DEPTH_RGB_DELTA: &str = "depth_rgbd";
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error(
-        "no model manifest at {path}: the shipped networks live in assets/models (see tools/train/README.md to train them); \
-         point CLEANBOT_MODELS or the scenario's `perception.models` at another folder"
+        "no model manifest at {path}: the shipped networks live in the asset folder's models/ \
+         (assets/models in the source tree; tools/train/README.md trains them); {searched}; \
+         CLEANBOT_MODELS or the scenario's `perception.models` name a model folder directly"
     )]
-    NoManifest { path: PathBuf },
+    NoManifest { path: PathBuf, searched: String },
     #[error("{path}: {reason}")]
     Manifest { path: PathBuf, reason: String },
     #[error("{path}: the manifest lists no model `{name}` (it lists {available})")]
@@ -73,17 +74,13 @@ pub enum ModelError {
     Runtime { path: PathBuf, reason: String },
 }
 
-/// The default model folder.
+/// The default model folder ([`crate::assets::models_dir`]).
 pub fn default_models_dir() -> PathBuf {
-    if let Ok(d) = std::env::var("CLEANBOT_MODELS")
-        && !d.is_empty()
-    {
-        return PathBuf::from(d);
-    }
-    crate::bench::repo_root().join("assets/models")
+    crate::assets::models_dir()
 }
 
 static BACKEND: OnceLock<String> = OnceLock::new();
+static MODELS_LOGGED: std::sync::Once = std::sync::Once::new();
 
 /// The inference backend in use (`tract` unless ONNX Runtime was installed).
 pub fn backend() -> &'static str {
@@ -151,11 +148,15 @@ pub struct ModelSet {
 impl ModelSet {
     pub fn open(dir: &Path, threads: usize) -> Result<ModelSet, ModelError> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|_| ModelError::NoManifest { path: path.clone() })?;
+        let text = std::fs::read_to_string(&path).map_err(|_| ModelError::NoManifest {
+            path: path.clone(),
+            searched: crate::assets::search_description(),
+        })?;
         let manifest = ModelManifest::parse(&text).map_err(|e| ModelError::Manifest {
             path: path.clone(),
             reason: e.to_string(),
         })?;
+        MODELS_LOGGED.call_once(|| eprintln!("models: {}", dir.display()));
         Ok(ModelSet {
             dir: dir.to_path_buf(),
             manifest,

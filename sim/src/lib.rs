@@ -1,5 +1,6 @@
 //! Simulation-backed development environment for vision-only cleaning robots.
 
+pub mod assets;
 pub mod bench;
 pub mod dataset;
 pub mod draw;

@@ -5,9 +5,7 @@ use navigator::wallfollow::Side;
 
 use crate::draw::{self, Canvas, Rgb};
 use crate::physics::{CollisionEvent, LitterState};
-use crate::scenario::report::{AlertRecord, BlockCause, EventRecord, WallFollowReport};
-use crate::scenario::runner::TrajectorySample;
-use crate::scenario::scoring::MissReason;
+use crate::scenario::report::{AlertRecord, BlockCause, EventRecord, MissReason, TrajectorySample, WallFollowReport};
 use crate::world::World;
 use crate::world::geom2::Footprint;
 

@@ -20,9 +20,10 @@ use crate::scenario::runner::{FramePolicy, RunOptions};
 use crate::sensor::world_from_robot;
 use crate::world::World;
 
-pub fn repo_root() -> PathBuf {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    manifest.parent().unwrap_or(manifest).to_path_buf()
+/// The checkout whose shipped scenarios and scripts the benchmarks run: the
+/// source tree `sim` was built from, else the current directory.
+pub fn checkout() -> PathBuf {
+    crate::assets::source_tree().unwrap_or_else(|| PathBuf::from("."))
 }
 
 pub fn median(v: &mut [f64]) -> f64 {
@@ -84,7 +85,7 @@ fn time_views(r: &mut Renderer, views: &[CameraView], shading: Shading, reps: us
 /// semantic map and boxes) in the office, and how cost grows with triangles.
 pub fn render(out_dir: &Path, quick: bool) -> Result<RenderBench> {
     let gpu = Gpu::new()?;
-    let world = World::from_file(&repo_root().join("worlds/office.toml"), 1)?;
+    let world = World::from_file(&crate::assets::built_in_path("worlds/office.toml"), 1)?;
     let robot = RobotSpec::builtin("turtlebot2").context("turtlebot2")??;
     let mut r = Renderer::new(gpu.clone(), &world)?;
     let reps = if quick { 3 } else { 15 };
@@ -197,7 +198,7 @@ pub struct PhysicsBench {
 
 /// Physics steps per second for one robot in the office.
 pub fn physics(out_dir: &Path, quick: bool) -> Result<PhysicsBench> {
-    let world = World::from_file(&repo_root().join("worlds/office.toml"), 1)?;
+    let world = World::from_file(&crate::assets::built_in_path("worlds/office.toml"), 1)?;
     let robot = RobotSpec::builtin("turtlebot2").context("turtlebot2")??;
     let cfg = PhysicsConfig::default();
     let mut rates = Vec::new();
@@ -278,7 +279,7 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
         ]
     };
     for name in scenarios {
-        let path = repo_root().join("scenarios").join(format!("{name}.toml"));
+        let path = checkout().join("scenarios").join(format!("{name}.toml"));
         let mut base = Scenario::from_file(&path)?;
         if learned {
             base = base.with_learned_perception()?;
@@ -409,7 +410,7 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
     let gpu = Gpu::new()?;
     let mut rows = Vec::new();
     for (scenario, task) in [("office_sweep", "sweep"), ("wall_door_right", "wall_follow")] {
-        let sc = Scenario::from_file(&repo_root().join("scenarios").join(format!("{scenario}.toml")))?;
+        let sc = Scenario::from_file(&checkout().join("scenarios").join(format!("{scenario}.toml")))?;
         for (w, h) in [(160u32, 120u32), (320, 240)] {
             let mut r = Renderer::new(gpu.clone(), &sc.world)?;
             let k = sc.robot.camera.intrinsics(w, h);

@@ -64,7 +64,7 @@ pub struct SlicBenchOptions {
     pub compactness: f32,
     /// Python interpreter; `None`: `python3` from `PATH`.
     pub python: Option<PathBuf>,
-    /// Folder with `office.toml` and `flat.toml`.
+    /// Folder with `office.toml` and `flat.toml` (default: the built-in worlds).
     pub worlds_dir: PathBuf,
     /// The scikit-image runner.
     pub script: PathBuf,
@@ -72,8 +72,6 @@ pub struct SlicBenchOptions {
 
 impl Default for SlicBenchOptions {
     fn default() -> Self {
-        let manifest_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let root = manifest_dir.parent().unwrap_or(manifest_dir);
         let p = SlicParams::default();
         Self {
             out_dir: PathBuf::from("bench_out/slic"),
@@ -83,8 +81,8 @@ impl Default for SlicBenchOptions {
             num_superpixels: p.num_superpixels,
             compactness: p.compactness,
             python: None,
-            worlds_dir: root.join("worlds"),
-            script: root.join("tools/slic_skimage.py"),
+            worlds_dir: crate::assets::built_in_path("worlds"),
+            script: super::checkout().join("tools/slic_skimage.py"),
         }
     }
 }

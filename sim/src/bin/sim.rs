@@ -33,6 +33,12 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     run: RunArgs,
+    /// Asset folder (models/, datasets/); default: CLEANBOT_ASSETS, else
+    /// `assets/` next to the executable, else the source tree sim was built
+    /// from. Robot specs, the font, the shipped worlds and the default
+    /// scenario are compiled in.
+    #[arg(long, global = true, value_name = "DIR")]
+    assets: Option<PathBuf>,
 }
 
 /// Inference backend choice shared by the commands that run networks.
@@ -151,7 +157,7 @@ struct BenchArgs {
     /// Fewer repetitions (for a quick look).
     #[arg(long)]
     quick: bool,
-    /// Model folder for `bench models` (default: assets/models).
+    /// Model folder for `bench models` (default: the asset folder's models/).
     #[arg(long)]
     models: Option<PathBuf>,
     /// `bench models`: also time the same-named networks of this model
@@ -619,6 +625,12 @@ fn rasterize_on_calling_thread(cli: &Cli) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(dir) = &cli.assets
+        && let Err(e) = sim::assets::set_from_flag(dir)
+    {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     rasterize_on_calling_thread(&cli);
     let lib = match &cli.command {
         Some(Command::Run(a)) => a.backend.onnxruntime.clone(),

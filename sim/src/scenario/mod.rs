@@ -24,54 +24,15 @@ use crate::robot::{CleaningTool, RobotSpec};
 use crate::sensor::SensorConfig;
 use crate::world::{LoadError, World, parse_toml};
 
-/// The scenario `sim` runs when given none.
-pub const DEFAULT_SCENARIO: &str = "scenarios/default.toml";
+/// The scenario `sim` runs when given none (compiled in).
+pub const DEFAULT_SCENARIO: &str = "<built-in>/scenarios/default.toml";
 
-/// Shipped scenarios and worlds compiled into the binary, so the default run
-/// works from any directory.
-const EMBEDDED: &[(&str, &str)] = &[
-    (
-        "scenarios/default.toml",
-        include_str!("../../../scenarios/default.toml"),
-    ),
-    ("worlds/office.toml", include_str!("../../../worlds/office.toml")),
-    ("worlds/flat.toml", include_str!("../../../worlds/flat.toml")),
-    ("worlds/dim_room.toml", include_str!("../../../worlds/dim_room.toml")),
-    ("worlds/wall_door.toml", include_str!("../../../worlds/wall_door.toml")),
-    ("worlds/wall_pipe.toml", include_str!("../../../worlds/wall_pipe.toml")),
-    (
-        "worlds/corridor_shoe_rack.toml",
-        include_str!("../../../worlds/corridor_shoe_rack.toml"),
-    ),
-    (
-        "worlds/corridor_long.toml",
-        include_str!("../../../worlds/corridor_long.toml"),
-    ),
-];
-
-/// Reads a file, falling back to the embedded copy of a shipped file.
-pub fn read_with_embedded(path: &Path) -> Result<String, LoadError> {
-    match std::fs::read_to_string(path) {
-        Ok(s) => Ok(s),
-        Err(e) => {
-            let norm: Vec<String> = path
-                .components()
-                .filter_map(|c| match c {
-                    std::path::Component::Normal(s) => Some(s.to_string_lossy().into_owned()),
-                    _ => None,
-                })
-                .collect();
-            let tail = norm.iter().rev().take(2).rev().cloned().collect::<Vec<_>>().join("/");
-            EMBEDDED
-                .iter()
-                .find(|(name, _)| *name == tail)
-                .map(|(_, text)| (*text).to_string())
-                .ok_or(LoadError::Io {
-                    file: path.to_path_buf(),
-                    source: e,
-                })
-        }
-    }
+/// Reads a scenario or world file ([`crate::assets::read_source`]).
+pub fn read_source(path: &Path) -> Result<String, LoadError> {
+    crate::assets::read_source(path).map_err(|source| LoadError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -330,16 +291,12 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn from_file(path: &Path) -> Result<Scenario, LoadError> {
-        let text = read_with_embedded(path)?;
+        let text = read_source(path)?;
         Scenario::from_str(&text, path)
     }
 
-    /// The default scenario (from disk when present, else the embedded copy).
+    /// The default scenario, compiled in ([`DEFAULT_SCENARIO`]).
     pub fn default_scenario() -> Result<Scenario, LoadError> {
-        let on_disk = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(DEFAULT_SCENARIO);
-        if on_disk.exists() {
-            return Scenario::from_file(&on_disk);
-        }
         Scenario::from_file(Path::new(DEFAULT_SCENARIO))
     }
 
@@ -348,7 +305,7 @@ impl Scenario {
         let err = |field: &str, reason: String| LoadError::invalid(file, field, reason);
         let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
         let world_path = base.join(&raw.world);
-        let world_text = read_with_embedded(&world_path).map_err(|e| match e {
+        let world_text = read_source(&world_path).map_err(|e| match e {
             LoadError::Io { source, .. } => err(
                 "world",
                 format!("cannot read world file {}: {source}", world_path.display()),
@@ -799,29 +756,21 @@ impl Scenario {
             sc.navigator.floor_edge_obstacles = p.segmenter == ModuleChoice::Learned;
             // Four networks per frame: depth and segmentation on a second core.
             sc.navigator.parallel_perception = true;
-            // What none of those networks shows is left to two rules, unless
+            // What none of those networks shows is left to rules, unless
             // the file sets them: the detector's chair boxes whose legs the
             // segmentation calls floor block (`baseless_boxes_block`), and a
-            // tight spot is left the way in (`retrace_tight_spots`). Over 21
-            // runs of the three sweeps they cut the runs that touch something
-            // from 5 to 2 and raise those that pass from 6 to 9, for 3 % less
-            // litter, all of it in the flat (assets/models/README.md,
-            // "Leaving tight spots the way in").
+            // tight spot is left the way in (`retrace_tight_spots`;
+            // docs/decisions/0011-retrace-tight-spots-and-baseless-boxes.md).
             let doc = toml::Value::Table(toml::from_str(&self.source_text).unwrap_or_default());
             let in_file = |path: &[&str]| path.iter().try_fold(&doc, |v, k| v.get(*k)).is_some();
             if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
                 sc.navigator.free_space.baseless_boxes_block = true;
             }
             // And the obstacle memory is cleared by what the segmentation
-            // sees, as each frame's own points are
-            // (`clearing_trusts_segmentation`): the depth network's phantoms,
-            // read short again in every frame of the same view, no longer
-            // outlive the floor seen through them. The freer courses pass
-            // nearer to furniture, so what stands beside a robot that waits
-            // is not forgotten while it waits (`memory_pauses_while_still`).
-            // Together with the held approach below they collect more litter
-            // (306 of 320 over 21 runs, 285 before) with no more contacts
-            // (assets/models/README.md, "A robot that waits forgets nothing").
+            // sees (`clearing_trusts_segmentation`), is kept while the robot
+            // stands still (`memory_pauses_while_still`), and an approach
+            // held still is a blocked one (`approach_held_secs`;
+            // docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
             let free_space = &mut sc.navigator.free_space;
             if !in_file(&["navigator", "free_space", "clearing_trusts_segmentation"]) {
                 free_space.clearing_trusts_segmentation = true;

@@ -3,7 +3,88 @@
 use serde::Serialize;
 
 use crate::physics::CollisionEvent;
-use crate::scenario::scoring::{LitterSightings, MissReason, MissedLitter};
+
+/// Occupied map cells farther than this from anything that stands on the
+/// floor are phantoms (a cell is 0.1 m; a well-placed obstacle point lies in
+/// a cell whose centre is within 0.07 m of it).
+pub const PHANTOM_DISTANCE_M: f32 = 0.2;
+
+/// Per-frame record kept for plots and the trajectory file.
+#[derive(Clone, Copy, Debug)]
+pub struct TrajectorySample {
+    pub time_secs: f64,
+    pub truth: navigator::Pose2,
+    pub odom_in_world: navigator::Pose2,
+    pub command: navigator::WheelCommand,
+    /// The behaviour's state after this frame, an index into the run's
+    /// table of state names (`state_names`).
+    pub state_ix: u16,
+}
+
+/// One item's sightings, over the frames before it was collected.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct LitterSightings {
+    /// Frames in which at least `min_pixels` of the item showed (the oracle
+    /// detector's visibility rule).
+    pub frames_in_view: u32,
+    /// Nearest robot-centre distance at which it was in view.
+    pub nearest_in_view_m: Option<f32>,
+    /// Frames in which a litter box the navigator was given overlapped the
+    /// item's true box at IoU >= `scoring::DETECTION_IOU`.
+    pub frames_detected: u32,
+    pub first_detected_secs: Option<f64>,
+    /// Nearest robot-centre distance at which it was detected.
+    pub nearest_detected_m: Option<f32>,
+    /// Highest score of a box that overlapped it at that IoU.
+    pub best_score: Option<f32>,
+}
+
+/// Why a reachable item was not collected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissReason {
+    /// The camera never showed it: exploration did not bring it into view.
+    NeverInView,
+    /// In view, but no reported box matched it: the detector missed it.
+    NeverDetected,
+    /// Reported, but not collected: the navigator's part.
+    NotCollected,
+}
+
+impl LitterSightings {
+    /// Why an item that was not collected was missed.
+    pub fn miss_reason(&self) -> MissReason {
+        if self.frames_detected > 0 {
+            MissReason::NotCollected
+        } else if self.frames_in_view > 0 {
+            MissReason::NeverDetected
+        } else {
+            MissReason::NeverInView
+        }
+    }
+}
+
+/// Counts of reachable, uncollected items by [`MissReason`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct MissedLitter {
+    pub never_in_view: usize,
+    pub never_detected: usize,
+    pub not_collected: usize,
+}
+
+impl MissedLitter {
+    pub fn add(&mut self, reason: MissReason) {
+        match reason {
+            MissReason::NeverInView => self.never_in_view += 1,
+            MissReason::NeverDetected => self.never_detected += 1,
+            MissReason::NotCollected => self.not_collected += 1,
+        }
+    }
+
+    pub fn total(&self) -> usize {
+        self.never_in_view + self.never_detected + self.not_collected
+    }
+}
 
 /// One pass criterion with its measured value and bound.
 #[derive(Clone, Debug, PartialEq, Serialize)]

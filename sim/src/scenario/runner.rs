@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::report::*;
-use super::scoring::{MissedLitter, SweepScoring};
+use super::scoring::SweepScoring;
 use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
 use crate::oracle::{self, SharedTruth};
@@ -102,6 +102,7 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
     let set = || {
         models.as_ref().ok_or(crate::learned::ModelError::NoManifest {
             path: PathBuf::from("manifest.json"),
+            searched: crate::assets::search_description(),
         })
     };
     let litter: Option<Box<dyn navigator::perception::LitterDetector>> = match p.litter {
@@ -153,11 +154,6 @@ pub fn robot_model(spec: &crate::robot::RobotSpec) -> RobotModel {
         },
     }
 }
-
-/// Occupied map cells farther than this from anything that stands on the
-/// floor are phantoms (a cell is 0.1 m; a well-placed obstacle point lies in
-/// a cell whose centre is within 0.07 m of it).
-pub const PHANTOM_DISTANCE_M: f32 = 0.2;
 
 /// The sweep's map (odometry frame, placed in the world by the start pose)
 /// scored against the world's walls, obstacles and floor fixtures.
@@ -473,18 +469,6 @@ fn write_report(opts: &RunOptions, report: &Report) -> Result<(), DumpError> {
         reason: e.to_string(),
     })?;
     dump::write_atomic(&opts.out_dir.join("report.json"), &json)
-}
-
-/// Per-frame record kept for plots and the trajectory file.
-#[derive(Clone, Copy, Debug)]
-pub struct TrajectorySample {
-    pub time_secs: f64,
-    pub truth: navigator::Pose2,
-    pub odom_in_world: navigator::Pose2,
-    pub command: WheelCommand,
-    /// The behaviour's state after this frame, an index into the run's
-    /// table of state names (`state_names`).
-    pub state_ix: u16,
 }
 
 /// Index of `name` in `names`, appended when new (a behaviour has a handful of states).

@@ -16,13 +16,11 @@ use navigator::navigator::DebugRecord;
 use navigator::perception::{Detection, LitterClass};
 use navigator::sweep::SweepEvent;
 use navigator::tracking::LitterTracker;
-use serde::Serialize;
 
 use super::report::{
-    BlockCause, BlockReport, EventRecord, LITTER_BLOCK_DISTANCE_M, TRACK_ITEM_DISTANCE_M, TRACK_ITEM_DISTANCE_PER_M,
-    TargetHistory,
+    BlockCause, BlockReport, EventRecord, LITTER_BLOCK_DISTANCE_M, LitterSightings, PHANTOM_DISTANCE_M,
+    TRACK_ITEM_DISTANCE_M, TRACK_ITEM_DISTANCE_PER_M, TargetHistory,
 };
-use super::runner::PHANTOM_DISTANCE_M;
 use crate::physics::LitterState;
 use crate::render::InstanceBox;
 use crate::world::InstanceId;
@@ -32,71 +30,6 @@ use crate::world::geom2::Footprint;
 /// A reported box counts as a detection of an item at this IoU with the
 /// item's true box (any litter class), as in the detection metrics.
 pub const DETECTION_IOU: f32 = 0.5;
-
-/// One item's sightings, over the frames before it was collected.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct LitterSightings {
-    /// Frames in which at least `min_pixels` of the item showed (the oracle
-    /// detector's visibility rule).
-    pub frames_in_view: u32,
-    /// Nearest robot-centre distance at which it was in view.
-    pub nearest_in_view_m: Option<f32>,
-    /// Frames in which a litter box the navigator was given overlapped the
-    /// item's true box at IoU >= [`DETECTION_IOU`].
-    pub frames_detected: u32,
-    pub first_detected_secs: Option<f64>,
-    /// Nearest robot-centre distance at which it was detected.
-    pub nearest_detected_m: Option<f32>,
-    /// Highest score of a box that overlapped it at that IoU.
-    pub best_score: Option<f32>,
-}
-
-/// Why a reachable item was not collected.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MissReason {
-    /// The camera never showed it: exploration did not bring it into view.
-    NeverInView,
-    /// In view, but no reported box matched it: the detector missed it.
-    NeverDetected,
-    /// Reported, but not collected: the navigator's part.
-    NotCollected,
-}
-
-impl LitterSightings {
-    /// Why an item that was not collected was missed.
-    pub fn miss_reason(&self) -> MissReason {
-        if self.frames_detected > 0 {
-            MissReason::NotCollected
-        } else if self.frames_in_view > 0 {
-            MissReason::NeverDetected
-        } else {
-            MissReason::NeverInView
-        }
-    }
-}
-
-/// Counts of reachable, uncollected items by [`MissReason`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct MissedLitter {
-    pub never_in_view: usize,
-    pub never_detected: usize,
-    pub not_collected: usize,
-}
-
-impl MissedLitter {
-    pub fn add(&mut self, reason: MissReason) {
-        match reason {
-            MissReason::NeverInView => self.never_in_view += 1,
-            MissReason::NeverDetected => self.never_detected += 1,
-            MissReason::NotCollected => self.not_collected += 1,
-        }
-    }
-
-    pub fn total(&self) -> usize {
-        self.never_in_view + self.never_detected + self.not_collected
-    }
-}
 
 /// Keeps every item's [`LitterSightings`] over a run.
 #[derive(Clone, Debug)]
@@ -358,6 +291,7 @@ impl SweepScoring {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scenario::report::{MissReason, MissedLitter};
     use navigator::perception::BoundingBox;
 
     fn item(instance: InstanceId, x_m: f32) -> LitterState {

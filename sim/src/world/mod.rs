@@ -278,7 +278,7 @@ impl World {
     /// Reads and validates a world file. `seed` drives litter scatters that
     /// do not fix their own seed.
     pub fn from_file(path: &Path, seed: u64) -> Result<World, LoadError> {
-        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+        let text = crate::assets::read_source(path).map_err(|source| LoadError::Io {
             file: path.to_path_buf(),
             source,
         })?;
