@@ -279,9 +279,8 @@ fn learned_office_sweep_touches_nothing() {
 }
 
 /// The map planner (`navigator::grid`) leads exploration along shortest
-/// paths to frontiers: with it the oracle office sweep has all 15 items by
-/// 227 s; heading straight for frontiers (`path_planning = false`) it took
-/// 432 s.
+/// paths to frontiers, fast enough to sweep the oracle office within 300 s
+/// (heading straight for frontiers, `path_planning = false`, does not).
 #[test]
 fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     let path = root().join("scenarios/office_sweep.toml");
@@ -301,10 +300,7 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
 /// still finds the office's litter by the walls and furniture with the two
 /// settings for such a detector on: the floor next to obstacles is
 /// inspected from near (`inspect_near_obstacles`) and far misses count less
-/// (`far_miss_weight`). All 15 items by 384 s, touching nothing. With
-/// neither, 14 by 420 s (the 15th at 473 s) and 2 contacts; with only the
-/// miss weighting, 14 by 420 s (462 s) and 4 contacts with the rack; with
-/// only the inspection, 14 in all.
+/// (`far_miss_weight`): at least 95 % within 420 s, touching nothing.
 #[test]
 fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
     let path = root().join("scenarios/office_sweep.toml");

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Do the obstacle detector's floor-obstacle boxes that stand on nothing but floor hold real objects?
 
-    python3 tools/train/box_bases.py --data /work/data/unseen_worlds [--split test]
+    python3 tools/train/box_bases.py --data DATA/unseen_worlds [--split test]
 
 The navigator places a furniture, dustbin or plant-pot box's feet on its
 bottom edge only in columns where the sweep segmenter sees something other

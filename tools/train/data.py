@@ -1,7 +1,8 @@
 """Dataset loading (the `sim dataset` layout, see CONTRACT.md) into cached uint8/uint16 arrays.
 
 The first use of a split decodes its PNGs once and writes
-`/work/data/ckpt/cache/<dataset>_<split>.npz`; later runs memory-load that.
+`$TRAIN_CACHE_DIR/<dataset>_<split>.npz` (default /work/data/ckpt/cache); later runs
+memory-load that.
 """
 import json
 import os

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A shipped detector's AP and recall by object size (COCO-style size ranges).
 
-    python3 tools/train/det_sizes.py litter|wall_objects [--data /work/data/train_v3 --split test]
+    python3 tools/train/det_sizes.py litter|wall_objects [--data DATA/train_v3 --split test]
                                      [--model assets/models/litter_ssd.onnx] [--threshold T]
 
 Objects are binned by box side sqrt(w h) in pixels of the 160x120 input;

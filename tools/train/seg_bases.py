@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How often a segmenter calls an obstacle's base floor, by obstacle class.
 
-    python3 tools/train/seg_bases.py --data /work/data/train_v3 [--split test]
+    python3 tools/train/seg_bases.py --data DATA/train_v3 [--split test]
         [--model assets/models/wall_floor_fcn_doorways.onnx] [--against OTHER.onnx]
 
 The sweeps' navigator puts an obstacle where the segmented floor ends below

@@ -13,16 +13,17 @@ ConvTranspose is folded into the Conv's weights and bias. The result is the
 same function: checked with ONNX Runtime on random inputs, to float
 rounding (`--self-test` checks 248 kernel, stride and padding cases).
 
-Measured on the shipped networks in stop 20 (`sim bench models --against
-DIR`, runs alternating; tract's ConvTranspose is a matmul plus a scatter,
-`DeconvSum`, and the pair takes about half a segmenter's time: `sim bench
-models --per-op`):
+Measured on the shipped networks (`sim bench models --against DIR`, runs
+alternating; tract's ConvTranspose is a matmul plus a scatter, `DeconvSum`,
+and the pair takes about half a segmenter's time: `sim bench models
+--per-op`):
 - tract: the segmenters take 0.82-0.85 of the time, the depth networks
   0.90, the detectors 0.97-0.99;
 - ONNX Runtime (1 thread): every network takes 1.09-1.17 times as long.
-The first version, one 3x3 kernel per ConvTranspose with the zeros, gave
-0.92-0.94 under tract and 1.17-1.33 under ONNX Runtime. The shipped models
-are not rewritten (see assets/models/README.md, "Speed").
+One kernel covering every phase, zeros included, takes 0.92-0.94 under
+tract and 1.17-1.33 under ONNX Runtime. The shipped files are not
+rewritten; `common.export_onnx` rewrites every new export (see
+assets/models/README.md, "Speed").
 
     python3 tools/train/subpixel_deconv.py IN.onnx OUT.onnx [--check 8]
     python3 tools/train/subpixel_deconv.py --models assets/models   # every model of a folder, manifest updated

@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Train, export and evaluate the learned perception networks (see CONTRACT.md).
 
-    python3 tools/train/train.py MODEL --data /work/data/train_v1 --out assets/models [--epochs N] [--resume]
+    python3 tools/train/train.py MODEL --data DATA/train_v1 --unseen DATA/unseen_worlds --ckpt DATA/ckpt \
+        --out assets/models [--epochs N] [--resume]
 
-MODEL is one of litter, wall_objects, segmenter, segmenter_noskip, depth_rgb, depth_rgbd.
-Checkpoints (every epoch, resumable) go to /work/data/ckpt/<MODEL>/; at the end
+MODEL is one of litter, wall_objects, segmenter, segmenter_noskip, segmenter_fine, depth_rgb,
+depth_rgbd (the commands that made the shipped files: tools/train/README.md).
+Checkpoints (every epoch, resumable) go to <ckpt>/<MODEL>/ (default /work/data/ckpt); at the end
 the best-on-validation weights are exported to ONNX, checked against PyTorch
 with onnxruntime, evaluated (through onnxruntime) on the test split and on
 --unseen, and recorded in <out>/manifest.json with a training-curve PNG.
@@ -53,7 +55,7 @@ SUBPIXEL_ANCHORS = {
 
 CONFIGS = {
     "segmenter": dict(file="wall_floor_fcn.onnx", name="wall_floor_fcn", task="segmenter", epochs=25, batch=16, lr=3e-3),
-    # The sweeps' segmenter with stride-4 and stride-2 skips as well (stop 33; fine-tuned from the
+    # The sweeps' segmenter with stride-4 and stride-2 skips as well (not shipped; fine-tuned from the
     # shipped `wall_floor_fcn_doorways` through `onnx_init.py --fine-skips`).
     "segmenter_fine": dict(file="wall_floor_fcn_doorways.onnx", name="wall_floor_fcn_doorways", task="segmenter", epochs=25, batch=16, lr=3e-3),
     "segmenter_noskip": dict(file="wall_floor_noskip.onnx", name="wall_floor_noskip", task="segmenter", epochs=25, batch=16, lr=3e-3),
@@ -717,7 +719,7 @@ def main():
                     help="segmenters: loss weight of pixels labelled other (obstacles, litter) against wall and floor")
     ap.add_argument("--thin-weight", type=float, default=1.0,
                     help="segmenters: pixels labelled other in a horizontal run of at most 4 such pixels (legs, posts) "
-                         "count this many times more in the loss (stop 33)")
+                         "count this many times more in the loss")
     ap.add_argument("--base-weight", type=float, default=1.0,
                     help="segmenters: further loss weight of other pixels with floor in the two rows below (obstacle bases)")
     ap.add_argument("--export-only", action="store_true", help="skip training: export/evaluate the best checkpoint")

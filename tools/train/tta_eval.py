@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Test-time augmentation for a detector, measured offline (not used by the navigator).
 
-    python3 tools/train/tta_eval.py --data /work/data/train_v3 [--split test] [--n N] [--tiles]
+    python3 tools/train/tta_eval.py --data DATA/train_v3 [--split test] [--n N] [--tiles]
                                     [--model litter_ssd|wall_objects_ssd]
 
 Scores a shipped detector (the litter detector by default) (ONNX Runtime, no PyTorch) on a dataset
