@@ -1,4 +1,4 @@
-//! Physics contract of the simulated differential-drive base (issue: workspace, worlds, physics).
+//! Physics contract of the simulated differential-drive base.
 
 use std::path::Path;
 
@@ -286,4 +286,50 @@ fn anything_that_pushes_the_robot_is_a_collision() {
         );
     }
     assert!(pushed_runs > 0, "some gaps must make contact");
+}
+
+/// The base's watchdog: with no fresh command for `watchdog_secs`, the wheels
+/// stop within the motors' deceleration, so the robot stops within
+/// `v * watchdog + v^2 / (2 a)` of where the last command reached it.
+#[test]
+fn no_fresh_command_stops_the_wheels_within_the_watchdog_time() {
+    let world = open_room("");
+    let spec = turtlebot();
+    let watchdog_secs = 0.5;
+    let mut sim = RobotSim::new(&world, &spec, Pose2::new(-5.0, 0.0, 0.0), PhysicsConfig::default(), 0);
+    sim.set_watchdog_secs(watchdog_secs);
+    let v = 0.3;
+    // Fresh commands every 0.1 s keep the robot going...
+    let mut silent_from = 0.0;
+    let mut last = sim.pose();
+    for i in 1..=20 {
+        silent_from = sim.time_secs();
+        last = sim.pose();
+        sim.set_command(command(&spec.drive, v, 0.0));
+        sim.run_until(f64::from(i) * 0.1);
+    }
+    assert!(sim.watchdog_stops_secs().is_empty(), "{:?}", sim.watchdog_stops_secs());
+    let (speed, _) = sim.velocity();
+    assert!((speed - v).abs() < 0.01, "cruising at {speed} m/s");
+    // ...then they stop coming.
+    sim.run_until(silent_from + watchdog_secs - 0.01);
+    assert!(
+        sim.velocity().0 > v - 0.01,
+        "the base must not stop before its watchdog time"
+    );
+    sim.run_until(silent_from + 3.0);
+    let stops = sim.watchdog_stops_secs().to_vec();
+    assert_eq!(stops.len(), 1, "{stops:?}");
+    assert!(stops[0] - silent_from <= watchdog_secs + 0.011, "stopped at {stops:?}");
+    let (speed, yaw_rate) = sim.velocity();
+    assert!(speed.abs() < 1e-6 && yaw_rate.abs() < 1e-6, "still moving: {speed} m/s");
+    let decel_mps2 = spec.drive.max_wheel_accel_radps2 * spec.drive.wheel_radius_m;
+    let bound_m = v * (watchdog_secs + 0.01) + v * v / (2.0 * decel_mps2) + 0.005;
+    let p = sim.pose();
+    let coasted_m = (p.x_m - last.x_m).hypot(p.y_m - last.y_m);
+    assert!(
+        coasted_m <= bound_m,
+        "coasted {coasted_m} m, stopping distance {bound_m} m"
+    );
+    assert!(coasted_m > v * watchdog_secs * 0.9, "coasted only {coasted_m} m");
 }

@@ -117,6 +117,7 @@ pub struct OdometryIntegrator {
     model: DriveModel,
     last: Option<(f64, WheelEncoders)>,
     odom: Odometry,
+    rejected: u64,
 }
 
 impl OdometryIntegrator {
@@ -125,20 +126,49 @@ impl OdometryIntegrator {
             model,
             last: None,
             odom: Odometry::default(),
+            rejected: 0,
         }
+    }
+
+    /// Readings refused so far as implausible (see [`Self::update`]).
+    pub fn rejected_readings(&self) -> u64 {
+        self.rejected
+    }
+
+    /// Whether a wheel's count change over `dt_secs` is one the wheel can
+    /// make: at most 1.5 times its top speed, plus a few ticks of
+    /// quantisation. A counter that skips (a glitch, a reset, a wrap at the
+    /// wrong moment) moves by far more.
+    fn plausible(&self, delta_ticks: i16, dt_secs: f64) -> bool {
+        let ticks_per_rad = self.model.encoder_ticks_per_rev / std::f64::consts::TAU;
+        let most = 1.5 * self.model.max_wheel_speed_radps * ticks_per_rad * dt_secs.max(0.0) + 4.0;
+        f64::from(delta_ticks).abs() <= most
     }
 
     /// Folds in one encoder reading taken at `stamp_secs`. The first reading
     /// only sets the reference. Readings must come often enough that no wheel
-    /// turns more than half the counter range between two of them.
+    /// turns more than half the counter range between two of them. A
+    /// reading whose change no wheel could make in the time since the last
+    /// good one is refused (counted in [`Self::rejected_readings`]): the pose
+    /// holds, and the next reading is compared with the last good one, so a
+    /// one-off glitch loses no motion.
     pub fn update(&mut self, stamp_secs: f64, encoders: WheelEncoders) -> Odometry {
-        let Some((last_t, last_e)) = self.last.replace((stamp_secs, encoders)) else {
+        let Some((last_t, last_e)) = self.last else {
+            self.last = Some((stamp_secs, encoders));
             self.odom.stamp_secs = stamp_secs;
             return self.odom;
         };
+        let delta_l = encoders.left_ticks.wrapping_sub(last_e.left_ticks) as i16;
+        let delta_r = encoders.right_ticks.wrapping_sub(last_e.right_ticks) as i16;
+        if !(self.plausible(delta_l, stamp_secs - last_t) && self.plausible(delta_r, stamp_secs - last_t)) {
+            self.rejected += 1;
+            self.odom.stamp_secs = stamp_secs;
+            return self.odom;
+        }
+        self.last = Some((stamp_secs, encoders));
         let ticks_to_m = std::f64::consts::TAU * self.model.wheel_radius_m / self.model.encoder_ticks_per_rev;
-        let dl = f64::from(encoders.left_ticks.wrapping_sub(last_e.left_ticks) as i16) * ticks_to_m;
-        let dr = f64::from(encoders.right_ticks.wrapping_sub(last_e.right_ticks) as i16) * ticks_to_m;
+        let dl = f64::from(delta_l) * ticks_to_m;
+        let dr = f64::from(delta_r) * ticks_to_m;
         let ds = 0.5 * (dl + dr);
         let dyaw = (dr - dl) / self.model.wheel_separation_m;
         let pose = self.odom.odom_from_robot;
@@ -231,5 +261,36 @@ mod tests {
         let p = odo.odometry().odom_from_robot;
         assert!((p.x_m - expected).abs() < 1e-9, "{} vs {}", p.x_m, expected);
         assert!(p.y_m.abs() < 1e-12 && p.yaw_rad.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_counter_that_jumps_is_refused_without_losing_motion() {
+        let m = kobuki();
+        let (mut clean, mut glitched) = (OdometryIntegrator::new(m), OdometryIntegrator::new(m));
+        let reading = |t: u16| WheelEncoders {
+            left_ticks: t,
+            right_ticks: t.wrapping_add(t / 8),
+        };
+        for i in 0..=50u16 {
+            let t_secs = f64::from(i) * 0.1;
+            let true_ticks = 20_000 + 40 * i;
+            clean.update(t_secs, reading(true_ticks));
+            // Reading 20 wraps half the counter range early; reading 30 reads 0
+            // (a reset); both come back the next time.
+            let shown = match i {
+                20 => true_ticks.wrapping_add(32768),
+                30 => 0,
+                _ => true_ticks,
+            };
+            glitched.update(t_secs, reading(shown));
+        }
+        assert_eq!(clean.rejected_readings(), 0);
+        assert_eq!(glitched.rejected_readings(), 2);
+        let (a, b) = (clean.odometry().odom_from_robot, glitched.odometry().odom_from_robot);
+        assert!(
+            (a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9,
+            "{a:?} vs {b:?}"
+        );
+        assert!((a.yaw_rad - b.yaw_rad).abs() < 1e-9);
     }
 }

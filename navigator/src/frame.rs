@@ -33,7 +33,11 @@ impl Frame {
 /// Everything the navigator is given for one control step.
 #[derive(Clone, Copy, Debug)]
 pub struct SensorInput<'a> {
+    /// The newest camera frame; its `stamp_secs` may lie in the past (a
+    /// slow link, a frozen driver), which the navigator checks.
     pub frame: &'a Frame,
-    /// Encoder counters read at the frame's capture time.
+    /// Encoder counters, read at `now_secs`.
     pub encoders: WheelEncoders,
+    /// The robot's clock when the step runs (never behind the last step's).
+    pub now_secs: f64,
 }

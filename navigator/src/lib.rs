@@ -25,4 +25,4 @@ pub use drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand, WheelEnc
 pub use frame::{Frame, SensorInput};
 pub use geometry::{CameraIntrinsics, CameraModel, Pose2};
 pub use image::{DepthImage, Image, RgbImage};
-pub use navigator::{NavError, Navigator, NavigatorConfig, Perception, RobotModel, StepOutput, Task};
+pub use navigator::{FrameRefusal, NavError, Navigator, NavigatorConfig, Perception, RobotModel, StepOutput, Task};

@@ -67,6 +67,11 @@ pub struct NavigatorConfig {
     /// only filters by the mask afterwards. Results are the same either way.
     /// Worth it for networks, not for cheap modules. Off by default.
     pub parallel_perception: bool,
+    /// The oldest frame the navigator drives on: a frame captured longer
+    /// than this before the step (a frozen camera, a slow link), or not
+    /// newer than the last frame it used, is refused and the robot is
+    /// stopped ([`FrameRefusal`]).
+    pub max_frame_age_secs: f64,
 }
 
 impl Default for NavigatorConfig {
@@ -80,6 +85,7 @@ impl Default for NavigatorConfig {
             obstacle_boxes: false,
             floor_edge_obstacles: false,
             parallel_perception: false,
+            max_frame_age_secs: 0.3,
         }
     }
 }
@@ -118,9 +124,22 @@ pub enum NavError {
     Slic(#[from] crate::slic::SlicError),
 }
 
+/// Why the navigator would not drive on a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum FrameRefusal {
+    /// Captured `age_secs` before the step, more than `max_frame_age_secs`.
+    Stale { age_secs: f64 },
+    /// Not newer than the last frame used (a repeated or reordered frame).
+    NotNewer { last_stamp_secs: f64 },
+}
+
 /// What the navigator perceived and decided in its last step, for overlays and reports.
 #[derive(Clone, Debug, Default)]
 pub struct DebugRecord {
+    /// Set when this step refused its frame and stopped the robot; the
+    /// perception fields then still hold the last frame it used.
+    pub refused: Option<FrameRefusal>,
     pub seq: u64,
     pub stamp_secs: f64,
     pub state: String,
@@ -188,6 +207,7 @@ pub struct Navigator {
     baseless_feet: Vec<Vec2>,
     debug: DebugRecord,
     last_stamp: Option<f64>,
+    last_now: Option<f64>,
     frame_period_secs: f64,
 }
 
@@ -251,6 +271,7 @@ impl Navigator {
             baseless_feet: Vec::new(),
             debug: DebugRecord::default(),
             last_stamp: None,
+            last_now: None,
             frame_period_secs: 0.1,
         })
     }
@@ -261,6 +282,11 @@ impl Navigator {
 
     pub fn odometry(&self) -> Odometry {
         self.odometry.odometry()
+    }
+
+    /// Encoder readings the odometry refused as implausible so far.
+    pub fn odometry_rejected_readings(&self) -> u64 {
+        self.odometry.rejected_readings()
     }
 
     pub fn robot(&self) -> &RobotModel {
@@ -291,7 +317,41 @@ impl Navigator {
         self.odometry.update(stamp_secs, encoders)
     }
 
+    /// Why `frame` must not be driven on at `now_secs`, if it must not.
+    fn refusal(&self, frame: &Frame, now_secs: f64) -> Option<FrameRefusal> {
+        let age_secs = now_secs - frame.stamp_secs;
+        if age_secs > self.cfg.max_frame_age_secs {
+            return Some(FrameRefusal::Stale { age_secs });
+        }
+        match self.last_stamp {
+            Some(last) if frame.stamp_secs <= last => Some(FrameRefusal::NotNewer { last_stamp_secs: last }),
+            _ => None,
+        }
+    }
+
+    /// The step for a refused frame: the robot stops, the behaviour and the
+    /// maps are left as they were, and the debug record says why.
+    fn refuse(&mut self, frame: &Frame, odometry: Odometry, refusal: FrameRefusal) -> StepOutput {
+        let d = &mut self.debug;
+        d.refused = Some(refusal);
+        d.seq = frame.seq;
+        d.stamp_secs = frame.stamp_secs;
+        d.odometry = odometry;
+        d.litter.clear();
+        d.wall_objects.clear();
+        d.sweep_events.clear();
+        d.safety_limited_mps = Some(0.0);
+        StepOutput {
+            command: WheelCommand::STOP,
+            state: d.state.clone(),
+            done: false,
+            alerts: Vec::new(),
+        }
+    }
+
     /// One control step: perceive, decide, and return the wheel command.
+    /// A frame too old or not newer than the last one is refused: the robot
+    /// stops ([`FrameRefusal`], in the debug record).
     pub fn step(&mut self, input: SensorInput<'_>) -> Result<StepOutput, NavError> {
         let frame = input.frame;
         let (w, h) = frame.rgb.dimensions();
@@ -304,19 +364,32 @@ impl Navigator {
                 ),
             });
         }
-        if !frame.stamp_secs.is_finite() || self.last_stamp.is_some_and(|t| frame.stamp_secs < t) {
+        let now = input.now_secs;
+        if !now.is_finite() || self.last_now.is_some_and(|t| now < t) {
             return Err(NavError::BadInput {
                 seq: frame.seq,
-                reason: format!("time went backwards or is not finite ({})", frame.stamp_secs),
+                reason: format!("the clock went backwards or is not finite ({now})"),
             });
         }
-        if let Some(t) = self.last_stamp
-            && frame.stamp_secs > t
-        {
+        if !frame.stamp_secs.is_finite() || frame.stamp_secs > now + 1e-6 {
+            return Err(NavError::BadInput {
+                seq: frame.seq,
+                reason: format!(
+                    "capture time {} is not finite or after the step's time {now}",
+                    frame.stamp_secs
+                ),
+            });
+        }
+        self.last_now = Some(now);
+        // The wheels turned whatever the camera did.
+        let odom = self.odometry.update(now, input.encoders);
+        if let Some(refusal) = self.refusal(frame, now) {
+            return Ok(self.refuse(frame, odom, refusal));
+        }
+        if let Some(t) = self.last_stamp {
             self.frame_period_secs = 0.8 * self.frame_period_secs + 0.2 * (frame.stamp_secs - t);
         }
         self.last_stamp = Some(frame.stamp_secs);
-        let odom = self.odometry.update(frame.stamp_secs, input.encoders);
         let pose = odom.odom_from_robot;
         let camera = frame.camera();
 
@@ -564,6 +637,7 @@ impl Navigator {
         // Safety: never drive into what depth shows inside the stopping distance.
         let (v, limited) = self.safety_limit(v, w, stop_margin, front);
         let command = self.robot.drive.limit(v, w);
+        self.debug.refused = None;
         self.debug.seq = frame.seq;
         self.debug.stamp_secs = frame.stamp_secs;
         self.debug.odometry = odom;

@@ -6,6 +6,7 @@ pub mod dataset;
 pub mod draw;
 pub mod dump;
 pub mod eval;
+pub mod faults;
 pub mod learned;
 pub mod metrics;
 pub mod oracle;

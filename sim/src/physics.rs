@@ -96,11 +96,17 @@ pub struct RobotSim {
     /// Motor angular velocities `[left, right]`.
     motor_radps: [f64; 2],
     command: WheelCommand,
+    /// When the last command was set, and how long the base waits for the next.
+    command_at_secs: f64,
+    watchdog_secs: f64,
+    watchdog_stops_secs: Vec<f64>,
     wheel_angle_rad: [f64; 2],
     time_secs: f64,
     steps: u64,
     rng: ChaCha8Rng,
     slip_noise: Option<Normal<f64>>,
+    /// Slip on top of the configured one (a slippery stretch of floor).
+    extra_slip: f64,
     litter: Vec<LitterState>,
     touching: BTreeSet<InstanceId>,
     collisions: Vec<CollisionEvent>,
@@ -226,11 +232,15 @@ impl RobotSim {
             instance_names,
             motor_radps: [0.0; 2],
             command: WheelCommand::STOP,
+            command_at_secs: 0.0,
+            watchdog_secs: f64::INFINITY,
+            watchdog_stops_secs: Vec::new(),
             wheel_angle_rad: [0.0; 2],
             time_secs: 0.0,
             steps: 0,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x005E_ED0F_5117),
             slip_noise,
+            extra_slip: 0.0,
             litter,
             touching: BTreeSet::new(),
             collisions: Vec::new(),
@@ -260,6 +270,24 @@ impl RobotSim {
     /// Sets the wheel angular velocities the motors track from the next step on.
     pub fn set_command(&mut self, command: WheelCommand) {
         self.command = command;
+        self.command_at_secs = self.time_secs;
+    }
+
+    /// The base's watchdog: when no command has been set for `secs`, the
+    /// motors are told to stop (and decelerate within their limits), as a
+    /// real base does when its link goes quiet. Off (infinite) by default.
+    pub fn set_watchdog_secs(&mut self, secs: f64) {
+        self.watchdog_secs = if secs > 0.0 { secs } else { f64::INFINITY };
+    }
+
+    /// Times at which the watchdog stopped a moving command.
+    pub fn watchdog_stops_secs(&self) -> &[f64] {
+        &self.watchdog_stops_secs
+    }
+
+    /// Adds `slip` (0..=1) to both wheels' slip from the next step on.
+    pub fn set_extra_slip(&mut self, slip: f64) {
+        self.extra_slip = if slip.is_finite() { slip.clamp(0.0, 1.0) } else { 0.0 };
     }
 
     pub fn command(&self) -> WheelCommand {
@@ -337,6 +365,10 @@ impl RobotSim {
     pub fn step(&mut self) {
         let dt = self.config.dt_secs;
         let d = self.spec.drive;
+        if self.time_secs - self.command_at_secs > self.watchdog_secs && self.command != WheelCommand::STOP {
+            self.command = WheelCommand::STOP;
+            self.watchdog_stops_secs.push(self.time_secs);
+        }
         // Motors: track the command within acceleration and speed limits.
         let target = [self.command.left_wheel_radps, self.command.right_wheel_radps];
         let max_dw = d.max_wheel_accel_radps2 * dt;
@@ -350,7 +382,7 @@ impl RobotSim {
         let base_slip = [self.config.slip.left, self.config.slip.right];
         for i in 0..2 {
             let noise = self.slip_noise.map(|n| n.sample(&mut self.rng)).unwrap_or(0.0);
-            let slip = (base_slip[i] + noise).clamp(-0.5, 1.0);
+            let slip = (base_slip[i] + noise + self.extra_slip).clamp(-0.5, 1.0);
             ground[i] = self.motor_radps[i] * d.wheel_radius_m * (1.0 - slip);
             self.wheel_angle_rad[i] += self.motor_radps[i] * dt;
         }

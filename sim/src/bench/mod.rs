@@ -461,6 +461,7 @@ pub fn navigator(out_dir: &Path, quick: bool) -> Result<NavBench> {
                             left_ticks: ticks,
                             right_ticks: ticks,
                         },
+                        now_secs: frame.stamp_secs,
                     })?;
                     times.push(t0.elapsed().as_secs_f64() * 1e3);
                 }

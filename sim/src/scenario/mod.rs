@@ -18,6 +18,7 @@ use navigator::wallfollow::WallFollowConfig;
 use navigator::{NavigatorConfig, Pose2, Task};
 use serde::{Deserialize, Serialize};
 
+use crate::faults::FaultConfig;
 use crate::physics::PhysicsConfig;
 use crate::render::Shading;
 use crate::robot::{CleaningTool, RobotSpec};
@@ -59,6 +60,10 @@ struct RawScenario {
     sensor: SensorConfig,
     #[serde(default)]
     latency: LatencyConfig,
+    #[serde(default)]
+    faults: FaultConfig,
+    #[serde(default)]
+    base: BaseConfig,
     #[serde(default)]
     physics: Option<PhysicsConfig>,
     #[serde(default)]
@@ -223,6 +228,21 @@ pub struct LatencyConfig {
     pub jitter_secs: f64,
 }
 
+/// The robot base's own safety behaviour.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseConfig {
+    /// The base stops its wheels when no fresh command has come for this
+    /// long, as real bases do when their link goes quiet.
+    pub watchdog_secs: f64,
+}
+
+impl Default for BaseConfig {
+    fn default() -> Self {
+        Self { watchdog_secs: 0.5 }
+    }
+}
+
 /// An alert the run must raise.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -282,6 +302,8 @@ pub struct Scenario {
     pub perception: PerceptionConfig,
     pub sensor: SensorConfig,
     pub latency: LatencyConfig,
+    pub faults: FaultConfig,
+    pub base: BaseConfig,
     pub physics: PhysicsConfig,
     pub navigator: NavigatorConfig,
     pub criteria: Criteria,
@@ -437,6 +459,25 @@ impl Scenario {
             return Err(err(
                 "sensor.depth",
                 "dropout_prob must lie in 0..1 and the noise terms be non-negative".into(),
+            ));
+        }
+        raw.faults.validate().map_err(|e| err(&e.field, e.reason))?;
+        let period_secs = 1.0 / raw.camera.rate_hz;
+        let w = raw.base.watchdog_secs;
+        if !(w.is_finite() && w > period_secs && w <= 60.0) {
+            return Err(err(
+                "base.watchdog_secs",
+                format!(
+                    "must exceed the camera's frame period ({period_secs:.3} s, a command comes once a frame) \
+                     and be at most 60 s, got {w}"
+                ),
+            ));
+        }
+        let a = raw.navigator.max_frame_age_secs;
+        if !(a.is_finite() && a > 0.0 && a <= 60.0) {
+            return Err(err(
+                "navigator.max_frame_age_secs",
+                format!("must lie in (0, 60] s, got {a}"),
             ));
         }
         let mut p = raw.perception;
@@ -633,6 +674,8 @@ impl Scenario {
             perception: p,
             sensor: raw.sensor,
             latency: raw.latency,
+            faults: raw.faults,
+            base: raw.base,
             learned_criteria: raw.learned_criteria,
             physics,
             navigator: raw.navigator,

@@ -395,6 +395,9 @@ pub struct Report {
     pub events: Vec<EventRecord>,
     /// Seconds spent in each navigator state.
     pub state_time_secs: std::collections::BTreeMap<String, f64>,
+    /// The faults injected (`[faults]`), the frames the navigator refused
+    /// and the base watchdog's stops.
+    pub faults: crate::faults::FaultLog,
     pub timing: Timing,
 }
 
@@ -434,6 +437,7 @@ impl Report {
             alerts: Vec::new(),
             events: Vec::new(),
             state_time_secs: Default::default(),
+            faults: crate::faults::FaultLog::default(),
             timing: Timing::default(),
         }
     }

@@ -18,6 +18,7 @@ use super::report::*;
 use super::scoring::SweepScoring;
 use super::{DepthChoice, ModuleChoice, Scenario};
 use crate::dump::{self, DumpError};
+use crate::faults::{FaultInjector, FrameFate};
 use crate::oracle::{self, SharedTruth};
 use crate::physics::RobotSim;
 use crate::render::{CameraView, Gpu, RenderError, Renderer, Shading};
@@ -504,6 +505,10 @@ fn run_loop(
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
     let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
     let mut latency_rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x1A7E_C0DE);
+    let mut faults = FaultInjector::new(&sc.faults, sc.seed);
+    // The last frame delivered, kept only when the camera may freeze on it.
+    let mut frozen_frame: Option<Frame> = None;
+    sim.set_watchdog_secs(sc.base.watchdog_secs);
     let frame_period = 1.0 / sc.camera.rate_hz;
     let world_from_odom = sc.start;
 
@@ -584,46 +589,70 @@ fn run_loop(
             break;
         }
         let t = sim.time_secs();
-        if t + 1e-9 >= next_frame_t {
+        let at_frame = t + 1e-9 >= next_frame_t;
+        let fate = if at_frame {
             next_frame_t += frame_period;
+            faults.frame(t)
+        } else {
+            FrameFate::Lost
+        };
+        if at_frame && fate == FrameFate::Lost {
+            // A frame the camera took and the link lost: the counter moves on.
+            seq += 1;
+        }
+        if at_frame && fate != FrameFate::Lost {
             let pose = sim.pose();
             let view = CameraView {
                 intrinsics,
                 world_from_camera: world_from_robot(&pose) * robot_from_camera,
             };
-            let r0 = Instant::now();
-            {
-                let mut gt = crate::oracle::lock(&truth);
-                renderer.render_shaded_into(&view, shading, &mut gt.frame)?;
-                gt.seq = seq;
+            // A frozen camera hands over its last image again, capture time and all.
+            let frozen = match (fate, &frozen_frame) {
+                (FrameFate::Frozen, Some(f)) => Some(f.clone()),
+                _ => None,
+            };
+            let is_frozen = frozen.is_some();
+            let mut frame = if let Some(f) = frozen {
+                f
+            } else {
+                let r0 = Instant::now();
+                {
+                    let mut gt = crate::oracle::lock(&truth);
+                    renderer.render_shaded_into(&view, shading, &mut gt.frame)?;
+                    gt.seq = seq;
+                }
+                render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
+                let (rgb, depth) = {
+                    let mut gt = crate::oracle::lock(&truth);
+                    // The camera image moves into the frame (the oracles read only labels and
+                    // depth); the frame's old buffer goes back to be rendered into next time.
+                    let mut rgb = std::mem::take(&mut spare_rgb);
+                    std::mem::swap(&mut rgb, &mut gt.frame.rgb);
+                    sensor.apply_rgb(&mut rgb);
+                    let depth = spec.camera.has_depth.then(|| {
+                        let mut d = gt.frame.depth.clone();
+                        sensor.apply_depth(&mut d);
+                        d
+                    });
+                    (rgb, depth)
+                };
+                Frame {
+                    seq,
+                    stamp_secs: t,
+                    rgb,
+                    depth,
+                    intrinsics,
+                    robot_from_camera,
+                }
+            };
+            if !is_frozen && !sc.faults.frozen.is_empty() {
+                frozen_frame = Some(frame.clone());
             }
-            render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
-            let (rgb, depth) = {
-                let mut gt = crate::oracle::lock(&truth);
-                // The camera image moves into the frame (the oracles read only labels and
-                // depth); the frame's old buffer goes back to be rendered into next time.
-                let mut rgb = std::mem::take(&mut spare_rgb);
-                std::mem::swap(&mut rgb, &mut gt.frame.rgb);
-                sensor.apply_rgb(&mut rgb);
-                let depth = spec.camera.has_depth.then(|| {
-                    let mut d = gt.frame.depth.clone();
-                    sensor.apply_depth(&mut d);
-                    d
-                });
-                (rgb, depth)
-            };
-            let mut frame = Frame {
-                seq,
-                stamp_secs: t,
-                rgb,
-                depth,
-                intrinsics,
-                robot_from_camera,
-            };
             let n0 = Instant::now();
             let out = nav.step(SensorInput {
                 frame: &frame,
-                encoders: sim.encoders(),
+                encoders: faults.encoders(t, sim.encoders()),
+                now_secs: t,
             })?;
             nav_ms.push(n0.elapsed().as_secs_f64() * 1e3);
             let latency = if sc.latency.jitter_secs > 0.0 {
@@ -631,7 +660,8 @@ fn run_loop(
             } else {
                 sc.latency.mean_secs
             };
-            pending.push_back((t + latency.max(0.0), out.command));
+            let delay_secs = latency.max(0.0) + faults.command_delay_secs(t);
+            pending.push_back((t + delay_secs, out.command));
             let odom = nav.odometry().odom_from_robot;
             trajectory.push(TrajectorySample {
                 time_secs: t,
@@ -650,15 +680,21 @@ fn run_loop(
                 });
             }
             let dbg = nav.debug();
-            report.events.extend(scoring.frame(
-                t,
-                &pose,
-                &odom,
-                sim.litter(),
-                &crate::oracle::lock(&truth).frame.boxes,
-                dbg,
-                nav.sweep().map(|s| s.tracker()),
-            ));
+            if dbg.refused.is_some() {
+                faults.log.frames_refused += 1;
+            }
+            // A refused frame saw nothing new: the truth is scored on the frames used.
+            if dbg.refused.is_none() {
+                report.events.extend(scoring.frame(
+                    t,
+                    &pose,
+                    &odom,
+                    sim.litter(),
+                    &crate::oracle::lock(&truth).frame.boxes,
+                    dbg,
+                    nav.sweep().map(|s| s.tracker()),
+                ));
+            }
             if let Some((side, _)) = side {
                 let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
                 let f = dbg.follow.as_ref();
@@ -740,6 +776,7 @@ fn run_loop(
                 last_cmd = c;
             }
         }
+        sim.set_extra_slip(faults.extra_slip(t));
         if t >= next_rss_t {
             if let Some(mb) = status_mb("VmRSS:") {
                 // What the run keeps per frame for its report and plots (bytes in use).
@@ -809,6 +846,9 @@ fn run_loop(
 
     // ---- measurements ----
     report.sim_time_secs = sim.time_secs();
+    faults.log.encoder_readings_refused = nav.odometry_rejected_readings();
+    faults.log.watchdog_stops_secs = sim.watchdog_stops_secs().to_vec();
+    report.faults = faults.log;
     report.frames = seq;
     report.physics_steps = sim.steps();
     report.path_length_m = sim.path_length_m();
