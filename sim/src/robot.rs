@@ -133,9 +133,9 @@ impl RobotSpec {
     }
 
     pub fn from_file(path: &Path) -> Result<RobotSpec, LoadError> {
-        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Io {
             file: path.to_path_buf(),
-            source,
+            cause,
         })?;
         RobotSpec::from_str(&text, path)
     }

@@ -85,7 +85,8 @@ struct EvalArgs {
     backend: BackendArgs,
     /// Dataset folder (with dataset.json).
     dataset: PathBuf,
-    /// `oracle`, `learned`, `learned:DIR`, or `perturbed:dx=PIXELS,depth=SCALE`.
+    /// `oracle`, `learned`, `learned:models=DIR,seg=MODEL,depth=MODEL` (any of
+    /// the three), or `perturbed:dx=PIXELS,depth=SCALE`.
     #[arg(long, default_value = "oracle")]
     perception: String,
     #[arg(long, default_value = "test")]

@@ -118,9 +118,9 @@ fn default_min_px() -> u32 {
 
 impl DatasetSpec {
     pub fn from_file(path: &Path) -> Result<DatasetSpec, LoadError> {
-        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Io {
             file: path.to_path_buf(),
-            source,
+            cause,
         })?;
         let mut spec: DatasetSpec = crate::world::parse_toml(path, &text)?;
         let base = path.parent().map(Path::to_path_buf).unwrap_or_default();

@@ -30,9 +30,9 @@ pub const DEFAULT_SCENARIO: &str = "<built-in>/scenarios/default.toml";
 
 /// Reads a scenario or world file ([`crate::assets::read_source`]).
 pub fn read_source(path: &Path) -> Result<String, LoadError> {
-    crate::assets::read_source(path).map_err(|source| LoadError::Io {
+    crate::assets::read_source(path).map_err(|cause| LoadError::Io {
         file: path.to_path_buf(),
-        source,
+        cause,
     })
 }
 
@@ -328,9 +328,9 @@ impl Scenario {
         let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
         let world_path = base.join(&raw.world);
         let world_text = read_source(&world_path).map_err(|e| match e {
-            LoadError::Io { source, .. } => err(
+            LoadError::Io { cause, .. } => err(
                 "world",
-                format!("cannot read world file {}: {source}", world_path.display()),
+                format!("cannot read world file {}: {cause}", world_path.display()),
             ),
             other => other,
         })?;

@@ -39,12 +39,10 @@ const DEFAULT_AMBIENT: f32 = 0.35;
 /// What went wrong loading a world (or any other file the simulator reads).
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        file: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The cause is part of the message (and not a separate `source`, which
+    /// error reporters would print a second time).
+    #[error("{file}: cannot read: {cause}")]
+    Io { file: PathBuf, cause: std::io::Error },
     #[error("{file}: {field}: {reason}")]
     Invalid {
         file: PathBuf,
@@ -278,9 +276,9 @@ impl World {
     /// Reads and validates a world file. `seed` drives litter scatters that
     /// do not fix their own seed.
     pub fn from_file(path: &Path, seed: u64) -> Result<World, LoadError> {
-        let text = crate::assets::read_source(path).map_err(|source| LoadError::Io {
+        let text = crate::assets::read_source(path).map_err(|cause| LoadError::Io {
             file: path.to_path_buf(),
-            source,
+            cause,
         })?;
         World::from_str(&text, path, seed)
     }
