@@ -247,7 +247,7 @@ fn doorways_are_found_between_wall_pieces_in_line() {
 }
 
 #[test]
-fn doorway_options_out_of_range_name_their_field() {
+fn options_out_of_range_name_their_field() {
     let dir = out("doorway_spec");
     std::fs::create_dir_all(&dir).expect("dir");
     for (extra, field) in [
@@ -260,6 +260,19 @@ fn doorway_options_out_of_range_name_their_field() {
             "[scenes_params]\ndoorway_width_m = [1.0, 0.5]\n",
             "scenes_params.doorway_width_m",
         ),
+        ("max_motion_m = 0\n", "max_motion_m"),
+        ("max_motion_m = -0.1\n", "max_motion_m"),
+        ("max_turn_rad = nan\n", "max_turn_rad"),
+        ("split = [nan, 0, 1]\n", "split[0]"),
+        (
+            "[scenes_params]\nwall_height_m = [0.5, 0.5]\n",
+            "scenes_params.wall_height_m",
+        ),
+        (
+            "[scenes_params]\nwall_height_m = [2.5, 1e30]\n",
+            "scenes_params.wall_height_m",
+        ),
+        ("[scenes_params]\nlitter = [100000, 100000]\n", "scenes_params.litter"),
     ] {
         let path = dir.join("spec.toml");
         std::fs::write(

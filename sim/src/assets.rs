@@ -59,12 +59,41 @@ pub fn built_in(name: &str) -> Option<&'static str> {
     BUILT_IN.iter().find(|(n, _)| *n == name).map(|(_, text)| *text)
 }
 
+/// The largest scenario, world, robot or dataset file read: far above any
+/// real one (the shipped worlds are a few kilobytes).
+pub const MAX_SOURCE_BYTES: u64 = 4 << 20;
+
+/// Reads a text file of at most [`MAX_SOURCE_BYTES`] (so `/dev/zero` or a
+/// huge file named by mistake is an error, not gigabytes of memory).
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path)?;
+    if !file.metadata()?.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a folder, a device or a pipe)",
+        ));
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_SOURCE_BYTES + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_SOURCE_BYTES {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "larger than {} MB: not a scenario, world or spec file",
+                MAX_SOURCE_BYTES >> 20
+            ),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"))
+}
+
 /// Reads a scenario or world file: a path under [`BUILT_IN_ROOT`] from the
 /// binary (`..` resolved lexically, so a built-in scenario's relative world
-/// path works), any other from disk.
+/// path works), any other from disk ([`read_text`]).
 pub fn read_source(path: &Path) -> std::io::Result<String> {
     let Ok(rest) = path.strip_prefix(BUILT_IN_ROOT) else {
-        return std::fs::read_to_string(path);
+        return read_text(path);
     };
     let mut parts: Vec<String> = Vec::new();
     for c in rest.components() {

@@ -12,16 +12,25 @@ use crate::render::{InstanceBox, RenderedFrame};
 use crate::world::SemanticClass;
 
 #[derive(Debug, thiserror::Error)]
-#[error("writing {path}: {reason}")]
+/// A frame or report file that could not be written, or a dumped file that
+/// could not be read back; `reason` says which.
+#[error("{path}: {reason}")]
 pub struct DumpError {
     pub path: String,
     pub reason: String,
 }
 
+fn read_err(path: &Path, e: impl std::fmt::Display) -> DumpError {
+    DumpError {
+        path: path.display().to_string(),
+        reason: format!("cannot read: {e}"),
+    }
+}
+
 fn dump_err(path: &Path, e: impl std::fmt::Display) -> DumpError {
     DumpError {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        reason: format!("cannot write: {e}"),
     }
 }
 
@@ -36,9 +45,76 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DumpError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.partial"));
+    // A name no other writer uses: two processes writing the same file
+    // each rename their own complete copy.
+    static SERIAL: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let serial = SERIAL.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{name}.{}.{serial}.partial", std::process::id()));
     std::fs::write(&tmp, bytes).map_err(|e| dump_err(path, e))?;
     std::fs::rename(&tmp, path).map_err(|e| dump_err(path, e))
+}
+
+/// A run's hold on its output folder: a `.lock` file naming the process,
+/// created only if no live process holds it, removed when dropped.
+#[derive(Debug)]
+pub struct FolderLock {
+    path: std::path::PathBuf,
+}
+
+/// Why a run may not write into a folder.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    #[error("{dir}: another run (process {pid}) is writing into this folder; give another --out")]
+    Held { dir: std::path::PathBuf, pid: u32 },
+    #[error("{dir}: cannot take the folder for this run: {cause}")]
+    Io {
+        dir: std::path::PathBuf,
+        cause: std::io::Error,
+    },
+}
+
+impl FolderLock {
+    pub fn take(dir: &Path) -> Result<FolderLock, LockError> {
+        let io = |cause| LockError::Io {
+            dir: dir.to_path_buf(),
+            cause,
+        };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let path = dir.join(".lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    write!(f, "{}", std::process::id()).map_err(io)?;
+                    return Ok(FolderLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let pid = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|s| s.trim().parse::<u32>().ok());
+                    match pid {
+                        // A holder that is still alive (on Linux, /proc tells).
+                        Some(pid) if pid != std::process::id() && Path::new(&format!("/proc/{pid}")).exists() => {
+                            return Err(LockError::Held {
+                                dir: dir.to_path_buf(),
+                                pid,
+                            });
+                        }
+                        // A lock left by a killed run, or by this process: take it over.
+                        _ => std::fs::remove_file(&path).map_err(io)?,
+                    }
+                }
+                Err(e) => return Err(io(e)),
+            }
+        }
+        Err(io(std::io::Error::other("the lock file keeps coming back")))
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 fn encode_png<P: image::PixelWithColorType>(
@@ -93,21 +169,21 @@ pub fn depth_to_mm(d: f32) -> u16 {
 
 /// Reads a 16-bit millimetre depth PNG back into metres.
 pub fn load_depth_mm16(path: &Path) -> Result<DepthImage, DumpError> {
-    let img = image::open(path).map_err(|e| dump_err(path, e))?.into_luma16();
+    let img = image::open(path).map_err(|e| read_err(path, e))?.into_luma16();
     let (w, h) = img.dimensions();
     DepthImage::from_vec(
         w,
         h,
         img.into_raw().into_iter().map(|mm| f32::from(mm) / 1000.0).collect(),
     )
-    .map_err(|e| dump_err(path, e))
+    .map_err(|e| read_err(path, e))
 }
 
 pub fn load_rgb(path: &Path) -> Result<RgbImage, DumpError> {
-    let img = image::open(path).map_err(|e| dump_err(path, e))?.into_rgb8();
+    let img = image::open(path).map_err(|e| read_err(path, e))?.into_rgb8();
     let (w, h) = img.dimensions();
     let px: Vec<[u8; 3]> = img.into_raw().chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    RgbImage::from_vec(w, h, px).map_err(|e| dump_err(path, e))
+    RgbImage::from_vec(w, h, px).map_err(|e| read_err(path, e))
 }
 
 /// False-colour depth for people (Turbo, near = blue, far = red; black = no depth).

@@ -148,20 +148,41 @@ pub struct ModelSet {
 impl ModelSet {
     pub fn open(dir: &Path, threads: usize) -> Result<ModelSet, ModelError> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|_| ModelError::NoManifest {
+        let text = crate::assets::read_text(&path).map_err(|_| ModelError::NoManifest {
             path: path.clone(),
             searched: crate::assets::search_description(),
         })?;
-        let manifest = ModelManifest::parse(&text).map_err(|e| ModelError::Manifest {
+        let set = ModelSet::from_manifest(dir, &text, threads)?;
+        MODELS_LOGGED.call_once(|| eprintln!("models: {}", dir.display()));
+        Ok(set)
+    }
+
+    /// A model folder from its manifest's text (`dir` holds the files).
+    pub fn from_manifest(dir: &Path, text: &str, threads: usize) -> Result<ModelSet, ModelError> {
+        let path = dir.join("manifest.json");
+        let manifest = ModelManifest::parse(text).map_err(|e| ModelError::Manifest {
             path: path.clone(),
             reason: e.to_string(),
         })?;
-        MODELS_LOGGED.call_once(|| eprintln!("models: {}", dir.display()));
         Ok(ModelSet {
             dir: dir.to_path_buf(),
             manifest,
             threads,
         })
+    }
+
+    /// Checks a model file's bytes against the manifest's sha256.
+    pub fn verify(spec: &ModelSpec, bytes: &[u8], path: &Path) -> Result<(), ModelError> {
+        let actual = hex(&Sha256::digest(bytes));
+        if actual.eq_ignore_ascii_case(&spec.sha256) {
+            Ok(())
+        } else {
+            Err(ModelError::Checksum {
+                path: path.to_path_buf(),
+                actual,
+                expected: spec.sha256.clone(),
+            })
+        }
     }
 
     /// The spec and verified bytes of a model.
@@ -182,14 +203,7 @@ impl ModelSet {
             path: path.clone(),
             source,
         })?;
-        let actual = hex(&Sha256::digest(&bytes));
-        if !actual.eq_ignore_ascii_case(&spec.sha256) {
-            return Err(ModelError::Checksum {
-                path,
-                actual,
-                expected: spec.sha256.clone(),
-            });
-        }
+        ModelSet::verify(spec, &bytes, &path)?;
         Ok((spec.clone(), bytes, path))
     }
 

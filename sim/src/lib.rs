@@ -7,6 +7,7 @@ pub mod draw;
 pub mod dump;
 pub mod eval;
 pub mod faults;
+pub mod hostile;
 pub mod learned;
 pub mod metrics;
 pub mod oracle;

@@ -133,7 +133,7 @@ impl RobotSpec {
     }
 
     pub fn from_file(path: &Path) -> Result<RobotSpec, LoadError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Io {
+        let text = crate::assets::read_text(path).map_err(|cause| LoadError::Io {
             file: path.to_path_buf(),
             cause,
         })?;
@@ -240,7 +240,7 @@ impl RobotSpec {
             return r;
         }
         let p = base_dir.join(reference);
-        if p.exists() {
+        if !reference.trim().is_empty() && p.is_file() {
             return RobotSpec::from_file(&p);
         }
         Err(LoadError::invalid(

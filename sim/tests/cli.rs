@@ -130,6 +130,11 @@ fn bad_command_line_values_exit_2() {
         vec!["--set", "task.no_such_key=1"],
         vec!["--set", "task.offset_m=wide"],
         vec!["--set", "seed.x=1"],
+        vec!["--time-limit", "1e12"],
+        vec!["--seed", "18446744073709551615"],
+        vec!["--seeds", "9223372036854775808"],
+        vec!["--set", "task.cruise_speed_mps=nan"],
+        vec!["--set", "faults.drop_probability=2"],
     ] {
         let res = sim()
             .arg(repo().join("scenarios/wall_door_right.toml"))
@@ -144,6 +149,79 @@ fn bad_command_line_values_exit_2() {
             String::from_utf8_lossy(&res.stderr)
         );
     }
+}
+
+#[test]
+fn bad_render_values_exit_2_with_a_message() {
+    for (args, phrase) in [
+        (vec!["--size", "8192x8192"], "--size"),
+        (vec!["--size", "5000x5000"], "--size"),
+        (vec!["--pan", "nan"], "--pan"),
+        (vec!["--tilt", "inf"], "--tilt"),
+    ] {
+        let res = sim()
+            .args([
+                "render",
+                "<built-in>/worlds/office.toml",
+                "--robot",
+                "turtlebot2",
+                "--out",
+            ])
+            .arg(out("bad_render"))
+            .args(&args)
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(phrase) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// A large garbage file is refused with a short message, not echoed.
+#[test]
+fn a_huge_garbage_file_gets_a_short_message() {
+    let dir = out("garbage");
+    std::fs::create_dir_all(&dir).expect("dir");
+    for (name, size) in [("long_line.toml", 1usize << 20), ("huge.toml", 50 << 20)] {
+        let path = dir.join(name);
+        std::fs::write(&path, vec![b'x'; size]).expect("write garbage");
+        let res = sim().arg(&path).arg("--quiet").output().expect("runs");
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(2), "{err}");
+        assert!(err.len() < 2000, "{} bytes of error output", err.len());
+        assert!(err.contains(name), "{err}");
+        let _ = std::fs::remove_file(&path);
+    }
+}
+
+/// A second run into a folder a live run holds is refused; a lock left by a
+/// killed run is taken over.
+#[test]
+fn a_folder_another_run_holds_is_refused() {
+    let o = out("locked");
+    let lock = sim::dump::FolderLock::take(&o).expect("the test takes the folder");
+    // This process holds the lock: a child `sim` sees a live holder.
+    let res = sim()
+        .arg(repo().join("scenarios/wall_door_right.toml"))
+        .args(["--quiet", "--frames", "none", "--time-limit", "1", "--out"])
+        .arg(&o)
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(2), "{err}");
+    assert!(err.contains("another run"), "{err}");
+    assert!(!o.join("report.json").exists(), "the refused run wrote a report");
+    drop(lock);
+    // A stale lock (no such process) does not stop a run.
+    std::fs::write(o.join(".lock"), "4000000000").expect("stale lock");
+    let res = sim()
+        .arg(repo().join("scenarios/wall_door_right.toml"))
+        .args(["--quiet", "--frames", "none", "--time-limit", "1", "--out"])
+        .arg(&o)
+        .output()
+        .expect("runs");
+    assert_eq!(res.status.code(), Some(1), "{}", String::from_utf8_lossy(&res.stderr));
+    assert!(!o.join(".lock").exists(), "the lock is removed when the run ends");
 }
 
 #[test]

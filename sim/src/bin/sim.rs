@@ -221,8 +221,8 @@ struct RenderArgs {
 fn parse_size(s: &str) -> Result<(u32, u32)> {
     let (w, h) = s.split_once('x').context("--size must look like 320x240")?;
     let (w, h): (u32, u32) = (w.trim().parse()?, h.trim().parse()?);
-    if w == 0 || h == 0 {
-        bail!("--size must be positive");
+    if !(8..=4096).contains(&w) || !(8..=4096).contains(&h) {
+        bail!("--size: width and height must lie in 8..=4096 pixels, got {w}x{h}");
     }
     Ok((w, h))
 }
@@ -240,6 +240,13 @@ fn parse_pose(s: &str) -> Result<Pose2> {
 }
 
 fn render(args: &RenderArgs) -> Result<()> {
+    for (flag, v) in [("--pan", args.pan), ("--tilt", args.tilt)] {
+        if let Some(v) = v
+            && !(v.is_finite() && v.abs() <= std::f32::consts::PI)
+        {
+            bail!("{flag} must be an angle in radians within [-pi, pi], got {v}");
+        }
+    }
     let world = World::from_file(&args.world, args.seed)?;
     let robot = RobotSpec::resolve(&args.robot, &std::env::current_dir()?)?;
     let pose = match (&args.pose, &args.spawn) {
@@ -297,9 +304,12 @@ fn run(args: &RunArgs) -> Result<u8> {
         file = file.with_overrides(&args.set)?;
     }
     if let Some(t) = args.time_limit
-        && !(t.is_finite() && t > 0.0)
+        && !(t.is_finite() && t > 0.0 && t <= 86_400.0)
     {
-        bail!("--time-limit must be a positive number of seconds");
+        bail!("--time-limit must be a number of seconds in (0, 86400] (a day), got {t}");
+    }
+    if let Some(s) = args.seed {
+        check_seed("--seed", s)?;
     }
     let seeds = args.seeds.as_deref().map(parse_seeds).transpose()?;
     // The file as run with one seed: reseeding reloads the file, so the
@@ -421,13 +431,26 @@ fn run(args: &RunArgs) -> Result<u8> {
 }
 
 /// `--seeds`: `1-5`, `1,4,9`, `1-3,7`.
+/// Seeds are TOML integers in scenario files: at most `i64::MAX`.
+fn check_seed(flag: &str, seed: u64) -> Result<()> {
+    if i64::try_from(seed).is_err() {
+        bail!(
+            "{flag}: a seed must be at most {} (a scenario file's integer), got {seed}",
+            i64::MAX
+        );
+    }
+    Ok(())
+}
+
 fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
     let mut seeds = Vec::new();
     for part in spec.split(',').map(str::trim) {
         let num = |t: &str| {
-            t.trim()
+            let s = t
+                .trim()
                 .parse::<u64>()
-                .with_context(|| format!("--seeds {spec}: `{t}` is not a seed (a whole number)"))
+                .with_context(|| format!("--seeds {spec}: `{t}` is not a seed (a whole number)"))?;
+            check_seed("--seeds", s).map(|_| s)
         };
         match part.split_once('-') {
             Some((a, b)) => {
@@ -550,7 +573,8 @@ fn bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn dataset(args: &DatasetArgs) -> Result<()> {
+/// 0 written, 1 interrupted (the dataset says it is incomplete), 2 bad input.
+fn dataset(args: &DatasetArgs) -> Result<u8> {
     let spec = sim::dataset::DatasetSpec::from_file(&args.spec)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -562,7 +586,14 @@ fn dataset(args: &DatasetArgs) -> Result<()> {
         });
     }
     let progress = !args.quiet && std::io::stderr().is_terminal();
-    let m = sim::dataset::generate(&spec, &args.out, args.resume, progress, &stop)?;
+    let m = match sim::dataset::generate(&spec, &args.out, args.resume, progress, &stop) {
+        Ok(m) => m,
+        Err(e) if stop.load(Ordering::SeqCst) => {
+            eprintln!("{e:#}");
+            return Ok(1);
+        }
+        Err(e) => return Err(e),
+    };
     println!(
         "dataset `{}`: {} frames ({:?}) in {:.1} s ({:.1} frames/s) -> {}",
         m.name,
@@ -572,7 +603,7 @@ fn dataset(args: &DatasetArgs) -> Result<()> {
         m.frames_written as f64 / m.seconds.max(1e-9),
         args.out.display()
     );
-    Ok(())
+    Ok(0)
 }
 
 fn eval(args: &EvalArgs) -> Result<()> {
@@ -652,7 +683,7 @@ fn main() -> ExitCode {
         Some(Command::Render(a)) => render(a).map(|_| 0),
         Some(Command::Run(a)) => run(a),
         Some(Command::Bench(a)) => bench(a).map(|_| 0),
-        Some(Command::Dataset(a)) => dataset(a).map(|_| 0),
+        Some(Command::Dataset(a)) => dataset(a),
         Some(Command::Eval(a)) => eval(a).map(|_| 0),
         None => run(&cli.run),
     };

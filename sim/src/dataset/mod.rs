@@ -118,11 +118,17 @@ fn default_min_px() -> u32 {
 
 impl DatasetSpec {
     pub fn from_file(path: &Path) -> Result<DatasetSpec, LoadError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| LoadError::Io {
+        let text = crate::assets::read_text(path).map_err(|cause| LoadError::Io {
             file: path.to_path_buf(),
             cause,
         })?;
-        let mut spec: DatasetSpec = crate::world::parse_toml(path, &text)?;
+        DatasetSpec::from_str(&text, path)
+    }
+
+    /// A spec from its text; `path` names it in errors and anchors its
+    /// relative world paths.
+    pub fn from_str(text: &str, path: &Path) -> Result<DatasetSpec, LoadError> {
+        let mut spec: DatasetSpec = crate::world::parse_toml(path, text)?;
         let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
         for (i, w) in spec.worlds.iter_mut().enumerate() {
             let resolved = base.join(&*w);
@@ -167,7 +173,68 @@ impl DatasetSpec {
                 "must lie in 0..=0.25 (it takes its share from the free-roaming poses)".into(),
             ));
         }
+        if u64::from(spec.scenes) * u64::from(spec.frames_per_scene) > 10_000_000 || spec.scenes > 1_000_000 {
+            return Err(err(
+                "scenes",
+                "at most 1000000 scenes and 10000000 frames in a dataset".into(),
+            ));
+        }
+        if !(spec.max_motion_m > 0.0 && spec.max_motion_m <= 1.0) {
+            return Err(err(
+                "max_motion_m",
+                format!("must lie in (0, 1] m, got {}", spec.max_motion_m),
+            ));
+        }
+        if !(spec.max_turn_rad > 0.0 && spec.max_turn_rad <= std::f64::consts::PI) {
+            return Err(err(
+                "max_turn_rad",
+                format!("must lie in (0, pi] rad, got {}", spec.max_turn_rad),
+            ));
+        }
         let sp = &spec.scenes_params;
+        let span = |f: &str, r: [f64; 2], lo: f64, hi: f64| -> Result<(), LoadError> {
+            if lo <= r[0] && r[0] <= r[1] && r[1] <= hi {
+                Ok(())
+            } else {
+                Err(err(
+                    &format!("scenes_params.{f}"),
+                    format!("must be [min, max] with {lo} <= min <= max <= {hi}, got {r:?}"),
+                ))
+            }
+        };
+        span("room_size_m", sp.room_size_m, 2.0, 30.0)?;
+        span("corridor_width_m", sp.corridor_width_m, 1.0, 6.0)?;
+        span("corridor_length_m", sp.corridor_length_m, 2.0, 50.0)?;
+        // Doors stand 2.15 m tall.
+        span("wall_height_m", sp.wall_height_m, 2.25, 10.0)?;
+        span("ambient", sp.ambient, 0.0, 1.0)?;
+        span("light_intensity", sp.light_intensity, 0.0, 50.0)?;
+        let count = |f: &str, r: [u32; 2], hi: u32| -> Result<(), LoadError> {
+            if r[0] <= r[1] && r[1] <= hi {
+                Ok(())
+            } else {
+                Err(err(
+                    &format!("scenes_params.{f}"),
+                    format!("must be [min, max] with min <= max <= {hi}, got {r:?}"),
+                ))
+            }
+        };
+        count("fixtures", sp.fixtures, 50)?;
+        count("obstacles", sp.obstacles, 30)?;
+        count("litter", sp.litter, 100)?;
+        count("lights", sp.lights, 10)?;
+        for (f, v) in [
+            ("corridor_share", sp.corridor_share),
+            ("l_shape_share", sp.l_shape_share),
+            ("random_colour_share", sp.random_colour_share),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(err(
+                    &format!("scenes_params.{f}"),
+                    format!("must lie in 0..=1, got {v}"),
+                ));
+            }
+        }
         if !(0.0..=1.0).contains(&sp.partition_share) {
             return Err(err("scenes_params.partition_share", "must lie in 0..=1".into()));
         }

@@ -368,6 +368,21 @@ impl Scenario {
                 Pose2::new(f64::from(s.x_m), f64::from(s.y_m), f64::from(s.yaw_rad))
             }
         };
+        let start_field = if raw.pose.is_some() { "pose" } else { "spawn" };
+        if let Some((what, d)) = world.nearest_solid(glam::Vec2::new(start.x_m as f32, start.y_m as f32))
+            && d < robot.body_radius_m
+        {
+            return Err(err(
+                start_field,
+                format!(
+                    "the robot's body (radius {:.3} m) at ({:.2}, {:.2}) overlaps {what}, whose outline is {:.3} m from its centre",
+                    robot.body_radius_m,
+                    start.x_m,
+                    start.y_m,
+                    d.max(0.0)
+                ),
+            ));
+        }
         if !(raw.time_limit_secs.is_finite() && raw.time_limit_secs > 0.0 && raw.time_limit_secs <= 86_400.0) {
             return Err(err(
                 "time_limit_secs",
@@ -421,10 +436,10 @@ impl Scenario {
             ));
         }
         let physics = raw.physics.unwrap_or_default();
-        if !(physics.dt_secs > 0.0 && physics.dt_secs <= 0.02) {
+        if !(physics.dt_secs >= 1e-4 && physics.dt_secs <= 0.02) {
             return Err(err(
                 "physics.dt_secs",
-                format!("must lie in (0, 0.02], got {}", physics.dt_secs),
+                format!("must lie in [0.0001, 0.02] s, got {}", physics.dt_secs),
             ));
         }
         let slip = physics.slip;
@@ -473,6 +488,28 @@ impl Scenario {
                 ),
             ));
         }
+        let slic = raw.navigator.slic;
+        if !(4..=5000).contains(&slic.num_superpixels) {
+            return Err(err(
+                "navigator.slic.num_superpixels",
+                format!("must lie in 4..=5000, got {}", slic.num_superpixels),
+            ));
+        }
+        if !(1..=100).contains(&slic.iterations) || !(slic.compactness > 0.0) {
+            return Err(err(
+                "navigator.slic",
+                format!(
+                    "iterations must lie in 1..=100 and compactness be positive, got {} and {}",
+                    slic.iterations, slic.compactness
+                ),
+            ));
+        }
+        if !(8..=4096).contains(&raw.navigator.slic_max_width_px) {
+            return Err(err(
+                "navigator.slic_max_width_px",
+                format!("must lie in 8..=4096, got {}", raw.navigator.slic_max_width_px),
+            ));
+        }
         let a = raw.navigator.max_frame_age_secs;
         if !(a.is_finite() && a > 0.0 && a <= 60.0) {
             return Err(err(
@@ -516,8 +553,25 @@ impl Scenario {
                         "sweeping needs a litter detector (`oracle` or `learned`)".into(),
                     ));
                 }
-                if s.cruise_speed_mps <= 0.0 || s.approach_speed_mps <= 0.0 {
-                    return Err(err("task.cruise_speed_mps", "speeds must be positive".into()));
+                for (f, v) in [
+                    ("task.cruise_speed_mps", s.cruise_speed_mps),
+                    ("task.approach_speed_mps", s.approach_speed_mps),
+                ] {
+                    if !(v > 0.0 && v <= 2.0) {
+                        return Err(err(f, format!("must be a speed in (0, 2] m/s, got {v}")));
+                    }
+                }
+                if !(s.coverage_cell_m >= 0.05 && s.coverage_cell_m <= 2.0) {
+                    return Err(err(
+                        "task.coverage_cell_m",
+                        format!("must lie in [0.05, 2] m, got {}", s.coverage_cell_m),
+                    ));
+                }
+                if !(0..=50).contains(&s.frontier_gain_radius_cells) {
+                    return Err(err(
+                        "task.frontier_gain_radius_cells",
+                        format!("must lie in 0..=50 cells, got {}", s.frontier_gain_radius_cells),
+                    ));
                 }
                 if !(s.inspect_item_size_m > 0.0 && s.inspect_item_size_m < 1.0) {
                     return Err(err(
@@ -559,10 +613,16 @@ impl Scenario {
                     ));
                 }
                 let m = &s.map;
-                if !(m.cell_m > 0.0 && m.cell_m <= 1.0) {
+                if !(m.cell_m >= 0.02 && m.cell_m <= 1.0) {
                     return Err(err(
                         "task.map.cell_m",
-                        format!("must lie in (0, 1] m, got {}", m.cell_m),
+                        format!("must lie in [0.02, 1] m, got {}", m.cell_m),
+                    ));
+                }
+                if !(1..=4000).contains(&m.max_cells_per_side) {
+                    return Err(err(
+                        "task.map.max_cells_per_side",
+                        format!("must lie in 1..=4000, got {}", m.max_cells_per_side),
                     ));
                 }
                 if !(m.see_over_m >= 0.0 && m.see_over_m.is_finite()) {

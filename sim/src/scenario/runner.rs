@@ -87,6 +87,8 @@ pub enum RunError {
     Output(#[from] DumpError),
     #[error(transparent)]
     Models(#[from] crate::learned::ModelError),
+    #[error(transparent)]
+    Locked(#[from] dump::LockError),
 }
 
 /// Builds the perception modules a scenario asks for.
@@ -443,6 +445,7 @@ fn peak_rss_mb() -> Option<f64> {
 /// Runs a scenario to the end (or until `stop` is set) and writes its outputs.
 pub fn run(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool) -> Result<Report, RunError> {
     let wall_start = Instant::now();
+    let _lock = dump::FolderLock::take(&opts.out_dir)?;
     let mut report = Report::running(sc);
     write_report(opts, &report)?;
     // Frames of an earlier run into the same folder would mix with this one's.
@@ -467,7 +470,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions, stop: &AtomicBool) -> Result<Report
 fn write_report(opts: &RunOptions, report: &Report) -> Result<(), DumpError> {
     let json = serde_json::to_vec_pretty(report).map_err(|e| DumpError {
         path: "report.json".into(),
-        reason: e.to_string(),
+        reason: format!("cannot write: {e}"),
     })?;
     dump::write_atomic(&opts.out_dir.join("report.json"), &json)
 }
@@ -728,7 +731,7 @@ fn run_loop(
                 if !frames_dir_made {
                     std::fs::create_dir_all(&dir).map_err(|e| DumpError {
                         path: dir.display().to_string(),
-                        reason: e.to_string(),
+                        reason: format!("cannot write: {e}"),
                     })?;
                     frames_dir_made = true;
                 }
@@ -738,7 +741,7 @@ fn run_loop(
                     let boxes =
                         serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).map_err(|e| DumpError {
                             path: path.display().to_string(),
-                            reason: e.to_string(),
+                            reason: format!("cannot write: {e}"),
                         })?;
                     dump::write_atomic(&path, &boxes)?;
                 }

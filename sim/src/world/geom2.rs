@@ -112,9 +112,46 @@ impl Footprint {
     }
 }
 
+/// The first pair of non-adjacent edges of a closed polygon that cross or
+/// touch (edge `i` runs from vertex `i` to `i + 1`), if any.
+pub fn first_crossing(poly: &[Vec2]) -> Option<(usize, usize)> {
+    let n = poly.len();
+    let cross = |o: Vec2, a: Vec2, b: Vec2| (a - o).perp_dot(b - o);
+    let meets = |a: Vec2, b: Vec2, c: Vec2, d: Vec2| {
+        let (d1, d2) = (cross(c, d, a), cross(c, d, b));
+        let (d3, d4) = (cross(a, b, c), cross(a, b, d));
+        (d1 * d2 <= 0.0) && (d3 * d4 <= 0.0) && !(d1 == 0.0 && d2 == 0.0 && d3 == 0.0 && d4 == 0.0)
+    };
+    for i in 0..n {
+        for j in i + 2..n {
+            if i == 0 && j == n - 1 {
+                continue;
+            }
+            if meets(poly[i], poly[(i + 1) % n], poly[j], poly[(j + 1) % n]) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bow_tie_crosses_itself_and_a_square_or_an_l_does_not() {
+        let v = |p: &[[f32; 2]]| p.iter().map(|q| Vec2::from(*q)).collect::<Vec<_>>();
+        assert_eq!(first_crossing(&v(&[[0., 0.], [1., 0.], [1., 1.], [0., 1.]])), None);
+        assert_eq!(
+            first_crossing(&v(&[[0., 0.], [4., 0.], [4., 1.], [1., 1.], [1., 3.], [0., 3.]])),
+            None
+        );
+        assert_eq!(
+            first_crossing(&v(&[[0., 0.], [1., 1.], [1., 0.], [0., 1.]])),
+            Some((0, 2))
+        );
+    }
 
     #[test]
     fn polygon_tests() {

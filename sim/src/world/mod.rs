@@ -29,6 +29,14 @@ use raw::{Face, RawWorld};
 pub type InstanceId = u32;
 
 const DEFAULT_WALL_HEIGHT_M: f32 = 2.5;
+/// Limits on what a world file may ask for, far beyond any building a
+/// cleaning robot works in: the span of one room, the distance of any point
+/// from the origin, a wall's height, a polygon's vertices, litter items.
+pub const MAX_EXTENT_M: f32 = 100.0;
+pub const MAX_COORD_M: f32 = 200.0;
+pub const MAX_HEIGHT_M: f32 = 10.0;
+pub const MAX_POLYGON_VERTICES: usize = 256;
+pub const MAX_LITTER: u32 = 500;
 /// Thickness of walls that do not give one.
 pub(crate) const DEFAULT_WALL_THICKNESS_M: f32 = 0.1;
 const DEFAULT_WALL_MATERIAL: &str = "paint_white";
@@ -70,15 +78,26 @@ impl LoadError {
 }
 
 /// Parses TOML into `T`, turning serde's complaints into a [`LoadError`] that
-/// names the key path and the line.
+/// names the key path and the line. A NaN or infinite number anywhere in the
+/// document is refused first, naming its key: no setting of this project
+/// takes one.
 pub fn parse_toml<T: serde::de::DeserializeOwned>(file: &Path, text: &str) -> Result<T, LoadError> {
-    let de = toml::Deserializer::parse(text).map_err(|e| {
+    let syntax = |e: &dyn std::fmt::Display| {
         LoadError::invalid(
             file,
             "(document)",
-            format!("TOML syntax error: {}", one_line(&e.to_string())),
+            format!("TOML syntax error: {}", excerpt(&one_line(&e.to_string()))),
         )
-    })?;
+    };
+    let table: toml::Table = toml::from_str(text).map_err(|e| syntax(&e))?;
+    if let Some(key) = non_finite_key(&toml::Value::Table(table), String::new()) {
+        return Err(LoadError::invalid(
+            file,
+            key,
+            "must be a finite number (nan and inf are not accepted)".to_string(),
+        ));
+    }
+    let de = toml::Deserializer::parse(text).map_err(|e| syntax(&e))?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let field = if path.is_empty() || path == "." {
@@ -94,8 +113,39 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(file: &Path, text: &str) -> Re
                 format!(" (line {line})")
             })
             .unwrap_or_default();
-        LoadError::invalid(file, field, format!("{}{location}", inner.message().trim()))
+        LoadError::invalid(file, field, format!("{}{location}", excerpt(inner.message().trim())))
     })
+}
+
+/// The key path (`a.b[2].c`) of the first NaN or infinite float in `value`.
+fn non_finite_key(value: &toml::Value, path: String) -> Option<String> {
+    match value {
+        toml::Value::Float(f) if !f.is_finite() => Some(path),
+        toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+            let p = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            non_finite_key(v, p)
+        }),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite_key(v, format!("{path}[{i}]"))),
+        _ => None,
+    }
+}
+
+/// At most a few hundred characters of a message that may quote the input.
+fn excerpt(s: &str) -> String {
+    const MAX_CHARS: usize = 300;
+    if s.chars().count() <= MAX_CHARS {
+        s.to_string()
+    } else {
+        let head: String = s.chars().take(MAX_CHARS).collect();
+        format!("{head}... (cut)")
+    }
 }
 
 fn one_line(s: &str) -> String {
@@ -329,6 +379,34 @@ impl World {
         self.floors.iter().any(|f| geom2::point_in_polygon(p, &f.polygon))
     }
 
+    /// The solid outline nearest to `p` (walls, floor obstacles, fixtures
+    /// standing on the floor), named, with its signed distance (negative
+    /// inside).
+    pub fn nearest_solid(&self, p: Vec2) -> Option<(String, f32)> {
+        let walls = self.walls.iter().flat_map(|w| {
+            w.piece_rects()
+                .map(move |r| (format!("wall `{}`", w.name), Footprint::Rect(r).signed_distance(p)))
+        });
+        let obstacles = self
+            .obstacles
+            .iter()
+            .map(|o| (format!("obstacle `{}`", o.name), o.footprint().signed_distance(p)));
+        let fixtures = self
+            .fixtures
+            .iter()
+            .filter(|x| x.mount_height_m < 0.05 && x.protrusion_m > 0.0)
+            .map(|x| {
+                (
+                    format!("fixture `{}`", x.name),
+                    Footprint::Rect(x.footprint()).signed_distance(p),
+                )
+            });
+        walls
+            .chain(obstacles)
+            .chain(fixtures)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
     /// Axis-aligned bounds `(min, max)` of all floors and walls.
     pub fn bounds(&self) -> (Vec2, Vec2) {
         let mut lo = Vec2::splat(f32::INFINITY);
@@ -402,24 +480,37 @@ impl<'a> Builder<'a> {
     }
 
     fn positive(&self, field: &str, v: f32) -> Result<f32, LoadError> {
-        if !v.is_finite() || v <= 0.0 {
-            return Err(self.err(field, format!("must be a positive number of metres, got {v}")));
+        if !v.is_finite() || v <= 0.0 || v > MAX_EXTENT_M {
+            return Err(self.err(
+                field,
+                format!("must be a positive number of metres, at most {MAX_EXTENT_M}, got {v}"),
+            ));
         }
         Ok(v)
     }
 
     fn non_negative(&self, field: &str, v: f32) -> Result<f32, LoadError> {
-        if !v.is_finite() || v < 0.0 {
-            return Err(self.err(field, format!("must be zero or positive, got {v}")));
+        if !v.is_finite() || v < 0.0 || v > MAX_EXTENT_M {
+            return Err(self.err(field, format!("must lie in 0..={MAX_EXTENT_M}, got {v}")));
         }
         Ok(v)
     }
 
     fn finite2(&self, field: &str, v: [f32; 2]) -> Result<Vec2, LoadError> {
-        if !v.iter().all(|x| x.is_finite()) {
-            return Err(self.err(field, "must be finite numbers"));
+        if !v.iter().all(|x| x.is_finite() && x.abs() <= MAX_COORD_M) {
+            return Err(self.err(
+                field,
+                format!("must be finite and within {MAX_COORD_M} m of the origin, got {v:?}"),
+            ));
         }
         Ok(v2(v))
+    }
+
+    fn height(&self, field: &str, v: f32) -> Result<f32, LoadError> {
+        if !v.is_finite() || v <= 0.0 || v > MAX_HEIGHT_M {
+            return Err(self.err(field, format!("must be a height in (0, {MAX_HEIGHT_M}] m, got {v}")));
+        }
+        Ok(v)
     }
 
     fn color(&self, field: &str, c: [f32; 3]) -> Result<[f32; 3], LoadError> {
@@ -430,12 +521,42 @@ impl<'a> Builder<'a> {
     }
 
     fn polygon(&self, field: &str, pts: &[[f32; 2]]) -> Result<Vec<Vec2>, LoadError> {
-        if pts.len() < 3 {
-            return Err(self.err(field, format!("a polygon needs at least 3 vertices, got {}", pts.len())));
+        if pts.len() < 3 || pts.len() > MAX_POLYGON_VERTICES {
+            return Err(self.err(
+                field,
+                format!(
+                    "a polygon needs 3 to {MAX_POLYGON_VERTICES} vertices, got {}",
+                    pts.len()
+                ),
+            ));
         }
         let poly: Vec<Vec2> = pts.iter().map(|p| v2(*p)).collect();
-        if !poly.iter().all(|p| p.is_finite()) {
-            return Err(self.err(field, "vertices must be finite"));
+        if !poly
+            .iter()
+            .all(|p| p.is_finite() && p.abs().max_element() <= MAX_COORD_M)
+        {
+            return Err(self.err(
+                field,
+                format!("vertices must be finite and within {MAX_COORD_M} m of the origin"),
+            ));
+        }
+        let (lo, hi) = poly
+            .iter()
+            .fold((poly[0], poly[0]), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+        if (hi - lo).max_element() > MAX_EXTENT_M {
+            return Err(self.err(
+                field,
+                format!(
+                    "spans {:.0} m; a world's rooms span at most {MAX_EXTENT_M} m",
+                    (hi - lo).max_element()
+                ),
+            ));
+        }
+        if let Some((i, j)) = geom2::first_crossing(&poly) {
+            return Err(self.err(
+                field,
+                format!("edges {i} and {j} cross: the outline must not intersect itself"),
+            ));
         }
         if geom2::signed_area2(&poly).abs() < 1e-4 {
             return Err(self.err(field, "polygon has no area"));
@@ -498,7 +619,7 @@ impl<'a> Builder<'a> {
                 return Err(self.err(format!("{f}.name"), "must be non-empty and contain no `.`"));
             }
             let poly = self.polygon(&format!("{f}.polygon"), &room.polygon)?;
-            let height = self.positive(
+            let height = self.height(
                 &format!("{f}.wall_height_m"),
                 room.wall_height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M),
             )?;
@@ -637,7 +758,7 @@ impl<'a> Builder<'a> {
             if len < 0.01 {
                 return Err(self.err(format!("{f}.to"), "wall is shorter than 1 cm"));
             }
-            let height = self.positive(&format!("{f}.height_m"), w.height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M))?;
+            let height = self.height(&format!("{f}.height_m"), w.height_m.unwrap_or(DEFAULT_WALL_HEIGHT_M))?;
             let thick = self.positive(
                 &format!("{f}.thickness_m"),
                 w.thickness_m.unwrap_or(DEFAULT_WALL_THICKNESS_M),
@@ -896,6 +1017,12 @@ impl<'a> Builder<'a> {
             if hi.x <= lo.x || hi.y <= lo.y {
                 return Err(self.err(format!("{f}.max"), "must be greater than `min` in both x and y"));
             }
+            if s.count > MAX_LITTER {
+                return Err(self.err(
+                    format!("{f}.count"),
+                    format!("at most {MAX_LITTER} items in a world, got {}", s.count),
+                ));
+            }
             let spacing = self.non_negative(&format!("{f}.min_spacing_m"), s.min_spacing_m.unwrap_or(0.15))?;
             let clearance = self.non_negative(&format!("{f}.clearance_m"), s.clearance_m.unwrap_or(0.05))?;
             let mix: Vec<(LitterClass, f32)> = if s.mix.is_empty() {
@@ -903,7 +1030,8 @@ impl<'a> Builder<'a> {
             } else {
                 s.mix.iter().map(|(c, w)| (*c, *w)).collect()
             };
-            if mix.iter().any(|(_, w)| !w.is_finite() || *w < 0.0) || mix.iter().map(|(_, w)| w).sum::<f32>() <= 0.0 {
+            let sum: f32 = mix.iter().map(|(_, w)| w).sum();
+            if mix.iter().any(|(_, w)| !w.is_finite() || *w < 0.0) || !(sum.is_finite() && sum > 0.0) {
                 return Err(self.err(format!("{f}.mix"), "weights must be non-negative and not all zero"));
             }
             let total: f32 = mix.iter().map(|(_, w)| w).sum();
@@ -913,7 +1041,7 @@ impl<'a> Builder<'a> {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut placed = 0;
             let mut attempts = 0u32;
-            let max_attempts = 2000 * s.count.max(1);
+            let max_attempts = 200u32.saturating_mul(s.count).saturating_add(2000);
             while placed < s.count {
                 attempts += 1;
                 if attempts > max_attempts {

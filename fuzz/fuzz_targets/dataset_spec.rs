@@ -1,0 +1,6 @@
+//! `cargo fuzz run dataset_spec`: see fuzz/README.md.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = sim::hostile::dataset_spec(data);
+});

@@ -1,0 +1,6 @@
+//! `cargo fuzz run model_folder`: see fuzz/README.md.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = sim::hostile::model_folder(data);
+});
