@@ -108,8 +108,11 @@ pub fn model_folder(bytes: &[u8]) -> bool {
     accepted
 }
 
+/// An entry point: takes a user's bytes, says whether they were accepted.
+pub type Entry = fn(&[u8]) -> bool;
+
 /// The entry points by name, as the fuzz targets and `fuzz/corpus/` name them.
-pub const TARGETS: &[(&str, fn(&[u8]) -> bool)] = &[
+pub const TARGETS: &[(&str, Entry)] = &[
     ("world", world),
     ("scenario", scenario),
     ("robot", robot),

@@ -495,7 +495,7 @@ impl Scenario {
                 format!("must lie in 4..=5000, got {}", slic.num_superpixels),
             ));
         }
-        if !(1..=100).contains(&slic.iterations) || !(slic.compactness > 0.0) {
+        if !(1..=100).contains(&slic.iterations) || slic.compactness.is_nan() || slic.compactness <= 0.0 {
             return Err(err(
                 "navigator.slic",
                 format!(

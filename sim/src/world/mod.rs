@@ -490,7 +490,7 @@ impl<'a> Builder<'a> {
     }
 
     fn non_negative(&self, field: &str, v: f32) -> Result<f32, LoadError> {
-        if !v.is_finite() || v < 0.0 || v > MAX_EXTENT_M {
+        if !v.is_finite() || !(0.0..=MAX_EXTENT_M).contains(&v) {
             return Err(self.err(field, format!("must lie in 0..={MAX_EXTENT_M}, got {v}")));
         }
         Ok(v)
