@@ -555,7 +555,7 @@ def dataset_entry(root):
     """The manifest's record of a dataset folder: its spec file, seed, training frames and path."""
     spec = data.dataset_spec(root)
     return {"spec": f"assets/datasets/{spec['name']}.toml", "seed": spec["spec"]["seed"],
-            "train_frames": spec["frames_per_split"].get("train"), "path": os.path.abspath(root)}
+            "train_frames": spec["frames_per_split"].get("train"), "folder": os.path.basename(os.path.normpath(root))}
 
 
 def finish(args, task, history, seconds, best_epoch, val_split):
@@ -660,7 +660,7 @@ def finish(args, task, history, seconds, best_epoch, val_split):
     if args.unseen and os.path.exists(os.path.join(args.unseen, "test", "rgb")):
         un = data.subset(data.Split(args.unseen, "test"), args.limit)
         ev["unseen_worlds"] = task.evaluate_onnx(sess, un)
-        ev["unseen_worlds_path"] = os.path.abspath(args.unseen)
+        ev["unseen_worlds_folder"] = os.path.basename(os.path.normpath(args.unseen))
     print(f"evaluation took {time.time() - t0:.0f} s", flush=True)
     entry["eval"] = ev
     common.update_manifest(args.out, entry)
