@@ -101,6 +101,8 @@ fn invalid(model: &str, reason: impl Into<String>) -> LearnedError {
 }
 
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+/// Whether this module installed tract as the process's backend.
+static TRACT_BACKEND: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// Installs the tract backend unless another one was installed first, and
 /// returns the shared environment.
@@ -108,11 +110,69 @@ fn environment() -> Result<&'static ort::environment::Environment, LearnedError>
     ENVIRONMENT
         .get_or_init(|| {
             // Returns false when a backend (e.g. ONNX Runtime) is already set: that one stays.
-            let _ = ort::set_api(ort_tract::api());
+            let tract = ort::set_api(ort_tract::api());
+            TRACT_BACKEND.store(tract, std::sync::atomic::Ordering::SeqCst);
             ort::init().with_name("cleanbot").build().map_err(|e| e.to_string())
         })
         .as_ref()
         .map_err(|e| LearnedError::Backend(e.clone()))
+}
+
+/// At most a few hundred printable characters of a backend's message
+/// (which may quote the file's bytes).
+fn printable(message: &str) -> String {
+    let clean: String = message
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .take(300)
+        .collect();
+    clean.trim().to_string()
+}
+
+/// A model built by tract, ready to run.
+type VettedPlan = std::sync::Arc<tract_onnx::prelude::TypedRunnableModel>;
+
+/// Builds the model through tract directly, as ort-tract would, before
+/// ort-tract does. Within ort-tract tract runs behind `extern "C"`
+/// functions, where a panic on malformed bytes (or an error message holding
+/// a NUL byte) aborts the process; here it is caught and becomes an error
+/// naming the model. The plan is returned to be run once with
+/// [`vet_run`] before ort-tract first runs the model.
+fn vet_build(spec: &ModelSpec, bytes: &[u8]) -> Result<VettedPlan, LearnedError> {
+    use tract_onnx::prelude::*;
+    let built = std::panic::catch_unwind(|| -> TractResult<VettedPlan> {
+        tract_onnx::onnx()
+            .model_for_read(&mut &bytes[..])?
+            .into_optimized()?
+            .into_runnable()
+    });
+    vetted(spec, built)
+}
+
+/// Runs a vetted plan once on zeros of the manifest's input shape.
+fn vet_run(spec: &ModelSpec, plan: &VettedPlan) -> Result<(), LearnedError> {
+    use tract_onnx::prelude::*;
+    let shape = spec.input.shape.to_vec();
+    let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> TractResult<()> {
+        let mut state = tract_onnx::tract_core::plan::SimpleState::new(plan)?;
+        state.run(tvec![Tensor::zero::<f32>(&shape)?.into()])?;
+        Ok(())
+    }));
+    vetted(spec, run)
+}
+
+fn vetted<T>(spec: &ModelSpec, r: std::thread::Result<tract_onnx::prelude::TractResult<T>>) -> Result<T, LearnedError> {
+    match r {
+        Ok(Ok(t)) => Ok(t),
+        Ok(Err(e)) => Err(invalid(
+            &spec.name,
+            format!("not a loadable ONNX model: {}", printable(&format!("{e:#}"))),
+        )),
+        Err(_) => Err(invalid(
+            &spec.name,
+            "not a loadable ONNX model: tract failed on it (see the message above)",
+        )),
+    }
 }
 
 /// A loaded, checked network.
@@ -148,12 +208,21 @@ impl OnnxModel {
     pub fn load(spec: &ModelSpec, bytes: &[u8], intra_threads: usize) -> Result<OnnxModel, LearnedError> {
         let env = environment()?;
         let name = &spec.name;
-        if spec.input.shape[0] != 1 {
+        let [batch, channels, height, width] = spec.input.shape;
+        if batch != 1 || !(1..=4).contains(&channels) || !(8..=2048).contains(&height) || !(8..=2048).contains(&width) {
             return Err(invalid(
                 name,
-                format!("batch must be 1, manifest says {:?}", spec.input.shape),
+                format!(
+                    "input must be [1, 1..=4 channels, 8..=2048 rows, 8..=2048 columns], manifest says {:?}",
+                    spec.input.shape
+                ),
             ));
         }
+        let vetted_plan = if TRACT_BACKEND.load(std::sync::atomic::Ordering::SeqCst) {
+            Some(vet_build(spec, bytes)?)
+        } else {
+            None
+        };
         // The optimisation level must be set explicitly: tract (through
         // ort-tract) otherwise runs the unoptimised graph, 10-20x slower.
         let session = Session::builder(env)
@@ -163,7 +232,12 @@ impl OnnxModel {
             .with_intra_threads(intra_threads.max(1))
             .map_err(|e| LearnedError::Backend(e.to_string()))?
             .commit_from_memory(bytes)
-            .map_err(|e| invalid(name, format!("not a loadable ONNX model: {e}")))?;
+            .map_err(|e| {
+                invalid(
+                    name,
+                    format!("not a loadable ONNX model: {}", printable(&e.to_string())),
+                )
+            })?;
         let inputs = session.inputs();
         if inputs.len() != 1 || inputs[0].name() != spec.input.name {
             let names: Vec<&str> = inputs.iter().map(|i| i.name()).collect();
@@ -182,12 +256,25 @@ impl OnnxModel {
                 ));
             }
         }
+        let outputs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
+        if let Some(missing) = spec.outputs.iter().find(|o| !outputs.contains(&o.as_str())) {
+            return Err(invalid(
+                name,
+                format!("has no output `{missing}` (outputs: {outputs:?})"),
+            ));
+        }
         let mut model = OnnxModel {
             spec: spec.clone(),
             session,
         };
+        if let Some(plan) = &vetted_plan {
+            vet_run(spec, plan)?;
+        }
         let [_, c, h, w] = spec.input.shape;
-        let probe = model.run(&vec![0.0; c * h * w])?;
+        // The model is dropped if its first run panics inside the backend's
+        // Rust side, so no broken state outlives the unwind.
+        let probe = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| model.run(&vec![0.0; c * h * w])))
+            .map_err(|_| invalid(name, "not a usable ONNX model: the backend failed on its first run"))??;
         for out in &spec.outputs {
             if probe.get(out).is_none() {
                 let names: Vec<&str> = probe.tensors.iter().map(|t| t.0.as_str()).collect();
