@@ -155,7 +155,11 @@ fn vet_run(spec: &ModelSpec, plan: &VettedPlan) -> Result<(), LearnedError> {
     let shape = spec.input.shape.to_vec();
     let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> TractResult<()> {
         let mut state = tract_onnx::tract_core::plan::SimpleState::new(plan)?;
-        state.run(tvec![Tensor::zero::<f32>(&shape)?.into()])?;
+        let outputs = state.run(tvec![Tensor::zero::<f32>(&shape)?.into()])?;
+        // ort views an empty output through a dangling pointer.
+        if outputs.iter().any(|t| t.len() == 0) {
+            return Err(tract_onnx::prelude::TractError::msg("an output is empty"));
+        }
         Ok(())
     }));
     vetted(spec, run)
@@ -314,6 +318,10 @@ impl OnnxModel {
             let Some(v) = outputs.get(name) else {
                 continue;
             };
+            // An empty tensor has no data to view (ort would view a dangling pointer).
+            if v.dtype().tensor_shape().is_some_and(|s| s.iter().any(|d| *d == 0)) {
+                return Err(invalid(&self.spec.name, format!("output `{name}` is empty")));
+            }
             let (shape, data) = v
                 .try_extract_tensor::<f32>()
                 .map_err(|e| invalid(&self.spec.name, format!("output `{name}` is not an f32 tensor: {e}")))?;
