@@ -319,7 +319,7 @@ impl OnnxModel {
                 continue;
             };
             // An empty tensor has no data to view (ort would view a dangling pointer).
-            if v.dtype().tensor_shape().is_some_and(|s| s.iter().any(|d| *d == 0)) {
+            if v.dtype().tensor_shape().is_some_and(|s| s.contains(&0)) {
                 return Err(invalid(&self.spec.name, format!("output `{name}` is empty")));
             }
             let (shape, data) = v
