@@ -36,6 +36,15 @@ pub struct SlipBurst {
     pub slip: f64,
 }
 
+impl SlipBurst {
+    fn window(&self) -> Window {
+        Window {
+            at_secs: self.at_secs,
+            duration_secs: self.duration_secs,
+        }
+    }
+}
+
 /// The `[faults]` table of a scenario. Every field is off by default.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -203,6 +212,8 @@ pub struct FaultLog {
 #[derive(Debug)]
 pub struct FaultInjector {
     cfg: FaultConfig,
+    /// Any fault configured (decided once, not per frame).
+    enabled: bool,
     rng: ChaCha8Rng,
     burst_left: u32,
     next_spike_secs: f64,
@@ -230,6 +241,7 @@ impl FaultInjector {
             },
             encoder_offset: [0; 2],
             last_true: None,
+            enabled: cfg.any(),
             cfg: cfg.clone(),
             log,
         }
@@ -237,7 +249,7 @@ impl FaultInjector {
 
     /// What the camera delivers at `t_secs`.
     pub fn frame(&mut self, t_secs: f64) -> FrameFate {
-        if !self.cfg.any() {
+        if !self.enabled {
             return FrameFate::Fresh;
         }
         if self.cfg.blackouts.iter().any(|w| w.contains(t_secs)) {
@@ -332,7 +344,7 @@ impl FaultInjector {
         self.cfg
             .slip_bursts
             .iter()
-            .filter(|b| t_secs >= b.at_secs && t_secs < b.at_secs + b.duration_secs)
+            .filter(|b| b.window().contains(t_secs))
             .map(|b| b.slip)
             .fold(0.0, f64::max)
     }
