@@ -181,10 +181,11 @@ fn oracle_scores_perfectly_and_perturbed_oracle_as_predicted() {
     let r = evaluate(&EvalOptions {
         dataset: dir.clone(),
         split: "train".into(),
-        implementation: Implementation::Perturbed {
-            dx_px: dx,
+        implementation: Implementation::Perturbed(PerturbConfig {
+            box_shift_px: f64::from(dx),
             depth_scale: 1.1,
-        },
+            ..Default::default()
+        }),
         limit: None,
         progress: false,
     })

@@ -9,8 +9,8 @@ use anyhow::{Context, Result, bail};
 use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner};
 use navigator::image::{DepthImage, Image};
 use navigator::perception::{
-    DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask, WallFloorSegmenter,
-    WallObjectClass, WallObjectDetector,
+    DepthEstimator, LitterClass, LitterDetector, SegClass, SegMask, WallFloorSegmenter, WallObjectClass,
+    WallObjectDetector,
 };
 use navigator::slic::{Slic, SlicParams, Superpixels};
 use navigator::{Frame, Pose2};
@@ -24,6 +24,7 @@ use crate::metrics::detection::{
 use crate::metrics::direction::{DirectionAgreement, DirectionAgreementAccumulator};
 use crate::metrics::segmentation::ConfusionMatrix;
 use crate::oracle::{OracleDepth, OracleLitter, OracleSegmenter, OracleWallObjects, SharedTruth};
+use crate::perturb::PerturbConfig;
 use crate::render::{InstanceBox, RenderedFrame};
 use crate::world::SemanticClass;
 
@@ -32,9 +33,11 @@ use crate::world::SemanticClass;
 pub enum Implementation {
     /// Ground truth (labels and metrics must line up: every score is perfect).
     Oracle,
-    /// Ground truth with every box shifted right by `dx` pixels and depth
-    /// scaled by `depth_scale`: a perturbed oracle whose scores are known.
-    Perturbed { dx_px: f32, depth_scale: f32 },
+    /// Ground truth degraded as [`PerturbConfig`] says (boxes shifted,
+    /// jittered, missed and invented, depth scaled and noisy, the
+    /// segmentation boundary displaced): a perturbed oracle whose scores
+    /// are known, the same one `[perception.perturb]` runs in closed loop.
+    Perturbed(PerturbConfig),
     /// Networks from a model folder; `depth` and `segmenter` name the
     /// variants to score (e.g. `depth_rgb` against `depth_rgbd`).
     Learned {
@@ -74,22 +77,22 @@ impl std::str::FromStr for Implementation {
             });
         }
         if let Some(rest) = s.strip_prefix("perturbed:") {
-            let mut dx = 0.0;
-            let mut k = 1.0;
-            for part in rest.split(',') {
-                match part.split_once('=') {
-                    Some(("dx", v)) => dx = v.parse().map_err(|_| format!("bad dx `{v}`"))?,
-                    Some(("depth", v)) => k = v.parse().map_err(|_| format!("bad depth scale `{v}`"))?,
-                    _ => return Err(format!("`{part}`: expected dx=PIXELS or depth=SCALE")),
-                }
+            let mut c = PerturbConfig::default();
+            for part in rest.split(',').filter(|p| !p.is_empty()) {
+                let (k, v) = part
+                    .split_once('=')
+                    .ok_or_else(|| format!("`{part}`: expected KEY=NUMBER, for example litter_recall=0.8"))?;
+                let v: f64 = v
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("`{part}`: `{v}` is not a number"))?;
+                c.set(k.trim(), v)?;
             }
-            return Ok(Implementation::Perturbed {
-                dx_px: dx,
-                depth_scale: k,
-            });
+            c.validate().map_err(|e| e.to_string())?;
+            return Ok(Implementation::Perturbed(c));
         }
         Err(format!(
-            "`{s}`: expected `oracle`, `learned[:models=DIR,depth=MODEL,seg=MODEL]` or `perturbed:dx=N,depth=K`"
+            "`{s}`: expected `oracle`, `learned[:models=DIR,depth=MODEL,seg=MODEL]` or `perturbed:KEY=V,...` (litter_recall, box_jitter_px, depth_scale, ...)"
         ))
     }
 }
@@ -184,64 +187,6 @@ fn truth_of(
     }
 }
 
-struct Shifted<D> {
-    inner: D,
-    dx_px: f32,
-}
-
-impl<D: LitterDetector> LitterDetector for Shifted<D> {
-    fn name(&self) -> &str {
-        "perturbed"
-    }
-    fn detect(&mut self, frame: &Frame) -> Result<Vec<Detection<LitterClass>>, PerceptionError> {
-        Ok(shift(self.inner.detect(frame)?, self.dx_px))
-    }
-}
-
-impl<D: WallObjectDetector> WallObjectDetector for Shifted<D> {
-    fn name(&self) -> &str {
-        "perturbed"
-    }
-    fn detect(
-        &mut self,
-        frame: &Frame,
-        seg: Option<&SegMask>,
-    ) -> Result<Vec<Detection<WallObjectClass>>, PerceptionError> {
-        Ok(shift(self.inner.detect(frame, seg)?, self.dx_px))
-    }
-}
-
-fn shift<C>(mut d: Vec<Detection<C>>, dx: f32) -> Vec<Detection<C>> {
-    for x in &mut d {
-        x.bbox.x_min += dx;
-        x.bbox.x_max += dx;
-    }
-    d
-}
-
-struct Scaled<D> {
-    inner: D,
-    k: f32,
-}
-
-impl<D: DepthEstimator> DepthEstimator for Scaled<D> {
-    fn name(&self) -> &str {
-        "perturbed"
-    }
-    fn estimate(
-        &mut self,
-        frame: &Frame,
-        previous: Option<&Frame>,
-        out: &mut DepthImage,
-    ) -> Result<(), PerceptionError> {
-        self.inner.estimate(frame, previous, out)?;
-        for d in out.pixels_mut() {
-            *d *= self.k;
-        }
-        Ok(())
-    }
-}
-
 /// The perception modules an implementation provides.
 #[allow(missing_debug_implementations)]
 pub struct Modules {
@@ -277,22 +222,16 @@ fn modules(imp: &Implementation, truth: &SharedTruth) -> Result<Modules> {
                 depth: Box::new(d),
             }
         }
-        Implementation::Perturbed { dx_px, depth_scale } => {
-            let (l, w, s, d) = oracle_modules(truth);
+        Implementation::Perturbed(config) => {
+            use crate::perturb;
+            let (l, w, sg, d) = oracle_modules(truth);
+            // Eval frames are numbered by their order in the split; one seed
+            // serves every split.
             Modules {
-                litter: Box::new(Shifted {
-                    inner: l,
-                    dx_px: *dx_px,
-                }),
-                wall_objects: Box::new(Shifted {
-                    inner: w,
-                    dx_px: *dx_px,
-                }),
-                segmenter: Box::new(s),
-                depth: Box::new(Scaled {
-                    inner: d,
-                    k: *depth_scale,
-                }),
+                litter: perturb::litter(Box::new(l), config, 0),
+                wall_objects: perturb::wall_objects(Box::new(w), config, 0),
+                segmenter: perturb::segmenter(Box::new(sg), config, 0),
+                depth: perturb::depth(Box::new(d), config, 0),
             }
         }
         Implementation::Learned {

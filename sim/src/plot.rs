@@ -343,7 +343,7 @@ impl Axes {
     }
 }
 
-fn nice_step(range: f64, target_ticks: f64) -> f64 {
+pub(crate) fn nice_step(range: f64, target_ticks: f64) -> f64 {
     let raw = range / target_ticks;
     let mag = 10f64.powf(raw.log10().floor());
     let n = raw / mag;

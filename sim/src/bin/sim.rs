@@ -63,6 +63,57 @@ enum Command {
     Dataset(DatasetArgs),
     /// Score a perception implementation on a dataset split.
     Eval(EvalArgs),
+    /// Run a study (scenarios x overrides x seeds) on local workers, or one
+    /// shard of it; `sim study merge DIR` summarises a study folder.
+    Study(StudyArgs),
+}
+
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+struct StudyArgs {
+    #[command(subcommand)]
+    action: Option<StudyAction>,
+    #[command(flatten)]
+    run: StudyRunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum StudyAction {
+    /// Merge every cell's report in a study folder (all shards) into
+    /// summary.json, summary.md, timing.json, timing.md and plots/.
+    Merge {
+        /// The study folder (`--out` of `sim study`).
+        dir: PathBuf,
+    },
+}
+
+#[derive(Args, Debug)]
+struct StudyRunArgs {
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// Study file (TOML: scenarios, seeds, set, matrix, parts, axes).
+    study: Option<PathBuf>,
+    /// Study folder, shared by all shards (default: runs/studies/<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at once (default: the machine's cores).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Run only shard K of N (K from 1). Without it the shard comes from
+    /// JOB_COMPLETION_INDEX (Kubernetes, with --shards) or
+    /// SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT (Slurm), else the whole
+    /// study runs.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// How many shards a scheduler runs (a Kubernetes Job's completions).
+    #[arg(long, value_name = "N")]
+    shards: Option<usize>,
+    /// Print the shard's cells and exit.
+    #[arg(long)]
+    list: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -430,47 +481,14 @@ fn run(args: &RunArgs) -> Result<u8> {
     Ok(if report.passed { 0 } else { 1 })
 }
 
-/// `--seeds`: `1-5`, `1,4,9`, `1-3,7`.
 /// Seeds are TOML integers in scenario files: at most `i64::MAX`.
 fn check_seed(flag: &str, seed: u64) -> Result<()> {
-    if i64::try_from(seed).is_err() {
-        bail!(
-            "{flag}: a seed must be at most {} (a scenario file's integer), got {seed}",
-            i64::MAX
-        );
-    }
-    Ok(())
+    sim::scenario::check_seed(seed).map_err(|e| anyhow::anyhow!("{flag}: {e}"))
 }
 
+/// `--seeds`: `1-5`, `1,4,9`, `1-3,7`.
 fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
-    let mut seeds = Vec::new();
-    for part in spec.split(',').map(str::trim) {
-        let num = |t: &str| {
-            let s = t
-                .trim()
-                .parse::<u64>()
-                .with_context(|| format!("--seeds {spec}: `{t}` is not a seed (a whole number)"))?;
-            check_seed("--seeds", s).map(|_| s)
-        };
-        match part.split_once('-') {
-            Some((a, b)) => {
-                let (a, b) = (num(a)?, num(b)?);
-                if a > b {
-                    bail!("--seeds {spec}: the range {part} runs backwards");
-                }
-                if b - a >= 10_000 {
-                    bail!("--seeds {spec}: the range {part} holds more than 10000 seeds");
-                }
-                seeds.extend(a..=b);
-            }
-            None => seeds.push(num(part)?),
-        }
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    if let Some(d) = seeds.iter().find(|s| !seen.insert(**s)) {
-        bail!("--seeds {spec}: seed {d} is given twice");
-    }
-    Ok(seeds)
+    sim::scenario::parse_seeds(spec).map_err(|e| anyhow::anyhow!("--seeds {spec}: {e}"))
 }
 
 /// One run per seed into `OUT/seed_N`; the table is rewritten after each.
@@ -525,6 +543,103 @@ fn run_seeds(
     eprintln!("tables: {}", opts.out_dir.join("seeds.md").display());
     let all = rows.len() == seeds.len() && rows.iter().all(|r| r.passed);
     Ok(if all { 0 } else { 1 })
+}
+
+/// `sim study`: 0 when every cell of the shard has a complete report, 1
+/// when some could not run or the study was stopped.
+fn study(args: &StudyArgs, assets: Option<&PathBuf>) -> Result<u8> {
+    use sim::study::{Shard, Study, exec, merge};
+    if let Some(StudyAction::Merge { dir }) = &args.action {
+        let m = merge::merge(dir)?;
+        eprint!("{}", merge::summary_markdown(&m.summary));
+        eprintln!(
+            "wrote {}, summary.md, timing.json, timing.md and {} plots",
+            dir.join("summary.json").display(),
+            m.plots.len()
+        );
+        return Ok(if m.summary.missing.is_empty() { 0 } else { 1 });
+    }
+    let a = &args.run;
+    let Some(file) = &a.study else {
+        bail!("give a study file (`sim study STUDY.toml`) or `sim study merge DIR`");
+    };
+    let study = Study::from_file(file)?;
+    let shard = match &a.shard {
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_scheduler(&|k| std::env::var(k).ok(), a.shards)?.unwrap_or(Shard::WHOLE),
+    };
+    if a.list {
+        for c in study.shard(shard) {
+            println!("{}\t{}", c.index, c.id);
+        }
+        return Ok(0);
+    }
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join("studies").join(&study.name));
+    let workers = a
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if workers == 0 || workers > 256 {
+        bail!("--workers must lie in 1..=256, got {workers}");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        let _ = ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+    }
+    let opts = exec::ExecOptions {
+        exe: std::env::current_exe().context("finding this executable to run the cells with")?,
+        out_dir: out_dir.clone(),
+        workers,
+        shard,
+        progress: !a.quiet && std::io::stderr().is_terminal(),
+        assets: assets.cloned(),
+        onnxruntime: a.backend.onnxruntime.clone(),
+    };
+    eprintln!(
+        "study {}: {} cells, shard {shard} holds {}, {workers} workers -> {}",
+        study.name,
+        study.cells.len(),
+        study.shard(shard).count(),
+        out_dir.display()
+    );
+    let r = exec::execute(&study, &opts, &stop)?;
+    for e in &r.errors {
+        eprintln!("error: {e}");
+    }
+    eprintln!(
+        "shard {}: {} ran ({} passed, {} failed), {} already done, {} errors, {} not run; {:.0} s, {:.0} runs per hour",
+        r.shard,
+        r.passed + r.failed,
+        r.passed,
+        r.failed,
+        r.skipped,
+        r.errors.len(),
+        r.interrupted,
+        r.wall_time_secs,
+        r.runs_per_hour
+    );
+    if exec::all_complete(&study, &out_dir) {
+        let m = merge::merge(&out_dir)?;
+        eprintln!(
+            "every cell is complete: {} ({} plots)",
+            out_dir.join("summary.md").display(),
+            m.plots.len()
+        );
+    } else if shard.count > 1 {
+        eprintln!("when every shard is done: sim study merge {}", out_dir.display());
+    }
+    Ok(if r.errors.is_empty() && r.interrupted == 0 {
+        0
+    } else {
+        1
+    })
 }
 
 fn bench(args: &BenchArgs) -> Result<()> {
@@ -668,6 +783,7 @@ fn main() -> ExitCode {
         Some(Command::Run(a)) => a.backend.onnxruntime.clone(),
         Some(Command::Eval(a)) => a.backend.onnxruntime.clone(),
         Some(Command::Bench(a)) => a.backend.onnxruntime.clone(),
+        Some(Command::Study(a)) => a.run.backend.onnxruntime.clone(),
         None => cli.run.backend.onnxruntime.clone(),
         _ => None,
     };
@@ -685,6 +801,7 @@ fn main() -> ExitCode {
         Some(Command::Bench(a)) => bench(a).map(|_| 0),
         Some(Command::Dataset(a)) => dataset(a),
         Some(Command::Eval(a)) => eval(a).map(|_| 0),
+        Some(Command::Study(a)) => study(a, cli.assets.as_ref()),
         None => run(&cli.run),
     };
     match result {

@@ -13,6 +13,8 @@ pub mod scoring;
 use std::path::{Path, PathBuf};
 
 use navigator::perception::WallObjectClass;
+
+use crate::perturb::PerturbConfig;
 use navigator::sweep::SweepConfig;
 use navigator::wallfollow::WallFollowConfig;
 use navigator::{NavigatorConfig, Pose2, Task};
@@ -29,6 +31,50 @@ use crate::world::{LoadError, World, parse_toml};
 pub const DEFAULT_SCENARIO: &str = "<built-in>/scenarios/default.toml";
 
 /// Reads a scenario or world file ([`crate::assets::read_source`]).
+/// Seeds are TOML integers in scenario files: at most `i64::MAX`.
+pub fn check_seed(seed: u64) -> Result<(), String> {
+    if i64::try_from(seed).is_err() {
+        return Err(format!(
+            "a seed must be at most {} (a scenario file's integer), got {seed}",
+            i64::MAX
+        ));
+    }
+    Ok(())
+}
+
+/// A list of seeds as `sim run --seeds` and study files give them: `1-5`,
+/// `1,4,9`, or both (`1-3,7`); each at most once.
+pub fn parse_seeds(spec: &str) -> Result<Vec<u64>, String> {
+    let mut seeds = Vec::new();
+    for part in spec.split(',').map(str::trim) {
+        let num = |t: &str| {
+            let s = t
+                .trim()
+                .parse::<u64>()
+                .map_err(|_| format!("`{t}` is not a seed (a whole number)"))?;
+            check_seed(s).map(|_| s)
+        };
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (num(a)?, num(b)?);
+                if a > b {
+                    return Err(format!("the range {part} runs backwards"));
+                }
+                if b - a >= 10_000 {
+                    return Err(format!("the range {part} holds more than 10000 seeds"));
+                }
+                seeds.extend(a..=b);
+            }
+            None => seeds.push(num(part)?),
+        }
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(d) = seeds.iter().find(|s| !seen.insert(**s)) {
+        return Err(format!("seed {d} is given twice"));
+    }
+    Ok(seeds)
+}
+
 pub fn read_source(path: &Path) -> Result<String, LoadError> {
     crate::assets::read_source(path).map_err(|cause| LoadError::Io {
         file: path.to_path_buf(),
@@ -194,6 +240,10 @@ pub struct PerceptionConfig {
     /// items far away, so exploration can be tested against that on true
     /// depth.
     pub oracle_litter_min_pixels: u32,
+    /// Perception degraded to a stated quality (`[perception.perturb]`),
+    /// on top of whichever modules run: for sensitivity studies.
+    #[serde(skip_serializing_if = "PerturbConfig::is_identity")]
+    pub perturb: PerturbConfig,
 }
 
 /// A task's segmenter network when the scenario names none.
@@ -215,6 +265,7 @@ impl Default for PerceptionConfig {
             segmenter_model: None,
             threads: 1,
             oracle_litter_min_pixels: crate::oracle::MIN_BOX_PIXELS,
+            perturb: PerturbConfig::default(),
         }
     }
 }
@@ -527,6 +578,12 @@ impl Scenario {
                 format!("must lie in 1..=1000000 pixels, got {}", p.oracle_litter_min_pixels),
             ));
         }
+        p.perturb.validate().map_err(|e| {
+            err(
+                &format!("perception.perturb.{}", e.field),
+                format!("must lie in {}, got {}", e.range, e.value),
+            )
+        })?;
         if !(1..=16).contains(&p.threads) {
             return Err(err(
                 "perception.threads",

@@ -137,11 +137,12 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
         DepthChoice::LearnedRgb => Box::new(set()?.depth(crate::learned::DEPTH_RGB)?),
         DepthChoice::LearnedRgbDelta => Box::new(set()?.depth(crate::learned::DEPTH_RGB_DELTA)?),
     };
+    let (cfg, seed) = (&p.perturb, sc.seed);
     Ok(Perception {
-        litter,
-        wall_objects,
-        segmenter,
-        depth,
+        litter: litter.map(|m| crate::perturb::litter(m, cfg, seed)),
+        wall_objects: wall_objects.map(|m| crate::perturb::wall_objects(m, cfg, seed)),
+        segmenter: segmenter.map(|m| crate::perturb::segmenter(m, cfg, seed)),
+        depth: crate::perturb::depth(depth, cfg, seed),
     })
 }
 
