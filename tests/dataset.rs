@@ -8,6 +8,7 @@ use std::sync::atomic::AtomicBool;
 
 use sim::dataset::{DatasetSpec, frame_ids, generate, read_meta};
 use sim::eval::{EvalOptions, Implementation, evaluate};
+use sim::perturb::PerturbConfig;
 
 fn out(name: &str) -> PathBuf {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -225,6 +226,34 @@ fn oracle_scores_perfectly_and_perturbed_oracle_as_predicted() {
             c.name
         );
     }
+    // Misses, invented boxes and a displaced boundary, as the closed loop's
+    // `[perception.perturb]` gets them: the scores move the stated way.
+    let r = evaluate(&EvalOptions {
+        dataset: dir.clone(),
+        split: "train".into(),
+        implementation: Implementation::Perturbed(PerturbConfig {
+            litter_recall: 0.5,
+            wall_object_recall: 0.5,
+            wall_object_false_per_frame: 1.0,
+            seg_boundary_px: 6.0,
+            ..Default::default()
+        }),
+        limit: None,
+        progress: false,
+    })
+    .expect("perturbed");
+    for (name, det) in [
+        ("litter", &r.litter_detection),
+        ("wall objects", &r.wall_object_detection),
+    ] {
+        if let Some(recall) = det.micro_recall {
+            assert!((0.2..=0.8).contains(&recall), "{name}: recall {recall} at a stated 0.5");
+        }
+    }
+    let p = r.wall_object_detection.micro_precision.expect("precision");
+    assert!(p < 1.0, "invented boxes lower precision: {p}");
+    let acc = r.segmentation.pixel_accuracy;
+    assert!(acc < 1.0 && acc > 0.8, "pixel accuracy {acc}");
 }
 
 #[test]

@@ -78,6 +78,9 @@ pub struct PerturbRangeError {
     pub value: f64,
 }
 
+/// A field's name, value, range as text, and whether the value lies in it.
+type Check = (&'static str, f64, &'static str, fn(f64) -> bool);
+
 impl PerturbConfig {
     /// Whether this setting changes nothing (then no wrapper is built, and
     /// the run is the unperturbed one, byte for byte).
@@ -101,7 +104,7 @@ impl PerturbConfig {
 
     /// Every field within its range (NaN never is).
     pub fn validate(&self) -> Result<(), PerturbRangeError> {
-        let checks: [(&'static str, f64, &'static str, fn(f64) -> bool); 9] = [
+        let checks: [Check; 9] = [
             ("litter_recall", self.litter_recall, "[0, 1]", |v| {
                 (0.0..=1.0).contains(&v)
             }),

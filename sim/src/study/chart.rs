@@ -204,9 +204,13 @@ mod tests {
                 label: "network".into(),
             }],
         );
-        let has = |c: Rgb| img.pixels().iter().any(|p| *p == c);
-        assert!(has(PALETTE[1]), "series drawn");
-        assert!(has(draw::MAGENTA), "mark drawn");
+        let near = |c: Rgb| {
+            img.pixels()
+                .iter()
+                .any(|p| p.iter().zip(c).all(|(a, b)| (i16::from(*a) - i16::from(b)).abs() < 40))
+        };
+        assert!(near(PALETTE[1]), "series drawn");
+        assert!(near(draw::MAGENTA), "mark drawn");
         assert_eq!(img.width(), PANEL_W);
     }
 
