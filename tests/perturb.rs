@@ -20,6 +20,7 @@ fn run_in(sc: &Scenario, name: &str) -> Report {
         frames: FramePolicy::None,
         raw_frames: false,
         progress: false,
+        record: Default::default(),
     };
     run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
 }

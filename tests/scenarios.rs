@@ -27,6 +27,7 @@ fn run_scenario(sc: &Scenario, out: &Path) -> Report {
         frames: FramePolicy::None,
         raw_frames: false,
         progress: false,
+        record: Default::default(),
     };
     run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
 }
@@ -443,6 +444,7 @@ fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
             frames: FramePolicy::Every(10),
             raw_frames: false,
             progress: false,
+            record: Default::default(),
         };
         let report = run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
         let frames: Vec<Vec<u8>> = (0..3)
@@ -484,6 +486,7 @@ fn sweep_frame_dumps_show_the_obstacle_memory_over_the_true_footprints() {
         frames: FramePolicy::Every(4),
         raw_frames: false,
         progress: false,
+        record: Default::default(),
     };
     run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
     let img = sim::dump::load_rgb(&dir.join("frames/frame_000004.png")).expect("frame dump");
@@ -533,6 +536,7 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
         frames: FramePolicy::Every(5),
         raw_frames: true,
         progress: false,
+        record: Default::default(),
     };
     let report = run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
     let camera = sim::dump::load_rgb(&dir.join("frames/frame_000005_camera.png")).expect("camera dump");

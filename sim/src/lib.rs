@@ -15,6 +15,7 @@ pub mod overlay;
 pub mod perturb;
 pub mod physics;
 pub mod plot;
+pub mod record;
 pub mod render;
 pub mod robot;
 pub mod scenario;

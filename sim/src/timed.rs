@@ -29,6 +29,16 @@ impl ModuleClock {
             .push(ms);
     }
 
+    /// Each module's latest call, milliseconds.
+    pub fn latest(&self) -> BTreeMap<&'static str, f64> {
+        self.0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .iter()
+            .filter_map(|(k, v)| v.last().map(|ms| (*k, *ms)))
+            .collect()
+    }
+
     /// The recorded calls so far.
     pub fn samples(&self) -> BTreeMap<&'static str, Vec<f64>> {
         self.0.lock().unwrap_or_else(PoisonError::into_inner).clone()

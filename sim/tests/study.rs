@@ -113,7 +113,7 @@ fn shards_in_separate_processes_merge_to_the_unsharded_summary() {
     for row in pooled {
         assert_eq!(row["runs"], 4);
         let (lo, hi) = (row["pass_rate_ci95"][0].as_f64(), row["pass_rate_ci95"][1].as_f64());
-        let rate = row["pass_rate"].as_f64().expect("rate");
+        let rate = row["pass_rate"].as_f64().expect("a complete group has a rate");
         assert!(lo.is_some_and(|l| l <= rate) && hi.is_some_and(|h| h >= rate), "{row}");
     }
     // Every shard left its account; the timing table lists them.

@@ -300,6 +300,7 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
                 frames: FramePolicy::None,
                 raw_frames: false,
                 progress: false,
+                record: Default::default(),
             };
             // The host is shared: repeat and keep the run of median speed.
             let mut reps = Vec::new();

@@ -189,6 +189,18 @@ struct RunArgs {
     /// Override the scenario's time limit (seconds).
     #[arg(long)]
     time_limit: Option<f64>,
+    /// Write the run as an MCAP recording, `OUT/run.mcap`, for Foxglove
+    /// (also the scenario's `record = true`); `OUT/recording.json` says
+    /// whether it is complete.
+    #[arg(long)]
+    record: bool,
+    /// Serve the run live over Foxglove's WebSocket protocol, on ADDR
+    /// (default 127.0.0.1:8765), paced at wall-clock time times --speed.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sim::record::LiveOptions::DEFAULT_ADDR)]
+    live: Option<String>,
+    /// Simulated seconds per wall-clock second for --live.
+    #[arg(long, default_value_t = 1.0, requires = "live")]
+    speed: f64,
     /// Replace every oracle perception module by the shipped networks (oracle
     /// depth becomes the depth sensor or the RGB-Delta network), judged by
     /// the scenario's `[learned_criteria]` when it has them.
@@ -397,11 +409,30 @@ fn run(args: &RunArgs) -> Result<u8> {
             }
         });
     }
+    let live = args
+        .live
+        .as_deref()
+        .map(|a| sim::record::LiveOptions::parse(a, args.speed))
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--live {e}"))?;
+    if live.is_some() && seeds.is_some() {
+        bail!("--live serves one run: give --seed, not --seeds");
+    }
+    if let Some(l) = &live {
+        eprintln!(
+            "live view: ws://{}:{} (Foxglove: Open connection -> Foxglove WebSocket), at {}x real time",
+            l.host, l.port, l.speed
+        );
+    }
     let opts = RunOptions {
         out_dir: out_dir.clone(),
         frames,
         raw_frames: args.raw_frames,
         progress: !args.quiet && std::io::stderr().is_terminal(),
+        record: sim::record::RecordOptions {
+            mcap: args.record || scenario.record,
+            live,
+        },
     };
     eprintln!(
         "running {} ({} on {}, {} s limit, {}) -> {}",

@@ -97,6 +97,9 @@ struct RawScenario {
     #[serde(default)]
     seed: u64,
     time_limit_secs: f64,
+    /// Write `run.mcap` (as `sim run --record`).
+    #[serde(default)]
+    record: bool,
     task: RawTask,
     #[serde(default)]
     camera: RawCamera,
@@ -348,6 +351,8 @@ pub struct Scenario {
     pub start: Pose2,
     pub seed: u64,
     pub time_limit_secs: f64,
+    /// Write an MCAP recording of the run (`record = true`, `--record`).
+    pub record: bool,
     pub task: Task,
     pub camera: CameraConfig,
     pub perception: PerceptionConfig,
@@ -786,6 +791,7 @@ impl Scenario {
             start,
             seed: raw.seed,
             time_limit_secs: raw.time_limit_secs,
+            record: raw.record,
             task,
             camera,
             perception: p,

@@ -70,11 +70,14 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     pub frames: FramePolicy,
     /// With each annotated frame, also write the camera image exactly as the
-    /// navigator got it (`frame_{seq}_camera.png`) and the frame's
+    /// navigator got it (`frame_{seq}_camera.png`), the depth it used
+    /// (`frame_{seq}_depth.png`, 16-bit millimetres) and the frame's
     /// ground-truth boxes (`frame_{seq}_truth.json`), to rerun networks on
     /// them offline.
     pub raw_frames: bool,
     pub progress: bool,
+    /// An MCAP recording and/or the live view (`--record`, `--live`).
+    pub record: crate::record::RecordOptions,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -89,6 +92,8 @@ pub enum RunError {
     Models(#[from] crate::learned::ModelError),
     #[error(transparent)]
     Locked(#[from] dump::LockError),
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
 }
 
 /// Builds the perception modules a scenario asks for.
@@ -586,6 +591,17 @@ fn run_loop(
     let setup_secs = (loop_start - wall_start).as_secs_f64();
     let mut dump_render = crate::render::RenderedFrame::default();
     let mut scoring = SweepScoring::new(world, sim.litter(), sc.perception.oracle_litter_min_pixels);
+    let mut recorder = if opts.record.any() {
+        Some(crate::record::Recorder::start(
+            &opts.record,
+            &opts.out_dir,
+            world,
+            world_from_odom,
+        )?)
+    } else {
+        None
+    };
+    let mut next_record_map_t = 0.0f64;
 
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
@@ -738,6 +754,7 @@ fn run_loop(
                 }
                 if opts.raw_frames {
                     dump::save_rgb(&dir.join(format!("frame_{seq:06}_camera.png")), &frame.rgb)?;
+                    dump::save_depth_mm16(&dir.join(format!("frame_{seq:06}_depth.png")), &dbg.depth)?;
                     let path = dir.join(format!("frame_{seq:06}_truth.json"));
                     let boxes =
                         serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).map_err(|e| DumpError {
@@ -765,6 +782,29 @@ fn run_loop(
                     img
                 };
                 dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
+            }
+            if let Some(rec) = recorder.as_mut() {
+                let with_map = t + 1e-9 >= next_record_map_t;
+                if with_map {
+                    next_record_map_t = t + crate::record::REPEAT_SECS;
+                }
+                let r = record_frame(RecordInput {
+                    frame: &frame,
+                    dbg,
+                    state: &out.state,
+                    last_state: &last_state,
+                    command: &out.command,
+                    alerts: &out.alerts,
+                    truth: &pose,
+                    true_gap_m: trace.last().filter(|s| s.time_secs == t).and_then(|s| s.true_m),
+                    litter_collected: collected_seen,
+                    new_contacts: &sim.collisions()[last_collisions.min(sim.collisions().len())..],
+                    render_ms: render_ms.last().copied(),
+                    navigator_ms: nav_ms.last().copied(),
+                    modules_ms: module_clock.latest(),
+                    sweep: nav.sweep().filter(|_| with_map),
+                });
+                rec.frame(r);
             }
             last_state = out.state.clone();
             last_collisions = sim.collisions().len();
@@ -817,6 +857,9 @@ fn run_loop(
         if now_collected.len() != collected_seen {
             for (id, _) in &now_collected {
                 renderer.set_litter_visible(*id, false);
+            }
+            if let Some(rec) = recorder.as_mut() {
+                rec.collected(sim.time_secs(), now_collected.iter().map(|(id, _)| *id).collect());
             }
             collected_seen = now_collected.len();
             collected_over_time.push((sim.time_secs(), collected_seen));
@@ -992,6 +1035,29 @@ fn run_loop(
     } else {
         "failed".into()
     };
+    if let Some(mut rec) = recorder {
+        use crate::record::LogLevel;
+        for c in &report.criteria {
+            rec.log(
+                report.sim_time_secs,
+                if c.passed { LogLevel::Info } else { LogLevel::Error },
+                format!(
+                    "{} {}: {:.4} {} {:.4}",
+                    if c.passed { "ok" } else { "FAIL" },
+                    c.name,
+                    c.measured,
+                    c.comparison,
+                    c.bound
+                ),
+            );
+        }
+        rec.log(
+            report.sim_time_secs,
+            if report.passed { LogLevel::Info } else { LogLevel::Error },
+            format!("run {}", report.status),
+        );
+        rec.finish(report.sim_time_secs)?;
+    }
 
     // ---- outputs ----
     let mut csv =
@@ -1058,4 +1124,159 @@ fn run_loop(
     };
     write_report(opts, report)?;
     Ok(())
+}
+
+/// What a recorded frame is made from.
+struct RecordInput<'a> {
+    frame: &'a Frame,
+    dbg: &'a navigator::navigator::DebugRecord,
+    state: &'a str,
+    last_state: &'a str,
+    command: &'a WheelCommand,
+    alerts: &'a [navigator::wallfollow::Alert],
+    truth: &'a navigator::Pose2,
+    true_gap_m: Option<f64>,
+    litter_collected: usize,
+    new_contacts: &'a [crate::physics::CollisionEvent],
+    render_ms: Option<f64>,
+    navigator_ms: Option<f64>,
+    modules_ms: std::collections::BTreeMap<&'static str, f64>,
+    /// The sweep, when this frame's record carries its map and path.
+    sweep: Option<&'a navigator::sweep::SweepBehavior>,
+}
+
+/// One frame for the recorder: what the navigator got, decided and drew,
+/// in the recorder's own types.
+fn record_frame(r: RecordInput<'_>) -> crate::record::FrameRecord {
+    use crate::record::{DrawnBox, FrameRecord, GridSnapshot, LogLevel};
+    let (frame, dbg, t) = (r.frame, r.dbg, r.frame.stamp_secs);
+    let cam = frame.camera();
+    let boxes = |v: Vec<([f32; 4], &str, f32)>| -> Vec<DrawnBox> {
+        v.into_iter()
+            .map(|(bbox, class, score)| DrawnBox {
+                bbox,
+                class: class.to_string(),
+                score,
+            })
+            .collect()
+    };
+    let b4 = |b: &navigator::perception::BoundingBox| [b.x_min, b.y_min, b.x_max, b.y_max];
+    let litter = boxes(
+        dbg.litter
+            .iter()
+            .map(|d| (b4(&d.bbox), d.class.name(), d.score))
+            .collect(),
+    );
+    let wall_objects = boxes(
+        dbg.wall_objects
+            .iter()
+            .map(|d| (b4(&d.bbox), d.class.name(), d.score))
+            .collect(),
+    );
+    let follow = dbg.follow.as_ref();
+    let separation_line = follow.and_then(|f| f.line).map(|l| (l.image_p0, l.image_p1));
+    let goal_point_px = follow
+        .and_then(|f| f.goal_point_robot)
+        .and_then(|g| cam.project_robot_point(glam::Vec3::new(g[0] as f32, g[1] as f32, 0.0)))
+        .map(|p| [p.x, p.y]);
+    let free_direction_px = dbg.free_direction.and_then(|fd| {
+        let dist = fd.free_distance_m.clamp(0.3, 2.5);
+        let tip = glam::Vec3::new(dist * fd.bearing_rad.cos(), dist * fd.bearing_rad.sin(), 0.0);
+        let a = cam.project_robot_point(glam::Vec3::new(0.5, 0.0, 0.0))?;
+        let b = cam.project_robot_point(tip)?;
+        Some(([a.x, a.y], [b.x, b.y]))
+    });
+    let metrics = serde_json::json!({
+        "seq": frame.seq,
+        "state": r.state,
+        "dl_m": follow.map(|f| f.desired_offset_m),
+        "wall_gap_true_m": r.true_gap_m,
+        "wall_gap_estimated_m": follow.and_then(|f| f.measured_offset_m),
+        "v_cmd_mps": r.command.v_mps,
+        "w_cmd_radps": r.command.w_radps,
+        "left_wheel_radps": r.command.left_wheel_radps,
+        "right_wheel_radps": r.command.right_wheel_radps,
+        "litter_collected": r.litter_collected,
+        "front_clearance_m": dbg.front_clearance_m,
+        "safety_limited_mps": dbg.safety_limited_mps,
+        "truth": { "x_m": r.truth.x_m, "y_m": r.truth.y_m, "yaw_rad": r.truth.yaw_rad },
+        "odometry": {
+            "x_m": dbg.odometry.odom_from_robot.x_m,
+            "y_m": dbg.odometry.odom_from_robot.y_m,
+            "yaw_rad": dbg.odometry.odom_from_robot.yaw_rad,
+        },
+    });
+    let timing = serde_json::json!({
+        "render_ms": r.render_ms,
+        "navigator_ms": r.navigator_ms,
+        "perception_ms": r.modules_ms,
+    });
+    let mut logs = Vec::new();
+    if r.state != r.last_state {
+        let from = if r.last_state.is_empty() { "start" } else { r.last_state };
+        logs.push((LogLevel::Info, format!("state {from} -> {}", r.state)));
+    }
+    for a in r.alerts {
+        logs.push((LogLevel::Warning, format!("alert {} ({})", a.kind(), a.class().name())));
+    }
+    for e in &dbg.sweep_events {
+        logs.push((
+            LogLevel::Info,
+            serde_json::to_string(e).unwrap_or_else(|_| format!("{e:?}")),
+        ));
+    }
+    for c in r.new_contacts {
+        logs.push((LogLevel::Error, format!("contact with {}", c.name)));
+    }
+    if let Some(why) = &dbg.refused {
+        logs.push((LogLevel::Warning, format!("frame refused: {why:?}")));
+    }
+    let (grid, path_odom) = match r.sweep {
+        Some(sweep) => {
+            let g = sweep.map();
+            let ((x0, y0), w, h) = g.bounds();
+            let cell_m = g.config().cell_m;
+            let mut cells = Vec::with_capacity(w * h);
+            for j in 0..h as i32 {
+                for i in 0..w as i32 {
+                    cells.push(match g.occupied((x0 + i, y0 + j)) {
+                        None => 255,
+                        Some(true) => 100,
+                        Some(false) => 0,
+                    });
+                }
+            }
+            (
+                Some(GridSnapshot {
+                    origin_m: [f64::from(x0) * cell_m, f64::from(y0) * cell_m],
+                    cell_m,
+                    width: w as u32,
+                    height: h as u32,
+                    cells,
+                }),
+                Some(sweep.path().to_vec()),
+            )
+        }
+        None => (None, None),
+    };
+    FrameRecord {
+        time_secs: t,
+        seq: frame.seq,
+        rgb: frame.rgb.clone(),
+        depth: dbg.depth.clone(),
+        intrinsics: frame.intrinsics,
+        robot_from_camera: frame.robot_from_camera,
+        truth: *r.truth,
+        odom_from_robot: dbg.odometry.odom_from_robot,
+        litter,
+        wall_objects,
+        separation_line,
+        goal_point_px,
+        free_direction_px,
+        metrics,
+        timing,
+        logs,
+        grid,
+        path_odom,
+    }
 }

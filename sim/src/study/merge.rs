@@ -96,9 +96,10 @@ pub struct GroupRow {
     /// Cells of the group without a complete report.
     pub missing: usize,
     pub passed: usize,
-    pub pass_rate: f64,
+    /// `None` while no run of the group is complete.
+    pub pass_rate: Option<f64>,
     /// 95 % Wilson interval of the pass rate.
-    pub pass_rate_ci95: (f64, f64),
+    pub pass_rate_ci95: Option<(f64, f64)>,
     /// Sweeps: reachable litter collected, of how much.
     pub litter_collected: usize,
     pub litter_reachable: usize,
@@ -167,12 +168,8 @@ impl Acc {
             runs: self.runs,
             missing: self.missing,
             passed: self.passed,
-            pass_rate: if self.runs > 0 {
-                self.passed as f64 / self.runs as f64
-            } else {
-                0.0
-            },
-            pass_rate_ci95: wilson(self.passed, self.runs),
+            pass_rate: (self.runs > 0).then(|| self.passed as f64 / self.runs as f64),
+            pass_rate_ci95: (self.runs > 0).then(|| wilson(self.passed, self.runs)),
             litter_collected: self.collected,
             litter_reachable: self.reachable,
             litter_share: (self.has_litter && self.reachable > 0)
@@ -373,7 +370,7 @@ fn group_table(s: &mut String, rows: &[GroupRow]) {
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {}{} | {} | {} ({}-{}) | {} | {} ({}) | {} | {} |",
+            "| {} | {} | {}{} | {} | {} | {} | {} ({}) | {} | {} |",
             r.scenario,
             r.variant,
             r.runs,
@@ -383,9 +380,10 @@ fn group_table(s: &mut String, rows: &[GroupRow]) {
                 String::new()
             },
             r.passed,
-            pct(r.pass_rate),
-            pct(r.pass_rate_ci95.0),
-            pct(r.pass_rate_ci95.1),
+            match (r.pass_rate, r.pass_rate_ci95) {
+                (Some(p), Some((lo, hi))) => format!("{} ({}-{})", pct(p), pct(lo), pct(hi)),
+                _ => "-".into(),
+            },
             r.litter_share.map_or_else(
                 || "-".to_string(),
                 |v| format!("{} ({} of {})", pct(v), r.litter_collected, r.litter_reachable)
