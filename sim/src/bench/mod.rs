@@ -344,6 +344,101 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
     Ok(rows)
 }
 
+/// What recording costs: one configuration, with and without `--record`.
+#[derive(Debug, Serialize)]
+pub struct RecordRow {
+    pub scenario: String,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub sim_secs: f64,
+    pub pairs: usize,
+    pub rtf_without: f64,
+    pub rtf_with: f64,
+    /// Median over pairs of (wall time with) / (wall time without) - 1.
+    pub slowdown: f64,
+    pub mcap_bytes_per_sim_minute: f64,
+}
+
+/// `sim bench record`: the office sweep at 160x120 and 320x240, runs with
+/// and without the MCAP recording alternating, medians and the paired
+/// slowdown.
+pub fn record(out_dir: &Path, quick: bool) -> Result<Vec<RecordRow>> {
+    let name = "office_sweep";
+    let base = Scenario::from_file(&checkout().join("scenarios").join(format!("{name}.toml")))?;
+    let sim_secs: f64 = if quick { 20.0 } else { 60.0 };
+    let pairs = if quick { 1 } else { 5 };
+    let mut rows = Vec::new();
+    for (w, h) in [(160u32, 120u32), (320, 240)] {
+        let mut sc = base.clone();
+        sc.camera.width_px = w;
+        sc.camera.height_px = h;
+        sc.time_limit_secs = sim_secs;
+        let (mut without, mut with, mut ratios, mut bytes) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..pairs {
+            let mut wall = [0.0; 2];
+            for (k, recording) in [false, true].into_iter().enumerate() {
+                let dir = out_dir.join(format!("record_{w}x{h}_{}", if recording { "on" } else { "off" }));
+                let opts = RunOptions {
+                    out_dir: dir.clone(),
+                    frames: FramePolicy::None,
+                    raw_frames: false,
+                    progress: false,
+                    record: crate::record::RecordOptions {
+                        mcap: recording,
+                        live: None,
+                    },
+                };
+                let r = crate::scenario::runner::run(&sc, &opts, &AtomicBool::new(false))?;
+                wall[k] = r.timing.wall_time_secs;
+                if recording {
+                    with.push(r.timing.real_time_factor);
+                    let b = std::fs::metadata(dir.join("run.mcap")).map(|m| m.len()).unwrap_or(0);
+                    bytes.push(b as f64 / (r.sim_time_secs / 60.0).max(1e-9));
+                } else {
+                    without.push(r.timing.real_time_factor);
+                }
+            }
+            ratios.push(wall[1] / wall[0].max(1e-9) - 1.0);
+        }
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        rows.push(RecordRow {
+            scenario: name.into(),
+            width_px: w,
+            height_px: h,
+            sim_secs,
+            pairs,
+            rtf_without: med(&mut without),
+            rtf_with: med(&mut with),
+            slowdown: med(&mut ratios),
+            mcap_bytes_per_sim_minute: med(&mut bytes),
+        });
+    }
+    write_json(out_dir, "record_bench.json", &rows)?;
+    Ok(rows)
+}
+
+pub fn record_table(rows: &[RecordRow]) -> String {
+    let mut s = String::from(
+        "recording (medians over pairs of runs, without and with --record, alternating)\n  scenario        size      RTF without  RTF with  slowdown  MCAP MB per simulated minute\n",
+    );
+    for r in rows {
+        s += &format!(
+            "  {:<14} {:>4}x{:<4} {:>10.1}x {:>8.1}x {:>8.1}% {:>10.1}\n",
+            r.scenario,
+            r.width_px,
+            r.height_px,
+            r.rtf_without,
+            r.rtf_with,
+            100.0 * r.slowdown,
+            r.mcap_bytes_per_sim_minute / 1e6
+        );
+    }
+    s
+}
+
 pub fn closed_table(rows: &[ClosedRow]) -> String {
     let mut s = String::from(
         "closed loop (RTF of the whole run and of the loop alone; median per frame; shares of wall time)\n  scenario              size     rate  shading   RTF run  RTF loop  setup    render   navigator  physics/sim-s  [render nav physics other]\n",

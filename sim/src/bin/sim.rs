@@ -250,6 +250,8 @@ enum BenchWhat {
     Navigator,
     Closed,
     Models,
+    /// What `--record` costs in real-time factor, and its bytes.
+    Record,
 }
 
 #[derive(Args, Debug)]
@@ -696,6 +698,10 @@ fn bench(args: &BenchArgs) -> Result<()> {
             println!("{}", sim::bench::slic::run(&opts)?.table());
         }
         BenchWhat::Navigator => println!("{}", sim::bench::navigator(&args.out, args.quick)?.table()),
+        BenchWhat::Record => println!(
+            "{}",
+            sim::bench::record_table(&sim::bench::record(&args.out, args.quick)?)
+        ),
         BenchWhat::Models => {
             let dir = args.models.clone().unwrap_or_else(sim::learned::default_models_dir);
             if args.per_op {
@@ -789,7 +795,7 @@ fn eval(args: &EvalArgs) -> Result<()> {
 fn rasterize_on_calling_thread(cli: &Cli) {
     let closed_loop = match &cli.command {
         None | Some(Command::Run(_)) => true,
-        Some(Command::Bench(b)) => matches!(b.what, BenchWhat::Closed),
+        Some(Command::Bench(b)) => matches!(b.what, BenchWhat::Closed | BenchWhat::Record),
         _ => false,
     };
     if closed_loop && std::env::var_os("LP_NUM_THREADS").is_none() {
