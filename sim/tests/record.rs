@@ -231,3 +231,42 @@ fn the_live_view_advertises_every_channel_and_sends_on_each() {
     run("office_sweep.toml", &plain, &["--time-limit", "20"]);
     assert_eq!(report_without_timing(&plain), report_without_timing(&out));
 }
+
+#[test]
+fn the_shipped_layout_shows_only_recorded_topics() {
+    let out = fresh("layout");
+    run("office_sweep.toml", &out, &["--time-limit", "3", "--record"]);
+    let recorded: Vec<String> = recording(&out)["messages"]
+        .as_object()
+        .expect("counts")
+        .keys()
+        .cloned()
+        .collect();
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(repo().join("assets/foxglove/cleanbot.json")).expect("layout"))
+            .expect("json");
+    fn topics(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) if s.starts_with('/') => out.push(s.split('.').next().unwrap_or(s).into()),
+            serde_json::Value::Array(a) => a.iter().for_each(|x| topics(x, out)),
+            serde_json::Value::Object(o) => {
+                for (k, x) in o {
+                    if k.starts_with('/') {
+                        out.push(k.clone());
+                    }
+                    topics(x, out);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut named = Vec::new();
+    topics(&layout["configById"], &mut named);
+    assert!(named.len() >= 8, "{named:?}");
+    for t in &named {
+        assert!(
+            recorded.contains(t),
+            "the layout shows {t}, which no run records ({recorded:?})"
+        );
+    }
+}
