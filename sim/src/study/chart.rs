@@ -133,7 +133,10 @@ pub fn render(title: &str, x_label: &str, panels: &[Panel], marks: &[XMark]) -> 
                 c.line(x, y, x, (y + 6.0).min(y1), draw::MAGENTA, 1.5);
                 y += 10.0;
             }
-            c.text(x + 4.0, y0 + 2.0 + 14.0 * mi as f32, 11.0, draw::MAGENTA, &m.label);
+            // Beside the line, on whichever side the label fits.
+            let tw = draw::text_width(11.0, &m.label);
+            let tx = if x + 4.0 + tw > x1 { x - 4.0 - tw } else { x + 4.0 };
+            c.text(tx, y0 + 2.0 + 14.0 * mi as f32, 11.0, draw::MAGENTA, &m.label);
         }
         for s in &panel.series {
             let pts: Vec<(f32, f32)> = s.points.iter().map(|p| px(p.x, p.y)).collect();
@@ -165,6 +168,8 @@ fn format_tick(v: f64, step: f64) -> String {
     } else {
         (-step.log10()).ceil().clamp(0.0, 6.0) as usize
     };
+    // No "-0.0" for a tick that is zero up to rounding.
+    let v = if v.abs() < 1e-9 * step.abs().max(1e-9) { 0.0 } else { v };
     format!("{v:.decimals$}")
 }
 
@@ -219,5 +224,6 @@ mod tests {
         assert_eq!(format_tick(0.25, 0.05), "0.25");
         assert_eq!(format_tick(2.0, 1.0), "2");
         assert_eq!(format_tick(0.2, 0.2), "0.2");
+        assert_eq!(format_tick(-0.0, 0.5), "0.0");
     }
 }

@@ -506,10 +506,19 @@ fn plots_of(study: &Study, digests: &[Option<Digest>]) -> Vec<(String, navigator
         let Some(rest) = rests.iter().max_by_key(|(_, n)| **n).map(|(r, _)| r.clone()) else {
             continue;
         };
+        // Only scenarios (and their tasks) that set the key somewhere: the
+        // others' plain cells are not points on its curve.
+        let setting: std::collections::BTreeSet<&str> = study
+            .cells
+            .iter()
+            .zip(&parsed)
+            .filter(|(_, p)| p.contains_key(key))
+            .map(|(c, _)| c.scenario.as_str())
+            .collect();
         let mut curves: BTreeMap<(String, String), Curve> = BTreeMap::new();
         for ((cell, p), d) in study.cells.iter().zip(&parsed).zip(digests) {
             let Some(x) = x_of(p) else { continue };
-            if rest_of(p, key) != rest {
+            if rest_of(p, key) != rest || !setting.contains(cell.scenario.as_str()) {
                 continue;
             }
             for who in [format!("all {}", cell.task), cell.scenario.clone()] {

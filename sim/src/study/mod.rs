@@ -148,7 +148,8 @@ pub struct Cell {
     pub scenario_file: String,
     /// `sweep` or `wall_follow`.
     pub task: String,
-    /// `base` without overrides, else the overrides in short.
+    /// `base` without matrix values, else the matrix's values in short
+    /// (with a hash where two variants of a scenario would share a name).
     pub variant: String,
     /// `key=VALUE` (VALUE in TOML), sorted by key: the `--set` arguments.
     pub overrides: Vec<String>,
@@ -361,7 +362,9 @@ impl Study {
                             .map_err(|e| err(&field, e.to_string()))?;
                     }
                     let seeds = seeds.clone().unwrap_or_else(|| vec![check.seed]);
-                    let slug = variant_slug(&all);
+                    // Named by what varies: the part's fixed `set` is the
+                    // same for all its cells.
+                    let slug = variant_slug(combo);
                     for seed in seeds {
                         let key = (sc.name.clone(), args.clone(), seed);
                         if !seen_cells.insert(key) {
