@@ -260,6 +260,13 @@ fn color(c: [f32; 3], a: f64) -> Color {
     }
 }
 
+fn kv(key: &str, value: &str) -> foxglove::messages::KeyValuePair {
+    foxglove::messages::KeyValuePair {
+        key: key.into(),
+        value: value.into(),
+    }
+}
+
 fn transform(t: f64, parent: &str, child: &str, p: Pose) -> FrameTransform {
     FrameTransform {
         timestamp: Some(stamp(t)),
@@ -297,12 +304,32 @@ fn static_scene(world: &World, t: f64) -> Vec<SceneEntity> {
             });
         }
     }
+    walls.metadata = vec![kv("class", "wall")];
+    // Each fixture's and obstacle's class and name, by instance.
+    let snake = |c: serde_json::Value| c.as_str().unwrap_or_default().to_string();
+    let mut labels: BTreeMap<u32, (String, String)> = BTreeMap::new();
+    for f in &world.fixtures {
+        labels.insert(
+            f.instance,
+            (snake(serde_json::to_value(f.class).unwrap_or_default()), f.name.clone()),
+        );
+    }
+    for o in &world.obstacles {
+        labels.insert(
+            o.instance,
+            (snake(serde_json::to_value(o.class).unwrap_or_default()), o.name.clone()),
+        );
+    }
     let mut by_instance: BTreeMap<u32, SceneEntity> = BTreeMap::new();
     for part in crate::scene::world_parts(world) {
         let e = by_instance.entry(part.instance).or_insert_with(|| SceneEntity {
             timestamp: Some(stamp(t)),
             frame_id: "world".into(),
             id: format!("object/{}", part.instance),
+            metadata: labels
+                .get(&part.instance)
+                .map(|(class, name)| vec![kv("class", class), kv("name", name)])
+                .unwrap_or_default(),
             ..Default::default()
         });
         let c = Some(color(part.look.color, 1.0));
@@ -358,10 +385,7 @@ fn litter_entities(world: &World, collected: &std::collections::BTreeSet<u32>, t
                 timestamp: Some(stamp(t)),
                 frame_id: "world".into(),
                 id: format!("litter/{}", l.instance),
-                metadata: vec![foxglove::messages::KeyValuePair {
-                    key: "class".into(),
-                    value: l.class.name().into(),
-                }],
+                metadata: vec![kv("class", l.class.name())],
                 cylinders: vec![CylinderPrimitive {
                     pose: Some(pose(Vec3::new(l.position.x, l.position.y, 0.01), Quat::IDENTITY)),
                     size: Some(v3(Vec3::new(l.size_m, l.size_m, 0.02))),

@@ -270,3 +270,36 @@ fn the_shipped_layout_shows_only_recorded_topics() {
         );
     }
 }
+
+#[test]
+fn a_scenario_can_ask_for_its_recording() {
+    let dir = fresh("scenario_key");
+    std::fs::create_dir_all(&dir).expect("folder");
+    let text = std::fs::read_to_string(repo().join("scenarios/wall_door_right.toml")).expect("scenario");
+    let world = repo().join("worlds/wall_door.toml");
+    let text = text.replace(
+        "world = \"../worlds/wall_door.toml\"",
+        &format!("world = \"{}\"\nrecord = true", world.display()),
+    );
+    assert!(
+        text.contains("record = true"),
+        "the scenario names its world as expected"
+    );
+    let file = dir.join("recorded.toml");
+    std::fs::write(&file, text).expect("write");
+    let out = dir.join("out");
+    let o = sim()
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .args(["--quiet", "--frames", "none", "--time-limit", "3"])
+        .output()
+        .expect("runs");
+    assert!(
+        o.status.code().is_some_and(|c| c <= 1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(recording(&out)["complete"], true);
+    assert!(out.join("run.mcap").is_file());
+}

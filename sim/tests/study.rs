@@ -141,7 +141,11 @@ fn a_stopped_study_redoes_only_what_is_not_complete() {
             .expect("runs");
         ok(&o, "study");
         let r: serde_json::Value = serde_json::from_slice(&read(&out.join("shards/shard_1_of_1.json"))).expect("json");
-        r
+        // The latest execution, after the earlier ones.
+        r.as_array()
+            .and_then(|a| a.last())
+            .cloned()
+            .expect("a history of executions")
     };
     let first = run();
     assert_eq!(first["skipped"], 0);
@@ -158,6 +162,9 @@ fn a_stopped_study_redoes_only_what_is_not_complete() {
     std::fs::remove_dir_all(out.join("wall_pipe_left/seg_boundary_px=0.0/seed_1")).expect("remove");
     let second = run();
     assert_eq!(second["skipped"], 6, "{second}");
+    let history: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("shards/shard_1_of_1.json"))).expect("json");
+    assert_eq!(history.as_array().map(Vec::len), Some(2), "both executions kept");
     assert_eq!(
         second["passed"].as_u64().unwrap_or(0) + second["failed"].as_u64().unwrap_or(0),
         2
@@ -265,4 +272,33 @@ fn bad_studies_and_foreign_folders_are_refused() {
     let s: serde_json::Value = serde_json::from_slice(&read(&out.join("summary.json"))).expect("json");
     assert_eq!(s["complete"], 1);
     assert_eq!(s["missing"].as_array().map(Vec::len), Some(7));
+}
+
+#[test]
+fn a_learned_study_runs_its_cells_on_the_networks() {
+    let dir = fresh("learned");
+    let file = dir.join("learned.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"learned\"\nlearned = true\ntime_limit_secs = 4\nseeds = [1]\nscenarios = [\"{}\"]\n",
+            repo().join("scenarios/wall_door_right.toml").display()
+        ),
+    )
+    .expect("write");
+    let out = dir.join("out");
+    let o = sim()
+        .args(["study"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .args(["--quiet"])
+        .output()
+        .expect("runs");
+    ok(&o, "learned study");
+    let report: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("wall_door_right/base/seed_1/report.json"))).expect("json");
+    assert_eq!(report["perception"]["segmenter"], "learned");
+    assert_eq!(report["perception"]["wall_objects"], "learned");
+    assert_eq!(report["time_limit_secs"], 4.0);
 }

@@ -43,7 +43,7 @@ pub enum CellOutcome {
     Interrupted,
 }
 
-/// A shard's account, written to `shards/shard_K_of_N.json`.
+/// One execution of a shard, appended to `shards/shard_K_of_N.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ShardRecord {
     pub study: String,
@@ -270,11 +270,18 @@ pub fn execute(study: &Study, opts: &ExecOptions, stop: &AtomicBool) -> Result<S
             0.0
         },
     };
+    // Every execution of the shard, oldest first: a rerun that only skips
+    // complete cells does not hide the one that ran them.
     let path = opts
         .out_dir
         .join("shards")
         .join(format!("shard_{}_of_{}.json", opts.shard.index + 1, opts.shard.count));
-    let json = serde_json::to_vec_pretty(&record).map_err(|e| StudyError::folder(&path, e.to_string()))?;
+    let mut history: Vec<ShardRecord> = crate::assets::read_text(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    history.push(record.clone());
+    let json = serde_json::to_vec_pretty(&history).map_err(|e| StudyError::folder(&path, e.to_string()))?;
     crate::dump::write_atomic(&path, &json)?;
     Ok(record)
 }

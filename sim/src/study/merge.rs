@@ -212,6 +212,7 @@ pub struct TimingRow {
 pub struct TimingSummary {
     pub study: String,
     pub groups: Vec<TimingRow>,
+    /// Every execution of every shard, by shard.
     pub shards: Vec<ShardRecord>,
 }
 
@@ -355,7 +356,8 @@ fn read_shards(dir: &Path) -> Vec<ShardRecord> {
     paths
         .iter()
         .filter_map(|p| crate::assets::read_text(p).ok())
-        .filter_map(|t| serde_json::from_str(&t).ok())
+        .filter_map(|t| serde_json::from_str::<Vec<ShardRecord>>(&t).ok())
+        .flatten()
         .collect()
 }
 
