@@ -215,6 +215,10 @@ fn outputs_and_the_world_never_import_the_runner() {
             "draw",
             "scenario::report",
             "scenario::scoring",
+            "record",
+            "perturb",
+            "study::merge",
+            "study::chart",
         ]
         .contains(&module.as_str());
         if is_output || module == "world" || module.starts_with("world::") {
