@@ -95,7 +95,7 @@ SIM="$SIM" sbatch --wait --array=0-$((TASKS - 1)) --chdir="$OLDPWD" --output="$W
 cd "$OLDPWD" >/dev/null
 echo "array of $TASKS tasks done in $(( $(date +%s) - start )) s:"
 for f in "$SHARDED"/shards/*.json; do
-    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print("  shard", r["shard"], "ran", r["passed"]+r["failed"], "cells in", round(r["wall_time_secs"],1), "s")' "$f"
+    python3 -c 'import json,sys; r=json.load(open(sys.argv[1]))[-1]; print("  shard", r["shard"], "ran", r["passed"]+r["failed"], "cells in", round(r["wall_time_secs"],1), "s")' "$f"
 done
 "$SIM" study merge "$SHARDED" 2>/dev/null
 "$SIM" study "$STUDY" --out "$WHOLE" --quiet 2>/dev/null
