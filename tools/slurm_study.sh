@@ -21,7 +21,8 @@ TASKS=4
 if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
     [ "$(id -u)" = 0 ] || { echo "error: installing slurm-wlm and munge needs root" >&2; exit 2; }
     echo "installing slurm-wlm and munge"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -q slurm-wlm munge >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q slurm-wlm munge >/dev/null \
+        || { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q slurm-wlm munge >/dev/null; }
 fi
 
 WORK=$(mktemp -d /tmp/cleanbot-slurm.XXXXXX)
