@@ -97,12 +97,9 @@ pub fn annotate(
         }
         let cam = frame.camera();
         if let Some(fd) = dbg.free_direction {
-            let dist = fd.free_distance_m.clamp(0.3, 2.5);
-            let tip = Vec3::new(dist * fd.bearing_rad.cos(), dist * fd.bearing_rad.sin(), 0.0);
-            let base = Vec3::new(0.5, 0.0, 0.0);
-            if let (Some(a), Some(b)) = (cam.project_robot_point(base), cam.project_robot_point(tip)) {
-                c.line(a.x, a.y.min(h as f32 - 2.0), b.x, b.y, draw::CYAN, 3.0);
-                c.disc(b.x, b.y, 4.0, draw::CYAN);
+            if let Some((a, b)) = free_direction_px(&cam, &fd) {
+                c.line(a[0], a[1].min(h as f32 - 2.0), b[0], b[1], draw::CYAN, 3.0);
+                c.disc(b[0], b[1], 4.0, draw::CYAN);
             } else {
                 // Direction only: an arrow from the bottom centre.
                 let u = cam.intrinsics.cx_px - cam.intrinsics.fx_px * fd.bearing_rad.tan();
@@ -307,4 +304,18 @@ fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32
     draw_truth(&mut c, false);
     c.text(4.0, 2.0, font * 0.8, draw::WHITE, "obstacle memory, 0.5 m grid");
     img
+}
+
+/// The chosen free direction as drawn over the image: from the floor 0.5 m
+/// ahead to its free distance (0.3-2.5 m) along the bearing; `None` when
+/// either end falls outside the view.
+pub fn free_direction_px(
+    cam: &navigator::CameraModel,
+    fd: &navigator::freespace::FreeDirection,
+) -> Option<([f32; 2], [f32; 2])> {
+    let dist = fd.free_distance_m.clamp(0.3, 2.5);
+    let tip = Vec3::new(dist * fd.bearing_rad.cos(), dist * fd.bearing_rad.sin(), 0.0);
+    let a = cam.project_robot_point(Vec3::new(0.5, 0.0, 0.0))?;
+    let b = cam.project_robot_point(tip)?;
+    Some(([a.x, a.y], [b.x, b.y]))
 }

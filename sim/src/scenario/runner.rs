@@ -1179,13 +1179,9 @@ fn record_frame(r: RecordInput<'_>) -> crate::record::FrameRecord {
         .and_then(|f| f.goal_point_robot)
         .and_then(|g| cam.project_robot_point(glam::Vec3::new(g[0] as f32, g[1] as f32, 0.0)))
         .map(|p| [p.x, p.y]);
-    let free_direction_px = dbg.free_direction.and_then(|fd| {
-        let dist = fd.free_distance_m.clamp(0.3, 2.5);
-        let tip = glam::Vec3::new(dist * fd.bearing_rad.cos(), dist * fd.bearing_rad.sin(), 0.0);
-        let a = cam.project_robot_point(glam::Vec3::new(0.5, 0.0, 0.0))?;
-        let b = cam.project_robot_point(tip)?;
-        Some(([a.x, a.y], [b.x, b.y]))
-    });
+    let free_direction_px = dbg
+        .free_direction
+        .and_then(|fd| crate::overlay::free_direction_px(&cam, &fd));
     let metrics = serde_json::json!({
         "seq": frame.seq,
         "state": r.state,
