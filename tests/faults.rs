@@ -27,6 +27,7 @@ fn run_in(sc: &Scenario, out: &Path) -> Report {
         raw_frames: false,
         progress: false,
         record: Default::default(),
+        navigator: None,
     };
     run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
 }

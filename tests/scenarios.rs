@@ -28,6 +28,7 @@ fn run_scenario(sc: &Scenario, out: &Path) -> Report {
         raw_frames: false,
         progress: false,
         record: Default::default(),
+        navigator: None,
     };
     run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{}: {e}", sc.name))
 }
@@ -445,6 +446,7 @@ fn oracle_runs_shade_flat_and_dump_textured_frames_without_changing_the_run() {
             raw_frames: false,
             progress: false,
             record: Default::default(),
+            navigator: None,
         };
         let report = run(sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
         let frames: Vec<Vec<u8>> = (0..3)
@@ -487,6 +489,7 @@ fn sweep_frame_dumps_show_the_obstacle_memory_over_the_true_footprints() {
         raw_frames: false,
         progress: false,
         record: Default::default(),
+        navigator: None,
     };
     run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
     let img = sim::dump::load_rgb(&dir.join("frames/frame_000004.png")).expect("frame dump");
@@ -537,6 +540,7 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
         raw_frames: true,
         progress: false,
         record: Default::default(),
+        navigator: None,
     };
     let report = run(&sc, &opts, &AtomicBool::new(false)).unwrap_or_else(|e| panic!("{e}"));
     let camera = sim::dump::load_rgb(&dir.join("frames/frame_000005_camera.png")).expect("camera dump");

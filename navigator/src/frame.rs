@@ -6,6 +6,19 @@ use crate::drive::WheelEncoders;
 use crate::geometry::{CameraIntrinsics, CameraModel};
 use crate::image::{DepthImage, RgbImage};
 
+/// A time on the robot's clock in whole nanoseconds, as ROS 2's
+/// `builtin_interfaces/Time` carries it. A clock read through
+/// [`stamp_secs`]`(`[`stamp_nanos`]`(t))` gives the navigator the same
+/// seconds whether it runs beside the robot or behind a network link.
+pub fn stamp_nanos(secs: f64) -> i64 {
+    (secs * 1e9).round() as i64
+}
+
+/// Seconds of a nanosecond stamp (see [`stamp_nanos`]).
+pub fn stamp_secs(nanos: i64) -> f64 {
+    nanos as f64 / 1e9
+}
+
 /// One camera frame, as a driver would publish it.
 #[derive(Clone, Debug)]
 pub struct Frame {

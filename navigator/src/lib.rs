@@ -18,6 +18,7 @@ pub mod navigator;
 pub mod perception;
 pub mod slic;
 pub mod sweep;
+pub mod telemetry;
 pub mod tracking;
 pub mod wallfollow;
 

@@ -125,7 +125,7 @@ pub enum NavError {
 }
 
 /// Why the navigator would not drive on a frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "reason", rename_all = "snake_case")]
 pub enum FrameRefusal {
     /// Captured `age_secs` before the step, more than `max_frame_age_secs`.
@@ -162,7 +162,7 @@ pub struct DebugRecord {
 }
 
 /// The result of one step.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepOutput {
     pub command: WheelCommand,
     pub state: String,
@@ -308,6 +308,50 @@ impl Navigator {
         match &self.behavior {
             Behavior::Follow(f) => Some(f),
             Behavior::Sweep(_) => None,
+        }
+    }
+
+    /// What the last step (whose output is `output`) saw and decided, as
+    /// plain data for the robot side.
+    pub fn step_report(&self, output: &StepOutput) -> crate::telemetry::StepReport {
+        use crate::telemetry::{FollowOffsets, StepReport, TrackPosition};
+        let d = &self.debug;
+        StepReport {
+            seq: d.seq,
+            output: output.clone(),
+            odom_from_robot: self.odometry().odom_from_robot,
+            refused: d.refused,
+            litter: d.litter.clone(),
+            tracks: self
+                .sweep()
+                .map(|s| {
+                    s.tracker()
+                        .tracks()
+                        .iter()
+                        .map(|t| TrackPosition {
+                            id: t.id,
+                            position_odom: t.position(),
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
+            sweep_events: d.sweep_events.clone(),
+            follow: d.follow.as_ref().map(|f| FollowOffsets {
+                desired_m: f.desired_offset_m,
+                measured_m: f.measured_offset_m,
+            }),
+        }
+    }
+
+    /// The run so far: refused encoder readings, distance along the wall,
+    /// the sweep's map and path.
+    pub fn summary(&self) -> crate::telemetry::RunSummary {
+        crate::telemetry::RunSummary {
+            odometry_rejected_readings: self.odometry_rejected_readings(),
+            travelled_along_wall_m: self.wall_follower().map(WallFollower::travelled_m),
+            map: self.sweep().map(|s| crate::telemetry::MapSnapshot::of(s.map())),
+            path_odom: self.sweep().map(|s| s.path().to_vec()).unwrap_or_default(),
+            frontier_odom: self.sweep().and_then(SweepBehavior::frontier),
         }
     }
 

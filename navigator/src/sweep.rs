@@ -227,7 +227,7 @@ impl SweepState {
 }
 
 /// Something worth logging that happened in a step.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum SweepEvent {
     LitterSeen {

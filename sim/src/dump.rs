@@ -130,6 +130,15 @@ where
     write_atomic(path, &bytes)
 }
 
+/// Writes a value as pretty JSON, atomically.
+pub fn save_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), DumpError> {
+    let bytes = serde_json::to_vec_pretty(value).map_err(|e| DumpError {
+        path: path.display().to_string(),
+        reason: format!("cannot write: {e}"),
+    })?;
+    write_atomic(path, &bytes)
+}
+
 pub fn save_rgb(path: &Path, img: &RgbImage) -> Result<(), DumpError> {
     let flat: Vec<u8> = img.pixels().iter().flatten().copied().collect();
     let buf: ImageBuffer<ImgRgb<u8>, Vec<u8>> =

@@ -239,7 +239,7 @@ fn modules(imp: &Implementation, truth: &SharedTruth) -> Result<Modules> {
             depth,
             segmenter,
         } => {
-            let set = crate::learned::ModelSet::open(models, 1)?;
+            let set = crate::learned::open(models, 1)?;
             Modules {
                 litter: Box::new(set.litter()?),
                 wall_objects: Box::new(set.wall_objects()?),

@@ -206,6 +206,12 @@ pub struct FaultLog {
     /// Times at which the base's watchdog stopped the wheels because no
     /// fresh command had come for `base.watchdog_secs`.
     pub watchdog_stops_secs: Vec<f64>,
+    /// Runs through a navigator node: when the link was lost (the node gone
+    /// or silent) and when it came back.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub link_lost_secs: Vec<f64>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub link_resumed_secs: Vec<f64>,
 }
 
 /// Draws the faults of one run.

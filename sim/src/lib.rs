@@ -9,6 +9,7 @@ pub mod eval;
 pub mod faults;
 pub mod hostile;
 pub mod learned;
+pub mod link;
 pub mod metrics;
 pub mod oracle;
 pub mod overlay;

@@ -260,14 +260,14 @@ pub fn map(
 /// with `world_from_odom` (drift shows as a misfit against the walls).
 pub fn nav_map(
     world: &World,
-    sweep: &navigator::sweep::SweepBehavior,
+    grid: &navigator::telemetry::MapSnapshot,
+    summary: &navigator::telemetry::RunSummary,
     world_from_odom: &navigator::Pose2,
     trajectory: &[TrajectorySample],
 ) -> RgbImage {
     let (f, mut img) = MapFrame::page(world, 40.0);
     let mut c = Canvas::new(&mut img);
-    let grid = sweep.map();
-    let cell = grid.config().cell_m;
+    let cell = grid.cell_m;
     let ((x0, y0), gw, gh) = grid.bounds();
     let to_world = |p: [f64; 2]| {
         let q = world_from_odom.transform_point(p);
@@ -301,9 +301,9 @@ pub fn nav_map(
         .map(|s| f.px(s.truth.x_m as f32, s.truth.y_m as f32))
         .collect();
     c.polyline(&truth, draw::BLUE, 1.0);
-    let path: Vec<(f32, f32)> = sweep.path().iter().map(|p| to_world(*p)).collect();
+    let path: Vec<(f32, f32)> = summary.path_odom.iter().map(|p| to_world(*p)).collect();
     c.polyline(&path, draw::MAGENTA, 2.5);
-    if let Some(p) = sweep.frontier() {
+    if let Some(p) = summary.frontier_odom {
         let (x, y) = to_world(p);
         c.disc(x, y, 6.0, draw::MAGENTA);
     }

@@ -301,6 +301,7 @@ pub fn closed(out_dir: &Path, quick: bool, learned: bool, scenarios: &[&str]) ->
                 raw_frames: false,
                 progress: false,
                 record: Default::default(),
+                navigator: None,
             };
             // The host is shared: repeat and keep the run of median speed.
             let mut reps = Vec::new();
@@ -387,6 +388,7 @@ pub fn record(out_dir: &Path, quick: bool) -> Result<Vec<RecordRow>> {
                         mcap: recording,
                         live: None,
                     },
+                    navigator: None,
                 };
                 let r = crate::scenario::runner::run(&sc, &opts, &AtomicBool::new(false))?;
                 wall[k] = r.timing.wall_time_secs;
@@ -626,10 +628,8 @@ pub fn models(
     threads: usize,
     quick: bool,
 ) -> Result<Vec<ModelRow>> {
-    let set = crate::learned::ModelSet::open(dir, threads)?;
-    let other = against
-        .map(|d| crate::learned::ModelSet::open(d, threads))
-        .transpose()?;
+    let set = crate::learned::open(dir, threads)?;
+    let other = against.map(|d| crate::learned::open(d, threads)).transpose()?;
     let reps = if quick { 10 } else { 60 };
     let mut rows = Vec::new();
     for spec in &set.manifest.models {
@@ -734,7 +734,7 @@ pub fn models_per_op(out_dir: &Path, dir: &Path, quick: bool) -> Result<Vec<Mode
     use tract_onnx::prelude::*;
     use tract_onnx::tract_core::plan::{SimpleState, eval};
 
-    let set = crate::learned::ModelSet::open(dir, 1)?;
+    let set = crate::learned::open(dir, 1)?;
     let runs = if quick { 10 } else { 60 };
     let mut out = Vec::new();
     for spec in &set.manifest.models {

@@ -201,6 +201,23 @@ struct RunArgs {
     /// Simulated seconds per wall-clock second for --live.
     #[arg(long, default_value_t = 1.0, requires = "live")]
     speed: f64,
+    /// Drive through a navigator node (`cleanbot-node`) at this Zenoh
+    /// endpoint instead of the navigator in this process, e.g.
+    /// `tcp/127.0.0.1:7447` (needs a sim built with `--features sim/offload`).
+    #[arg(long, value_name = "ENDPOINT")]
+    navigator: Option<String>,
+    /// With --navigator: `lockstep` (each step waits for its reply; the run
+    /// equals the in-process run) or `realtime` (wall-clock pace, the
+    /// measured round trip is the latency).
+    #[arg(long, default_value = "lockstep", requires = "navigator")]
+    link_mode: String,
+    /// With --navigator: the namespace of the robot's topics.
+    #[arg(long, default_value = "cleanbot", requires = "navigator")]
+    namespace: String,
+    /// With --navigator: a file whose first line is the key the node
+    /// requires (also CLEANBOT_NODE_KEY).
+    #[arg(long, value_name = "FILE", requires = "navigator")]
+    key_file: Option<PathBuf>,
     /// Replace every oracle perception module by the shipped networks (oracle
     /// depth becomes the depth sensor or the RGB-Delta network), judged by
     /// the scenario's `[learned_criteria]` when it has them.
@@ -426,6 +443,30 @@ fn run(args: &RunArgs) -> Result<u8> {
             l.host, l.port, l.speed
         );
     }
+    let navigator = match &args.navigator {
+        None => None,
+        Some(endpoint) => {
+            let mut link = sim::link::NodeLinkOptions::new(endpoint);
+            link.mode = args
+                .link_mode
+                .parse()
+                .map_err(|e: String| anyhow::anyhow!("--link-mode {e}"))?;
+            link.namespace = args.namespace.clone();
+            link.key = match &args.key_file {
+                Some(f) => Some(
+                    std::fs::read_to_string(f)
+                        .with_context(|| format!("--key-file {}", f.display()))?
+                        .lines()
+                        .next()
+                        .unwrap_or_default()
+                        .trim()
+                        .to_string(),
+                ),
+                None => std::env::var("CLEANBOT_NODE_KEY").ok().filter(|k| !k.is_empty()),
+            };
+            Some(link)
+        }
+    };
     let opts = RunOptions {
         out_dir: out_dir.clone(),
         frames,
@@ -435,6 +476,7 @@ fn run(args: &RunArgs) -> Result<u8> {
             mcap: args.record || scenario.record,
             live,
         },
+        navigator,
     };
     eprintln!(
         "running {} ({} on {}, {} s limit, {}) -> {}",

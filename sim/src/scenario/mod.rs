@@ -599,7 +599,7 @@ impl Scenario {
             || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
         if uses_learned {
             let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
-            crate::learned::ModelSet::open(&dir, p.threads).map_err(|e| err("perception.models", e.to_string()))?;
+            crate::learned::open(&dir, p.threads).map_err(|e| err("perception.models", e.to_string()))?;
         }
         let task = match raw.task {
             RawTask::Sweep(s) => {
@@ -960,7 +960,7 @@ impl Scenario {
             sc.navigator.parallel_perception = true;
         }
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
-        crate::learned::ModelSet::open(&dir, p.threads)
+        crate::learned::open(&dir, p.threads)
             .map_err(|e| LoadError::invalid(&self.source, "perception.models", e.to_string()))?;
         if let Some(c) = &sc.learned_criteria {
             sc.criteria = c.clone();

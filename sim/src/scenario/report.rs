@@ -343,6 +343,28 @@ pub struct Timing {
     pub peak_rss_mb: Option<f64>,
     /// Resident memory every simulated minute.
     pub rss_mb_over_time: Vec<RssSample>,
+    /// Runs through a navigator node (`--navigator`): round trips and traffic.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkTiming>,
+}
+
+/// Round trips and traffic of a run through a navigator node (wall-clock
+/// figures, so they belong to the timing).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LinkTiming {
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    pub endpoint: String,
+    pub steps_sent: u64,
+    pub replies: u64,
+    /// Steps the node answered with a refusal (a part missing or refused).
+    pub refused: u64,
+    /// Send to reply, milliseconds.
+    pub round_trip_ms: Stats,
+    /// Bytes of the camera image message per frame (PNG).
+    pub image_bytes_mean: f64,
+    /// Bytes of all messages per step.
+    pub step_bytes_mean: f64,
 }
 
 /// One memory sample: resident set size, and how much of it the run's own

@@ -78,6 +78,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// An MCAP recording and/or the live view (`--record`, `--live`).
     pub record: crate::record::RecordOptions,
+    /// Drive through a navigator node instead of the navigator in this
+    /// process (`--navigator ENDPOINT`).
+    pub navigator: Option<crate::link::NodeLinkOptions>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -94,6 +97,8 @@ pub enum RunError {
     Locked(#[from] dump::LockError),
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkFailure),
 }
 
 /// Builds the perception modules a scenario asks for.
@@ -103,7 +108,7 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
         || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
     let models = if learned_needed {
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
-        Some(crate::learned::ModelSet::open(&dir, p.threads)?)
+        Some(crate::learned::open(&dir, p.threads)?)
     } else {
         None
     };
@@ -151,6 +156,159 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
     })
 }
 
+/// The perception modules that stay on the robot side when the navigator
+/// runs on a node: the oracles (which read the render's truth), perturbed
+/// as the scenario says. The node runs the networks.
+struct RobotSideModules {
+    litter: Option<Box<dyn navigator::perception::LitterDetector>>,
+    wall_objects: Option<Box<dyn navigator::perception::WallObjectDetector>>,
+    segmenter: Option<Box<dyn navigator::perception::WallFloorSegmenter>>,
+    depth: Option<Box<dyn navigator::perception::DepthEstimator>>,
+}
+
+impl RobotSideModules {
+    /// What they make of one frame, for the node.
+    fn run(&mut self, frame: &Frame) -> Result<cleanbot_node::protocol::RobotPerception, RunError> {
+        use cleanbot_node::protocol::{RobotDetections, RobotPerception};
+        let nav_err = |e: navigator::perception::PerceptionError| RunError::Navigator(e.into());
+        let mut out = RobotPerception::default();
+        if let Some(m) = &mut self.depth {
+            let mut d = navigator::DepthImage::default();
+            m.estimate(frame, None, &mut d).map_err(nav_err)?;
+            out.depth = Some(d);
+        }
+        if let Some(m) = &mut self.segmenter {
+            let mut mask = navigator::perception::SegMask::default();
+            m.segment(frame, &mut mask).map_err(nav_err)?;
+            out.segmentation = Some(mask);
+        }
+        if self.litter.is_some() || self.wall_objects.is_some() {
+            out.detections = Some(RobotDetections {
+                stamp_nanos: navigator::frame::stamp_nanos(frame.stamp_secs),
+                litter: self
+                    .litter
+                    .as_mut()
+                    .map(|m| m.detect(frame))
+                    .transpose()
+                    .map_err(nav_err)?,
+                wall_objects: self
+                    .wall_objects
+                    .as_mut()
+                    .map(|m| m.detect(frame, None))
+                    .transpose()
+                    .map_err(nav_err)?,
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// The node's setup for a scenario and the modules the robot side keeps.
+fn node_setup(
+    sc: &Scenario,
+    truth: &SharedTruth,
+    robot_from_camera: glam::Affine3A,
+) -> Result<(cleanbot_node::protocol::Setup, RobotSideModules), RunError> {
+    use cleanbot_node::protocol::{CameraSetup, DepthSource, ModuleSource, PerceptionSetup, Setup};
+    let p = &sc.perception;
+    let learned = [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+        || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
+    if learned && !p.perturb.is_identity() {
+        return Err(crate::link::LinkFailure::Setup(
+            "perturbed perception on networks runs in process only (the node runs the networks unperturbed)".into(),
+        )
+        .into());
+    }
+    let (cfg, seed) = (&p.perturb, sc.seed);
+    let source = |c: ModuleChoice, model: &str| match c {
+        ModuleChoice::Oracle => ModuleSource::Robot,
+        ModuleChoice::Learned => ModuleSource::Node { model: model.into() },
+        ModuleChoice::None => ModuleSource::None,
+    };
+    let modules = RobotSideModules {
+        litter: (p.litter == ModuleChoice::Oracle).then(|| {
+            crate::perturb::litter(
+                Box::new(oracle::OracleLitter {
+                    truth: truth.clone(),
+                    min_pixels: p.oracle_litter_min_pixels,
+                }),
+                cfg,
+                seed,
+            )
+        }),
+        wall_objects: (p.wall_objects == ModuleChoice::Oracle).then(|| {
+            crate::perturb::wall_objects(
+                Box::new(oracle::OracleWallObjects {
+                    truth: truth.clone(),
+                    min_pixels: 20,
+                }),
+                cfg,
+                seed,
+            )
+        }),
+        segmenter: (p.segmenter == ModuleChoice::Oracle)
+            .then(|| crate::perturb::segmenter(Box::new(oracle::OracleSegmenter { truth: truth.clone() }), cfg, seed)),
+        depth: (p.depth == DepthChoice::Oracle)
+            .then(|| crate::perturb::depth(Box::new(oracle::OracleDepth { truth: truth.clone() }), cfg, seed)),
+    };
+    if p.depth == DepthChoice::Sensor && !p.perturb.is_identity() {
+        return Err(crate::link::LinkFailure::Setup("perturbed sensor depth runs in process only".into()).into());
+    }
+    let setup = Setup {
+        run: format!(
+            "{}-seed{}-{}-{}",
+            sc.name,
+            sc.seed,
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or_default()
+        ),
+        robot: robot_model(&sc.robot),
+        task: sc.task.clone(),
+        navigator: sc.navigator,
+        camera: CameraSetup {
+            width_px: sc.camera.width_px,
+            height_px: sc.camera.height_px,
+            robot_from_camera,
+            has_depth: sc.robot.camera.has_depth,
+        },
+        perception: PerceptionSetup {
+            litter: source(p.litter, crate::learned::LITTER),
+            wall_objects: source(p.wall_objects, crate::learned::WALL_OBJECTS),
+            segmenter: source(p.segmenter, sc.segmenter_model()),
+            depth: match p.depth {
+                DepthChoice::Oracle => DepthSource::Robot,
+                DepthChoice::Sensor => DepthSource::Sensor,
+                DepthChoice::LearnedRgb => DepthSource::Node {
+                    model: crate::learned::DEPTH_RGB.into(),
+                },
+                DepthChoice::LearnedRgbDelta => DepthSource::Node {
+                    model: crate::learned::DEPTH_RGB_DELTA.into(),
+                },
+            },
+            threads: p.threads,
+        },
+    };
+    Ok((setup, modules))
+}
+
+/// Who decides: the navigator in this process, or a node behind a link.
+enum Driver {
+    Local(Box<Navigator>),
+    Remote(Box<crate::link::RemoteNavigator>, Box<RobotSideModules>),
+}
+
+impl Driver {
+    fn local(&self) -> Option<&Navigator> {
+        match self {
+            Driver::Local(n) => Some(n),
+            Driver::Remote(..) => None,
+        }
+    }
+}
+
 /// The navigator's model of its robot, from the robot spec.
 pub fn robot_model(spec: &crate::robot::RobotSpec) -> RobotModel {
     RobotModel {
@@ -168,11 +326,11 @@ pub fn robot_model(spec: &crate::robot::RobotSpec) -> RobotModel {
 /// scored against the world's walls, obstacles and floor fixtures.
 pub fn map_report(
     world: &World,
-    grid: &navigator::grid::OccupancyGrid,
+    grid: &navigator::telemetry::MapSnapshot,
     world_from_odom: &navigator::Pose2,
 ) -> MapReport {
     let blockers = world.blocking_footprints();
-    let cell_m = grid.config().cell_m;
+    let cell_m = grid.cell_m;
     let ((x0, y0), w, h) = grid.bounds();
     let (mut known, mut occupied, mut phantom, mut free_inside) = (0, 0, 0, 0);
     for j in 0..h as i32 {
@@ -509,10 +667,34 @@ fn run_loop(
     renderer.set_exposure(sensor.exposure());
     let truth: SharedTruth = oracle::shared_truth();
     let module_clock = crate::timed::ModuleClock::default();
-    let perception = crate::timed::timed(build_perception(sc, &truth)?, &module_clock);
-    let mut nav = Navigator::new(robot_model(spec), sc.task.clone(), sc.navigator, perception)?;
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
     let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
+    let mut driver = match &opts.navigator {
+        None => {
+            let perception = crate::timed::timed(build_perception(sc, &truth)?, &module_clock);
+            Driver::Local(Box::new(Navigator::new(
+                robot_model(spec),
+                sc.task.clone(),
+                sc.navigator,
+                perception,
+            )?))
+        }
+        Some(link) => {
+            if opts.record.any() {
+                return Err(crate::link::LinkFailure::Setup(
+                    "recordings need the navigator's debug record, which a node does not send: drop --record/--live or --navigator".into(),
+                )
+                .into());
+            }
+            let (setup, modules) = node_setup(sc, &truth, robot_from_camera)?;
+            Driver::Remote(
+                Box::new(crate::link::RemoteNavigator::connect(link, setup)?),
+                Box::new(modules),
+            )
+        }
+    };
+    // The navigator's last odometry and state, for steps without an answer.
+    let mut last_odom = navigator::Pose2::default();
     let mut latency_rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x1A7E_C0DE);
     let mut faults = FaultInjector::new(&sc.faults, sc.seed);
     // The last frame delivered, kept only when the camera may freeze on it.
@@ -603,12 +785,35 @@ fn run_loop(
     };
     let mut next_record_map_t = 0.0f64;
 
+    // Wall-clock pace (real-time links, and any link while it is lost):
+    // the wall time at which simulated time 0 would have been.
+    let mut pace_origin: Option<(Instant, f64)> = None;
     while sim.time_secs() < sc.time_limit_secs - 1e-9 {
         if stop.load(Ordering::Relaxed) {
             interrupted = true;
             break;
         }
         let t = sim.time_secs();
+        if let Driver::Remote(r, _) = &mut driver {
+            let paced = r.mode() == crate::link::LinkMode::RealTime || !r.is_up();
+            if paced {
+                let (wall0, t0) = *pace_origin.get_or_insert((Instant::now(), t));
+                let due = wall0 + std::time::Duration::from_secs_f64((t - t0).max(0.0));
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
+            } else {
+                pace_origin = None;
+            }
+            if r.mode() == crate::link::LinkMode::RealTime
+                && let Some(rep) = r.poll(t)?
+            {
+                // Real time: the command applies as it arrives.
+                sim.set_command(rep.output.command);
+                last_cmd = rep.output.command;
+                last_odom = rep.odom_from_robot;
+            }
+        }
         let at_frame = t + 1e-9 >= next_frame_t;
         let fate = if at_frame {
             next_frame_t += frame_period;
@@ -621,197 +826,261 @@ fn run_loop(
             seq += 1;
         }
         if at_frame && fate != FrameFate::Lost {
-            let pose = sim.pose();
-            let view = CameraView {
-                intrinsics,
-                world_from_camera: world_from_robot(&pose) * robot_from_camera,
-            };
-            // A frozen camera hands over its last image again, capture time and all.
-            let frozen = match (fate, &frozen_frame) {
-                (FrameFate::Frozen, Some(f)) => Some(f.clone()),
-                _ => None,
-            };
-            let is_frozen = frozen.is_some();
-            let mut frame = if let Some(f) = frozen {
-                f
-            } else {
-                let r0 = Instant::now();
-                {
-                    let mut gt = crate::oracle::lock(&truth);
-                    renderer.render_shaded_into(&view, shading, &mut gt.frame)?;
-                    gt.seq = seq;
-                }
-                render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
-                let (rgb, depth) = {
-                    let mut gt = crate::oracle::lock(&truth);
-                    // The camera image moves into the frame (the oracles read only labels and
-                    // depth); the frame's old buffer goes back to be rendered into next time.
-                    let mut rgb = std::mem::take(&mut spare_rgb);
-                    std::mem::swap(&mut rgb, &mut gt.frame.rgb);
-                    sensor.apply_rgb(&mut rgb);
-                    let depth = spec.camera.has_depth.then(|| {
-                        let mut d = gt.frame.depth.clone();
-                        sensor.apply_depth(&mut d);
-                        d
-                    });
-                    (rgb, depth)
-                };
-                Frame {
-                    seq,
-                    stamp_secs: t,
-                    rgb,
-                    depth,
+            'frame: {
+                let pose = sim.pose();
+                let view = CameraView {
                     intrinsics,
-                    robot_from_camera,
+                    world_from_camera: world_from_robot(&pose) * robot_from_camera,
+                };
+                // A frozen camera hands over its last image again, capture time and all.
+                let frozen = match (fate, &frozen_frame) {
+                    (FrameFate::Frozen, Some(f)) => Some(f.clone()),
+                    _ => None,
+                };
+                let is_frozen = frozen.is_some();
+                // The robot's clock counts whole nanoseconds, as ROS 2 stamps do.
+                let robot_clock = navigator::frame::stamp_secs(navigator::frame::stamp_nanos(t));
+                let mut frame = if let Some(f) = frozen {
+                    f
+                } else {
+                    let r0 = Instant::now();
+                    {
+                        let mut gt = crate::oracle::lock(&truth);
+                        renderer.render_shaded_into(&view, shading, &mut gt.frame)?;
+                        gt.seq = seq;
+                    }
+                    render_ms.push(r0.elapsed().as_secs_f64() * 1e3);
+                    let (rgb, depth) = {
+                        let mut gt = crate::oracle::lock(&truth);
+                        // The camera image moves into the frame (the oracles read only labels and
+                        // depth); the frame's old buffer goes back to be rendered into next time.
+                        let mut rgb = std::mem::take(&mut spare_rgb);
+                        std::mem::swap(&mut rgb, &mut gt.frame.rgb);
+                        sensor.apply_rgb(&mut rgb);
+                        let depth = spec.camera.has_depth.then(|| {
+                            let mut d = gt.frame.depth.clone();
+                            sensor.apply_depth(&mut d);
+                            d
+                        });
+                        (rgb, depth)
+                    };
+                    Frame {
+                        seq,
+                        stamp_secs: robot_clock,
+                        rgb,
+                        depth,
+                        intrinsics,
+                        robot_from_camera,
+                    }
+                };
+                if !is_frozen && !sc.faults.frozen.is_empty() {
+                    frozen_frame = Some(frame.clone());
                 }
-            };
-            if !is_frozen && !sc.faults.frozen.is_empty() {
-                frozen_frame = Some(frame.clone());
-            }
-            let n0 = Instant::now();
-            let out = nav.step(SensorInput {
-                frame: &frame,
-                encoders: faults.encoders(t, sim.encoders()),
-                now_secs: t,
-            })?;
-            nav_ms.push(n0.elapsed().as_secs_f64() * 1e3);
-            let latency = if sc.latency.jitter_secs > 0.0 {
-                sc.latency.mean_secs + latency_rng.random_range(-sc.latency.jitter_secs..=sc.latency.jitter_secs)
-            } else {
-                sc.latency.mean_secs
-            };
-            let delay_secs = latency.max(0.0) + faults.command_delay_secs(t);
-            pending.push_back((t + delay_secs, out.command));
-            let odom = nav.odometry().odom_from_robot;
-            trajectory.push(TrajectorySample {
-                time_secs: t,
-                truth: pose,
-                odom_in_world: world_from_odom.compose(&odom),
-                command: last_cmd,
-                state_ix: state_index(&mut state_names, &out.state),
-            });
-            *report.state_time_secs.entry(out.state.clone()).or_insert(0.0) += frame_period;
-            for a in &out.alerts {
-                report.alerts.push(AlertRecord {
+                let n0 = Instant::now();
+                let encoders = faults.encoders(t, sim.encoders());
+                let step = match &mut driver {
+                    Driver::Local(nav) => {
+                        let out = nav.step(SensorInput {
+                            frame: &frame,
+                            encoders,
+                            now_secs: robot_clock,
+                        })?;
+                        Some(nav.step_report(&out))
+                    }
+                    Driver::Remote(remote, modules) => {
+                        let perception = modules.run(&frame)?;
+                        let now_nanos = navigator::frame::stamp_nanos(t);
+                        let msgs = cleanbot_node::protocol::encode_step(&frame, &perception, encoders, now_nanos)
+                            .map_err(|e| crate::link::LinkFailure::Failed(e.to_string()))?;
+                        match remote.mode() {
+                            crate::link::LinkMode::Lockstep => remote.step(&msgs, now_nanos, t)?,
+                            crate::link::LinkMode::RealTime => {
+                                remote.send_step(&msgs, now_nanos, t)?;
+                                None
+                            }
+                        }
+                    }
+                };
+                nav_ms.push(n0.elapsed().as_secs_f64() * 1e3);
+                let latency = if sc.latency.jitter_secs > 0.0 {
+                    sc.latency.mean_secs + latency_rng.random_range(-sc.latency.jitter_secs..=sc.latency.jitter_secs)
+                } else {
+                    sc.latency.mean_secs
+                };
+                let delay_secs = latency.max(0.0) + faults.command_delay_secs(t);
+                let Some(step) = step else {
+                    // No answer (a real-time link answers later, a lost link not
+                    // at all): the wheels keep the last command until the base's
+                    // watchdog stops them.
+                    let state = match &driver {
+                        Driver::Remote(r, _) if !r.is_up() => "link_lost",
+                        _ => last_state.as_str(),
+                    }
+                    .to_string();
+                    trajectory.push(TrajectorySample {
+                        time_secs: t,
+                        truth: pose,
+                        odom_in_world: world_from_odom.compose(&last_odom),
+                        command: last_cmd,
+                        state_ix: state_index(&mut state_names, &state),
+                    });
+                    *report.state_time_secs.entry(state.clone()).or_insert(0.0) += frame_period;
+                    last_state = state;
+                    spare_rgb = frame.rgb;
+                    seq += 1;
+                    break 'frame;
+                };
+                let out = &step.output;
+                pending.push_back((t + delay_secs, out.command));
+                let odom = step.odom_from_robot;
+                last_odom = odom;
+                trajectory.push(TrajectorySample {
                     time_secs: t,
-                    kind: a.kind().into(),
-                    class: a.class().name().into(),
-                    detail: serde_json::to_value(a).unwrap_or_default(),
+                    truth: pose,
+                    odom_in_world: world_from_odom.compose(&odom),
+                    command: last_cmd,
+                    state_ix: state_index(&mut state_names, &out.state),
                 });
-            }
-            let dbg = nav.debug();
-            if dbg.refused.is_some() {
-                faults.log.frames_refused += 1;
-            }
-            // A refused frame saw nothing new: the truth is scored on the frames used.
-            if dbg.refused.is_none() {
-                report.events.extend(scoring.frame(
-                    t,
-                    &pose,
-                    &odom,
-                    sim.litter(),
-                    &crate::oracle::lock(&truth).frame.boxes,
-                    dbg,
-                    nav.sweep().map(|s| s.tracker()),
-                ));
-            }
-            if let Some((side, _)) = side {
-                let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
-                let f = dbg.follow.as_ref();
-                let following = out.state == "following";
-                if out.state == "corner_turn" {
-                    since_turn_m = 0.0;
+                *report.state_time_secs.entry(out.state.clone()).or_insert(0.0) += frame_period;
+                for a in &out.alerts {
+                    report.alerts.push(AlertRecord {
+                        time_secs: t,
+                        kind: a.kind().into(),
+                        class: a.class().name().into(),
+                        detail: serde_json::to_value(a).unwrap_or_default(),
+                    });
                 }
-                trace.push(OffsetSample {
-                    time_secs: t,
-                    desired_m: f.map(|f| f.desired_offset_m),
-                    true_m: gap,
-                    estimated_m: f.and_then(|f| f.measured_offset_m),
-                    straight: straight && following && t > 1.0 && since_turn_m > 2.0,
-                });
-            }
-            // Frame dumps.
-            let state_changed = out.state != last_state;
-            let event = state_changed
-                || !dbg.sweep_events.is_empty()
-                || !out.alerts.is_empty()
-                || sim.collisions().len() != last_collisions
-                || seq == 0;
-            let dump_now = match opts.frames {
-                FramePolicy::None => false,
-                FramePolicy::Every(n) => seq.is_multiple_of(n),
-                FramePolicy::Events => event,
-                FramePolicy::Window(a, b) => t >= a && t <= b,
-            };
-            if dump_now {
-                let dir = opts.out_dir.join("frames");
-                if !frames_dir_made {
-                    std::fs::create_dir_all(&dir).map_err(|e| DumpError {
-                        path: dir.display().to_string(),
-                        reason: format!("cannot write: {e}"),
-                    })?;
-                    frames_dir_made = true;
+                if step.refused.is_some() {
+                    faults.log.frames_refused += 1;
                 }
-                if opts.raw_frames {
-                    dump::save_rgb(&dir.join(format!("frame_{seq:06}_camera.png")), &frame.rgb)?;
-                    dump::save_depth_mm16(&dir.join(format!("frame_{seq:06}_depth.png")), &dbg.depth)?;
-                    let path = dir.join(format!("frame_{seq:06}_truth.json"));
-                    let boxes =
-                        serde_json::to_vec_pretty(&crate::oracle::lock(&truth).frame.boxes).map_err(|e| DumpError {
-                            path: path.display().to_string(),
+                // A refused frame saw nothing new: the truth is scored on the frames used.
+                if step.refused.is_none() {
+                    report.events.extend(scoring.frame(
+                        t,
+                        &pose,
+                        &odom,
+                        sim.litter(),
+                        &crate::oracle::lock(&truth).frame.boxes,
+                        &step,
+                    ));
+                }
+                if let Some((side, _)) = side {
+                    let (gap, straight) = wall_gap(&wall_rects, &protruding, &pose, side, spec.body_radius_m);
+                    let f = step.follow.as_ref();
+                    let following = out.state == "following";
+                    if out.state == "corner_turn" {
+                        since_turn_m = 0.0;
+                    }
+                    trace.push(OffsetSample {
+                        time_secs: t,
+                        desired_m: f.map(|f| f.desired_m),
+                        true_m: gap,
+                        estimated_m: f.and_then(|f| f.measured_m),
+                        straight: straight && following && t > 1.0 && since_turn_m > 2.0,
+                    });
+                }
+                // Frame dumps.
+                let state_changed = out.state != last_state;
+                let event = state_changed
+                    || !step.sweep_events.is_empty()
+                    || !out.alerts.is_empty()
+                    || sim.collisions().len() != last_collisions
+                    || seq == 0;
+                let dump_now = match opts.frames {
+                    FramePolicy::None => false,
+                    FramePolicy::Every(n) => seq.is_multiple_of(n),
+                    FramePolicy::Events => event,
+                    FramePolicy::Window(a, b) => t >= a && t <= b,
+                };
+                if dump_now {
+                    let dir = opts.out_dir.join("frames");
+                    if !frames_dir_made {
+                        std::fs::create_dir_all(&dir).map_err(|e| DumpError {
+                            path: dir.display().to_string(),
                             reason: format!("cannot write: {e}"),
                         })?;
-                    dump::write_atomic(&path, &boxes)?;
+                        frames_dir_made = true;
+                    }
+                    if opts.raw_frames {
+                        dump::save_rgb(&dir.join(format!("frame_{seq:06}_camera.png")), &frame.rgb)?;
+                        if let Some(nav) = driver.local() {
+                            dump::save_depth_mm16(&dir.join(format!("frame_{seq:06}_depth.png")), &nav.debug().depth)?;
+                        }
+                        dump::save_json(
+                            &dir.join(format!("frame_{seq:06}_truth.json")),
+                            &crate::oracle::lock(&truth).frame.boxes,
+                        )?;
+                        // What the navigator was given for the step and what it answered.
+                        dump::save_json(
+                            &dir.join(format!("frame_{seq:06}_step.json")),
+                            &serde_json::json!({
+                                "seq": seq,
+                                "stamp_nanos": navigator::frame::stamp_nanos(frame.stamp_secs),
+                                "now_nanos": navigator::frame::stamp_nanos(t),
+                                "encoders": encoders,
+                                "command": out.command,
+                                "state": out.state,
+                            }),
+                        )?;
+                    }
+                    if let Some(nav) = driver.local() {
+                        let dbg = nav.debug();
+                        let memory = crate::overlay::MemoryView {
+                            free: nav.free_space(),
+                            world_from_robot: pose,
+                            footprints: &solid,
+                        };
+                        let memory = matches!(sc.task, Task::Sweep(_)).then_some(&memory);
+                        let img = if shading == Shading::Textured {
+                            crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory)
+                        } else {
+                            // The run renders untextured colour (nothing reads it); the dump shows
+                            // the same view textured, without the sensor's noise, whose random
+                            // stream stays the run's own.
+                            renderer.render_shaded_into(&view, Shading::Textured, &mut dump_render)?;
+                            std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
+                            let img =
+                                crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory);
+                            std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
+                            img
+                        };
+                        dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
+                    } else {
+                        // A node sends no debug record to draw: the frame as sent.
+                        dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &frame.rgb)?;
+                    }
                 }
-                let memory = crate::overlay::MemoryView {
-                    free: nav.free_space(),
-                    world_from_robot: pose,
-                    footprints: &solid,
-                };
-                let memory = matches!(sc.task, Task::Sweep(_)).then_some(&memory);
-                let img = if shading == Shading::Textured {
-                    crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory)
-                } else {
-                    // The run renders untextured colour (nothing reads it); the dump shows
-                    // the same view textured, without the sensor's noise, whose random
-                    // stream stays the run's own.
-                    renderer.render_shaded_into(&view, Shading::Textured, &mut dump_render)?;
-                    std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
-                    let img = crate::overlay::annotate(&frame, dbg, &crate::oracle::lock(&truth).frame, t, memory);
-                    std::mem::swap(&mut frame.rgb, &mut dump_render.rgb);
-                    img
-                };
-                dump::save_rgb(&dir.join(format!("frame_{seq:06}.png")), &img)?;
-            }
-            if let Some(rec) = recorder.as_mut() {
-                let with_map = t + 1e-9 >= next_record_map_t;
-                if with_map {
-                    next_record_map_t = t + crate::record::REPEAT_SECS;
+                if let (Some(rec), Some(nav)) = (recorder.as_mut(), driver.local()) {
+                    let dbg = nav.debug();
+                    let with_map = t + 1e-9 >= next_record_map_t;
+                    if with_map {
+                        next_record_map_t = t + crate::record::REPEAT_SECS;
+                    }
+                    let r = record_frame(RecordInput {
+                        frame: &frame,
+                        dbg,
+                        state: &out.state,
+                        last_state: &last_state,
+                        command: &out.command,
+                        alerts: &out.alerts,
+                        truth: &pose,
+                        true_gap_m: trace.last().filter(|s| s.time_secs == t).and_then(|s| s.true_m),
+                        litter_collected: collected_seen,
+                        new_contacts: &sim.collisions()[last_collisions.min(sim.collisions().len())..],
+                        render_ms: render_ms.last().copied(),
+                        navigator_ms: nav_ms.last().copied(),
+                        modules_ms: module_clock.latest(),
+                        sweep: nav.sweep().filter(|_| with_map),
+                    });
+                    rec.frame(r);
                 }
-                let r = record_frame(RecordInput {
-                    frame: &frame,
-                    dbg,
-                    state: &out.state,
-                    last_state: &last_state,
-                    command: &out.command,
-                    alerts: &out.alerts,
-                    truth: &pose,
-                    true_gap_m: trace.last().filter(|s| s.time_secs == t).and_then(|s| s.true_m),
-                    litter_collected: collected_seen,
-                    new_contacts: &sim.collisions()[last_collisions.min(sim.collisions().len())..],
-                    render_ms: render_ms.last().copied(),
-                    navigator_ms: nav_ms.last().copied(),
-                    modules_ms: module_clock.latest(),
-                    sweep: nav.sweep().filter(|_| with_map),
-                });
-                rec.frame(r);
-            }
-            last_state = out.state.clone();
-            last_collisions = sim.collisions().len();
-            spare_rgb = frame.rgb;
-            seq += 1;
-            if out.done {
-                finished = true;
+                last_state = out.state.clone();
+                last_collisions = sim.collisions().len();
+                spare_rgb = frame.rgb;
+                seq += 1;
+                if out.done {
+                    finished = true;
+                }
             }
         }
         while pending.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
@@ -893,7 +1162,20 @@ fn run_loop(
 
     // ---- measurements ----
     report.sim_time_secs = sim.time_secs();
-    faults.log.encoder_readings_refused = nav.odometry_rejected_readings();
+    let (summary, link_timing) = match &driver {
+        Driver::Local(nav) => (Some(nav.summary()), None),
+        Driver::Remote(r, _) => {
+            faults.log.link_lost_secs = r.lost_at().to_vec();
+            faults.log.link_resumed_secs = r.resumed_at().to_vec();
+            let summary = r.summary();
+            if summary.is_none() {
+                eprintln!("navigator link: no summary from the node (the link is down); the report has no map");
+            }
+            (summary, Some(r.timing()))
+        }
+    };
+    let summary = summary.unwrap_or_default();
+    faults.log.encoder_readings_refused = summary.odometry_rejected_readings;
     faults.log.watchdog_stops_secs = sim.watchdog_stops_secs().to_vec();
     report.faults = faults.log;
     report.frames = seq;
@@ -957,9 +1239,9 @@ fn run_loop(
             items,
         });
     }
-    if let Some(sweep) = nav.sweep() {
+    if matches!(sc.task, Task::Sweep(_)) {
         report.blocks = Some(blocks);
-        report.map = Some(map_report(world, sweep.map(), &world_from_odom));
+        report.map = summary.map.as_ref().map(|m| map_report(world, m, &world_from_odom));
     }
     if let (Some((side, nominal)), Task::WallFollow(cfg)) = (side, &sc.task) {
         let err_straight: Vec<f64> = trace
@@ -969,7 +1251,7 @@ fn run_loop(
             .collect();
         let err_all: Vec<f64> = trace.iter().filter_map(|s| s.true_m.map(|g| g - nominal)).collect();
         let est: Vec<f64> = trace.iter().filter_map(|s| Some(s.estimated_m? - s.true_m?)).collect();
-        let distance = nav.wall_follower().map(|f| f.travelled_m()).unwrap_or(0.0);
+        let distance = summary.travelled_along_wall_m.unwrap_or(0.0);
         let straight = Stats::of(&err_straight);
         if let Some(b) = sc.criteria.max_offset_rms_m {
             criteria.push(CriterionResult::at_most(
@@ -1095,8 +1377,8 @@ fn run_loop(
         side.map(|s| s.0),
     );
     dump::save_rgb(&opts.out_dir.join("map.png"), &map)?;
-    if let Some(sweep) = nav.sweep() {
-        let img = crate::plot::nav_map(world, sweep, &world_from_odom, &trajectory);
+    if let Some(map) = &summary.map {
+        let img = crate::plot::nav_map(world, map, &summary, &world_from_odom, &trajectory);
         dump::save_rgb(&opts.out_dir.join("nav_map.png"), &img)?;
     }
     if let Some(wf) = &report.wall_follow {
@@ -1121,6 +1403,7 @@ fn run_loop(
         adapter: report.timing.adapter.clone(),
         peak_rss_mb: peak_rss_mb(),
         rss_mb_over_time: rss_over_time,
+        link: link_timing,
     };
     write_report(opts, report)?;
     Ok(())

@@ -12,10 +12,9 @@ use std::collections::HashMap;
 
 use glam::Vec2;
 use navigator::Pose2;
-use navigator::navigator::DebugRecord;
 use navigator::perception::{Detection, LitterClass};
 use navigator::sweep::SweepEvent;
-use navigator::tracking::LitterTracker;
+use navigator::telemetry::StepReport;
 
 use super::report::{
     BlockCause, BlockReport, EventRecord, LITTER_BLOCK_DISTANCE_M, LitterSightings, PHANTOM_DISTANCE_M,
@@ -196,7 +195,8 @@ impl SweepScoring {
 
     /// One frame, after the navigator's step: the true pose
     /// (`world_from_robot`), the navigator's odometry, the litter, the
-    /// render's true boxes, the step's debug record and the sweep's tracker.
+    /// render's true boxes and what the step reported (its detections,
+    /// litter tracks and sweep events).
     /// Returns the step's sweep events for the report, each scored.
     #[allow(clippy::too_many_arguments)]
     pub fn frame(
@@ -206,20 +206,19 @@ impl SweepScoring {
         odom_from_robot: &Pose2,
         litter: &[LitterState],
         truth_boxes: &[InstanceBox],
-        dbg: &DebugRecord,
-        tracker: Option<&LitterTracker>,
+        step: &StepReport,
     ) -> Vec<EventRecord> {
         self.sightings.update(
             time_secs,
             (world_from_robot.x_m, world_from_robot.y_m),
             litter,
             truth_boxes,
-            &dbg.litter,
+            &step.litter,
         );
         // Each track's item: the nearest within reach of where the navigator
         // believes the track lies, relative to the true robot.
-        for tr in tracker.map(LitterTracker::tracks).unwrap_or_default() {
-            let in_robot = odom_from_robot.inverse_transform_point(tr.position());
+        for tr in &step.tracks {
+            let in_robot = odom_from_robot.inverse_transform_point(tr.position_odom);
             let range_m = in_robot[0].hypot(in_robot[1]) as f32;
             let q = world_from_robot.transform_point(in_robot);
             let q = Vec2::new(q[0] as f32, q[1] as f32);
@@ -233,8 +232,8 @@ impl SweepScoring {
                 None => self.track_item.remove(&tr.id),
             };
         }
-        let mut records = Vec::with_capacity(dbg.sweep_events.len());
-        for e in &dbg.sweep_events {
+        let mut records = Vec::with_capacity(step.sweep_events.len());
+        for e in &step.sweep_events {
             let mut record = EventRecord {
                 time_secs,
                 event: serde_json::to_value(e).unwrap_or_default(),
