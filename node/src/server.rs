@@ -417,12 +417,10 @@ pub fn serve(cfg: &NodeConfig, stop: &AtomicBool) -> Result<(), NodeError> {
             Err(RecvTimeoutError::Disconnected) => break,
         }
         backlog.extend(rx.try_iter());
-        // Of several queued steps only the newest runs; the parts of every
-        // frame are still taken in order.
-        let last_step = backlog
-            .iter()
-            .rposition(|e| matches!(e, Event::Sample { key, .. } if keys.topic_of(key) == Some(Topic::JointStates)));
-        for (i, event) in backlog.drain(..).enumerate() {
+        // Of several queued steps only the newest valid one runs, after
+        // every part that came before it.
+        let mut step: Option<(i64, navigator::WheelEncoders)> = None;
+        for event in backlog.drain(..) {
             match event {
                 Event::Setup(q) => {
                     let reply = if !key_ok(q.attachment().map(|a| a.to_bytes()).as_deref()) {
@@ -499,30 +497,7 @@ pub fn serve(cfg: &NodeConfig, stop: &AtomicBool) -> Result<(), NodeError> {
                         }
                     };
                     if let FramePart::Encoders { now_nanos, encoders } = part {
-                        if Some(i) != last_step {
-                            continue;
-                        }
-                        let result = r.step(now_nanos, encoders);
-                        if let StepResult::Stepped(rep) = &result {
-                            let (tw, js) = protocol::command_messages(&rep.output.command, now_nanos);
-                            let _ = cmd_pub.put(tw.encode()).wait();
-                            let _ = wheel_pub.put(js.encode()).wait();
-                        } else {
-                            log::warn!("step at {now_nanos} ns: {result:?}");
-                        }
-                        let reply = StepReply {
-                            run: r.setup.run.clone(),
-                            answers_nanos: now_nanos,
-                            result,
-                        };
-                        match serde_json::to_string(&reply) {
-                            Ok(data) => {
-                                if let Err(e) = step_pub.put(StringMsg { data }.encode()).wait() {
-                                    log::warn!("cannot publish the step: {e}");
-                                }
-                            }
-                            Err(e) => log::warn!("cannot encode the step: {e}"),
-                        }
+                        step = Some((now_nanos, encoders));
                     } else {
                         r.parts.push_back(part);
                         while r.parts.len() > KEPT_PARTS {
@@ -530,6 +505,29 @@ pub fn serve(cfg: &NodeConfig, stop: &AtomicBool) -> Result<(), NodeError> {
                         }
                     }
                 }
+            }
+        }
+        if let (Some((now_nanos, encoders)), Some(r)) = (step, run.as_mut()) {
+            let result = r.step(now_nanos, encoders);
+            if let StepResult::Stepped(rep) = &result {
+                let (tw, js) = protocol::command_messages(&rep.output.command, now_nanos);
+                let _ = cmd_pub.put(tw.encode()).wait();
+                let _ = wheel_pub.put(js.encode()).wait();
+            } else {
+                log::warn!("step at {now_nanos} ns: {result:?}");
+            }
+            let reply = StepReply {
+                run: r.setup.run.clone(),
+                answers_nanos: now_nanos,
+                result,
+            };
+            match serde_json::to_string(&reply) {
+                Ok(data) => {
+                    if let Err(e) = step_pub.put(StringMsg { data }.encode()).wait() {
+                        log::warn!("cannot publish the step: {e}");
+                    }
+                }
+                Err(e) => log::warn!("cannot encode the step: {e}"),
             }
         }
     }

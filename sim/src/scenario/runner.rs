@@ -669,6 +669,12 @@ fn run_loop(
     let module_clock = crate::timed::ModuleClock::default();
     let intrinsics = spec.camera.intrinsics(sc.camera.width_px, sc.camera.height_px);
     let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
+    // What a navigator node would be set up with for this run, for
+    // replaying its frames through one (`frames/frame_N_step.json`).
+    let node = node_setup(sc, &truth, robot_from_camera);
+    if let Ok((setup, _)) = &node {
+        dump::save_json(&opts.out_dir.join("navigator_setup.json"), setup)?;
+    }
     let mut driver = match &opts.navigator {
         None => {
             let perception = crate::timed::timed(build_perception(sc, &truth)?, &module_clock);
@@ -686,7 +692,7 @@ fn run_loop(
                 )
                 .into());
             }
-            let (setup, modules) = node_setup(sc, &truth, robot_from_camera)?;
+            let (setup, modules) = node?;
             Driver::Remote(
                 Box::new(crate::link::RemoteNavigator::connect(link, setup)?),
                 Box::new(modules),
