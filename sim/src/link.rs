@@ -310,6 +310,12 @@ mod imp {
         pub fn timing(&self) -> LinkTiming {
             let mut t = self.timing.clone();
             t.round_trip_ms = crate::scenario::report::Stats::of(&self.round_trips_ms);
+            let mut sorted = self.round_trips_ms.clone();
+            sorted.sort_by(f64::total_cmp);
+            t.round_trip_p99_ms = sorted
+                .get(((sorted.len() as f64 * 0.99).ceil() as usize).saturating_sub(1))
+                .copied()
+                .unwrap_or(f64::NAN);
             let n = t.steps_sent.max(1) as f64;
             t.image_bytes_mean = self.image_bytes as f64 / n;
             t.step_bytes_mean = self.step_bytes as f64 / n;

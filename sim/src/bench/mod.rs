@@ -422,6 +422,142 @@ pub fn record(out_dir: &Path, quick: bool) -> Result<Vec<RecordRow>> {
     Ok(rows)
 }
 
+/// One configuration of `sim bench link`.
+#[derive(Debug, Serialize)]
+pub struct LinkRow {
+    pub scenario: String,
+    /// Where the perception modules ran.
+    pub perception: String,
+    pub width_px: u32,
+    pub height_px: u32,
+    pub steps: u64,
+    pub image_bytes_per_frame: f64,
+    pub step_bytes_per_frame: f64,
+    pub round_trip_p50_ms: f64,
+    pub round_trip_p99_ms: f64,
+    /// The same scenario's navigator step in process (median), measured in
+    /// the same run: what the round trip adds is transport and coding.
+    pub in_process_step_p50_ms: f64,
+    /// Reports (without timing) equal the in-process run's.
+    pub reports_equal: bool,
+}
+
+/// A navigator node started for a benchmark, stopped when dropped.
+struct LocalNode(std::process::Child);
+
+impl Drop for LocalNode {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `sim bench link`: steps through a navigator node in lockstep at 160x120
+/// and 320x240 — wall following with RGB-D depth (the navigator alone on
+/// the node) and the learned sweep (the networks on the node, only the
+/// camera image sent, as the sweeping paper offloads) — against the same
+/// runs in process. Without `endpoint` a node is started on loopback.
+pub fn link(out_dir: &Path, quick: bool, endpoint: Option<&str>) -> Result<Vec<LinkRow>> {
+    let _node = match endpoint {
+        Some(_) => None,
+        None => {
+            let exe = std::env::current_exe()?.with_file_name("cleanbot-node");
+            anyhow::ensure!(
+                exe.is_file(),
+                "{} is missing: build it with `cargo build --release -p cleanbot-node`",
+                exe.display()
+            );
+            let models = crate::learned::default_models_dir();
+            let child = std::process::Command::new(&exe)
+                .args(["--listen", "tcp/127.0.0.1:17600", "--models"])
+                .arg(&models)
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .with_context(|| format!("starting {}", exe.display()))?;
+            Some(LocalNode(child))
+        }
+    };
+    let endpoint = endpoint.unwrap_or("tcp/127.0.0.1:17600");
+    let sim_secs = if quick { 8.0 } else { 30.0 };
+    let mut rows = Vec::new();
+    for (name, learned) in [("wall_door_right", false), ("office_sweep", true)] {
+        for (w, h) in [(160u32, 120u32), (320, 240)] {
+            let mut sc = Scenario::from_file(&checkout().join("scenarios").join(format!("{name}.toml")))?;
+            if learned {
+                sc = sc.with_learned_perception()?;
+            }
+            sc.camera.width_px = w;
+            sc.camera.height_px = h;
+            sc.time_limit_secs = sim_secs;
+            let dir = |what: &str| out_dir.join(format!("link_{name}_{w}x{h}_{what}"));
+            let opts = |what: &str, navigator| RunOptions {
+                out_dir: dir(what),
+                frames: FramePolicy::None,
+                raw_frames: false,
+                progress: false,
+                record: Default::default(),
+                navigator,
+            };
+            let local = crate::scenario::runner::run(&sc, &opts("in_process", None), &AtomicBool::new(false))?;
+            let remote = crate::scenario::runner::run(
+                &sc,
+                &opts("node", Some(crate::link::NodeLinkOptions::new(endpoint))),
+                &AtomicBool::new(false),
+            )?;
+            let decided = |r: &crate::scenario::report::Report| -> Result<serde_json::Value> {
+                let mut v = serde_json::to_value(r)?;
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("timing");
+                }
+                Ok(v)
+            };
+            let l = remote.timing.link.clone().unwrap_or_default();
+            rows.push(LinkRow {
+                scenario: name.into(),
+                perception: if learned {
+                    "networks on the node".into()
+                } else {
+                    "oracle on the robot side, RGB-D depth".into()
+                },
+                width_px: w,
+                height_px: h,
+                steps: l.steps_sent,
+                image_bytes_per_frame: l.image_bytes_mean,
+                step_bytes_per_frame: l.step_bytes_mean,
+                round_trip_p50_ms: l.round_trip_ms.median,
+                round_trip_p99_ms: l.round_trip_p99_ms,
+                in_process_step_p50_ms: local.timing.navigator_ms.median,
+                reports_equal: decided(&local)? == decided(&remote)?,
+            });
+        }
+    }
+    write_json(out_dir, "link_bench.json", &rows)?;
+    Ok(rows)
+}
+
+pub fn link_table(rows: &[LinkRow], endpoint: &str) -> String {
+    let mut s = format!(
+        "navigator node at {endpoint}, lockstep (per step: round trip from sending to the reply; the same step in process)\n  scenario          perception                              size      steps  image kB  step kB  RTT p50  RTT p99  in process p50  reports equal\n"
+    );
+    for r in rows {
+        s += &format!(
+            "  {:<16}  {:<38}  {:>4}x{:<4} {:>5}  {:>8.1}  {:>7.1}  {:>5.1}ms  {:>5.1}ms  {:>12.1}ms  {}\n",
+            r.scenario,
+            r.perception,
+            r.width_px,
+            r.height_px,
+            r.steps,
+            r.image_bytes_per_frame / 1e3,
+            r.step_bytes_per_frame / 1e3,
+            r.round_trip_p50_ms,
+            r.round_trip_p99_ms,
+            r.in_process_step_p50_ms,
+            if r.reports_equal { "yes" } else { "NO" }
+        );
+    }
+    s
+}
+
 pub fn record_table(rows: &[RecordRow]) -> String {
     let mut s = String::from(
         "recording (medians over pairs of runs, without and with --record, alternating)\n  scenario        size      RTF without  RTF with  slowdown  MCAP MB per simulated minute\n",

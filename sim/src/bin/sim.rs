@@ -250,6 +250,9 @@ struct BenchArgs {
     /// and by node (tract only).
     #[arg(long, conflicts_with = "against")]
     per_op: bool,
+    /// `bench link`: a running navigator node's endpoint (default: start one on loopback).
+    #[arg(long, value_name = "ENDPOINT")]
+    endpoint: Option<String>,
     /// Intra-op threads for `bench models` (ONNX Runtime; tract runs on one).
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -269,6 +272,9 @@ enum BenchWhat {
     Models,
     /// What `--record` costs in real-time factor, and its bytes.
     Record,
+    /// Round trips through a navigator node (`--endpoint`, else one started
+    /// on loopback), against the same runs in process.
+    Link,
 }
 
 #[derive(Args, Debug)]
@@ -744,6 +750,11 @@ fn bench(args: &BenchArgs) -> Result<()> {
             "{}",
             sim::bench::record_table(&sim::bench::record(&args.out, args.quick)?)
         ),
+        BenchWhat::Link => {
+            let rows = sim::bench::link(&args.out, args.quick, args.endpoint.as_deref())?;
+            let endpoint = args.endpoint.as_deref().unwrap_or("tcp/127.0.0.1:17600 (started here)");
+            println!("{}", sim::bench::link_table(&rows, endpoint));
+        }
         BenchWhat::Models => {
             let dir = args.models.clone().unwrap_or_else(sim::learned::default_models_dir);
             if args.per_op {

@@ -361,6 +361,7 @@ pub struct LinkTiming {
     pub refused: u64,
     /// Send to reply, milliseconds.
     pub round_trip_ms: Stats,
+    pub round_trip_p99_ms: f64,
     /// Bytes of the camera image message per frame (PNG).
     pub image_bytes_mean: f64,
     /// Bytes of all messages per step.

@@ -1024,6 +1024,7 @@ fn run_loop(
                                 "stamp_nanos": navigator::frame::stamp_nanos(frame.stamp_secs),
                                 "now_nanos": navigator::frame::stamp_nanos(t),
                                 "encoders": encoders,
+                                "intrinsics": frame.intrinsics,
                                 "command": out.command,
                                 "state": out.state,
                             }),
