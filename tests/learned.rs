@@ -15,7 +15,7 @@ fn fixtures() -> PathBuf {
 }
 
 fn set() -> ModelSet {
-    ModelSet::open(&fixtures(), 1).unwrap_or_else(|e| panic!("{e}"))
+    sim::learned::open(&fixtures(), 1).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// `x[i] = ((37 i) mod 101) / 100`, as in the fixture script.
@@ -156,7 +156,7 @@ fn bad_models_fail_with_clear_errors() {
     spec.anchors[0].subpixel = 0;
     let e = navigator::learned::LearnedLitterDetector::new(&spec, &bytes, 1).expect_err("subpixel 0");
     assert!(e.to_string().contains("`subpixel` must be at least 1"), "{e}");
-    let missing = ModelSet::open(Path::new("/nonexistent/models"), 1).expect_err("no manifest");
+    let missing = sim::learned::open(Path::new("/nonexistent/models"), 1).expect_err("no manifest");
     assert!(
         missing.to_string().contains("/nonexistent/models/manifest.json"),
         "{missing}"
@@ -174,7 +174,7 @@ fn shipped_dir() -> PathBuf {
 /// (`tools/train/record_reference.py`).
 #[test]
 fn shipped_models_load_and_match_recorded_outputs() {
-    let set = ModelSet::open(&shipped_dir(), 1).unwrap_or_else(|e| panic!("{e}"));
+    let set = sim::learned::open(&shipped_dir(), 1).unwrap_or_else(|e| panic!("{e}"));
     let names: Vec<&str> = set.manifest.models.iter().map(|m| m.name.as_str()).collect();
     for required in [
         sim::learned::LITTER,
@@ -275,7 +275,7 @@ fn model_benches_pair_folders_and_profile_operators() {
 }
 
 fn set_names(dir: &Path) -> Vec<String> {
-    let set = ModelSet::open(dir, 1).unwrap_or_else(|e| panic!("{e}"));
+    let set = sim::learned::open(dir, 1).unwrap_or_else(|e| panic!("{e}"));
     set.manifest.models.iter().map(|m| m.name.clone()).collect()
 }
 

@@ -110,9 +110,9 @@ impl MapSnapshot {
         if i < 0 || j < 0 || i as usize >= self.width || j as usize >= self.height {
             return None;
         }
-        match self.cells.get(j as usize * self.width + i as usize)? {
-            &Self::UNSEEN => None,
-            &v => Some(v == Self::OCCUPIED),
+        match *self.cells.get(j as usize * self.width + i as usize)? {
+            Self::UNSEEN => None,
+            v => Some(v == Self::OCCUPIED),
         }
     }
 
@@ -133,7 +133,7 @@ mod tests {
     fn a_snapshot_reads_like_its_grid() {
         let mut grid = OccupancyGrid::new(Default::default());
         let floor: Vec<[f64; 2]> = (0..20).map(|k| [0.3 + 0.05 * f64::from(k), 0.0]).collect();
-        let obstacles = vec![[1.5, 0.0], [1.5, 0.1]];
+        let obstacles = [[1.5, 0.0], [1.5, 0.1]];
         for _ in 0..5 {
             grid.integrate([0.0, 0.0, 0.5], &floor, obstacles.iter().copied(), ([0.0, 0.0], 0.2));
         }
