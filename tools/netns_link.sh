@@ -48,20 +48,32 @@ for ns in "$node_ns" "$robot_ns"; do ip -n "$ns" link set lo up; done
 ip -n "$node_ns" link set "cbn$$" up
 ip -n "$robot_ns" link set "cbr$$" up
 
-shaping="none"
+ip netns exec "$node_ns" target/release/cleanbot-node --listen tcp/10.77.0.1:7447 --models assets/models \
+  2> target/netns_node.log &
+node_pid=$!
+bench() {
+  ip netns exec "$robot_ns" env XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
+    target/release/sim bench link $quick --endpoint "$1" --out "$2"
+}
+
+echo "== veth between two network namespaces, unshaped"
+bench tcp/10.77.0.1:7447 target/netns_link/plain
+
 if [ -n "$netem" ]; then
   # shellcheck disable=SC2086
   if err=$(ip netns exec "$node_ns" tc qdisc add dev "cbn$$" root netem $netem 2>&1) \
      && err=$(ip netns exec "$robot_ns" tc qdisc add dev "cbr$$" root netem $netem 2>&1); then
-    shaping="netem $netem, each way"
+    echo "== the same with netem $netem, each way"
+    bench tcp/10.77.0.1:7447 target/netns_link/netem
   else
-    shaping="none: this kernel refuses netem ($err)"
+    # No netem: a user-space relay in the robot's namespace delays each
+    # direction instead (loss cannot be emulated above TCP).
+    echo "== this kernel refuses netem ($err)"
+    echo "== the same through tools/delay_relay.py: 20 ms +- 10 ms each way, no loss"
+    ip netns exec "$robot_ns" python3 tools/delay_relay.py 7448 10.77.0.1:7447 --delay-ms 20 --jitter-ms 10 &
+    relay_pid=$!
+    sleep 1
+    bench tcp/127.0.0.1:7448 target/netns_link/relay
+    kill "$relay_pid" 2>/dev/null || true
   fi
 fi
-echo "link: veth between two network namespaces; shaping: $shaping"
-
-ip netns exec "$node_ns" target/release/cleanbot-node --listen tcp/10.77.0.1:7447 --models assets/models \
-  2> target/netns_node.log &
-node_pid=$!
-ip netns exec "$robot_ns" env XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
-  target/release/sim bench link $quick --endpoint tcp/10.77.0.1:7447 --out target/netns_link
