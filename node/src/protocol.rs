@@ -52,6 +52,22 @@ pub const TYPE_HASH: &str = "TypeHashNotSupported";
 pub const LEFT_WHEEL: &str = "wheel_left_joint";
 pub const RIGHT_WHEEL: &str = "wheel_right_joint";
 
+/// The key a node requires or a robot presents: the first line of `file`,
+/// else `CLEANBOT_NODE_KEY`, else none.
+pub fn read_key(file: Option<&std::path::Path>) -> Result<Option<String>, String> {
+    match file {
+        Some(f) => {
+            let text = std::fs::read_to_string(f).map_err(|e| format!("key file {}: {e}", f.display()))?;
+            let key = text.lines().next().unwrap_or_default().trim();
+            if key.is_empty() {
+                return Err(format!("key file {}: its first line is empty", f.display()));
+            }
+            Ok(Some(key.to_string()))
+        }
+        None => Ok(std::env::var("CLEANBOT_NODE_KEY").ok().filter(|k| !k.is_empty())),
+    }
+}
+
 /// The topics of one robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Topic {

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use cleanbot_node::protocol;
 use cleanbot_node::server::{NodeConfig, serve};
@@ -85,21 +85,7 @@ fn main() -> Result<()> {
         Some(p) => cleanbot_node::models::use_onnxruntime(p)?,
         None => cleanbot_node::models::backend_from_env()?,
     }
-    let key = match &cli.key_file {
-        Some(f) => Some(
-            std::fs::read_to_string(f)
-                .with_context(|| format!("--key-file {}", f.display()))?
-                .lines()
-                .next()
-                .unwrap_or_default()
-                .trim()
-                .to_string(),
-        ),
-        None => std::env::var("CLEANBOT_NODE_KEY").ok().filter(|k| !k.is_empty()),
-    };
-    if key.as_deref() == Some("") {
-        anyhow::bail!("--key-file: the file's first line is empty");
-    }
+    let key = protocol::read_key(cli.key_file.as_deref()).map_err(|e| anyhow::anyhow!("--key-file: {e}"))?;
     let cfg = NodeConfig {
         listen: cli.listen,
         namespace: cli.namespace,

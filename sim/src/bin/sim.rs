@@ -458,18 +458,8 @@ fn run(args: &RunArgs) -> Result<u8> {
                 .parse()
                 .map_err(|e: String| anyhow::anyhow!("--link-mode {e}"))?;
             link.namespace = args.namespace.clone();
-            link.key = match &args.key_file {
-                Some(f) => Some(
-                    std::fs::read_to_string(f)
-                        .with_context(|| format!("--key-file {}", f.display()))?
-                        .lines()
-                        .next()
-                        .unwrap_or_default()
-                        .trim()
-                        .to_string(),
-                ),
-                None => std::env::var("CLEANBOT_NODE_KEY").ok().filter(|k| !k.is_empty()),
-            };
+            link.key = cleanbot_node::protocol::read_key(args.key_file.as_deref())
+                .map_err(|e| anyhow::anyhow!("--key-file: {e}"))?;
             Some(link)
         }
     };

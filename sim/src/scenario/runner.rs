@@ -1519,26 +1519,17 @@ fn record_frame(r: RecordInput<'_>) -> crate::record::FrameRecord {
     }
     let (grid, path_odom) = match r.sweep {
         Some(sweep) => {
-            let g = sweep.map();
-            let ((x0, y0), w, h) = g.bounds();
-            let cell_m = g.config().cell_m;
-            let mut cells = Vec::with_capacity(w * h);
-            for j in 0..h as i32 {
-                for i in 0..w as i32 {
-                    cells.push(match g.occupied((x0 + i, y0 + j)) {
-                        None => 255,
-                        Some(true) => 100,
-                        Some(false) => 0,
-                    });
-                }
-            }
+            // The map's cells as the navigator reports them (0 free, 100
+            // occupied, 255 never seen: foxglove.Grid's values too).
+            let m = navigator::telemetry::MapSnapshot::of(sweep.map());
+            let ((x0, y0), w, h) = m.bounds();
             (
                 Some(GridSnapshot {
-                    origin_m: [f64::from(x0) * cell_m, f64::from(y0) * cell_m],
-                    cell_m,
+                    origin_m: [f64::from(x0) * m.cell_m, f64::from(y0) * m.cell_m],
+                    cell_m: m.cell_m,
                     width: w as u32,
                     height: h as u32,
-                    cells,
+                    cells: m.cells,
                 }),
                 Some(sweep.path().to_vec()),
             )
