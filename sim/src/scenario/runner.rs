@@ -118,41 +118,50 @@ pub fn build_perception(sc: &Scenario, truth: &SharedTruth) -> Result<Perception
             searched: crate::assets::search_description(),
         })
     };
-    let litter: Option<Box<dyn navigator::perception::LitterDetector>> = match p.litter {
-        ModuleChoice::Oracle => Some(Box::new(oracle::OracleLitter {
-            truth: truth.clone(),
-            min_pixels: p.oracle_litter_min_pixels,
-        })),
-        ModuleChoice::Learned => Some(Box::new(set()?.litter()?)),
-        ModuleChoice::None => None,
-    };
-    let wall_objects: Option<Box<dyn navigator::perception::WallObjectDetector>> = match p.wall_objects {
-        ModuleChoice::Oracle => Some(Box::new(oracle::OracleWallObjects {
-            truth: truth.clone(),
-            min_pixels: 20,
-        })),
-        ModuleChoice::Learned => Some(Box::new(set()?.wall_objects()?)),
-        ModuleChoice::None => None,
-    };
-    let segmenter: Option<Box<dyn navigator::perception::WallFloorSegmenter>> = match p.segmenter {
-        ModuleChoice::Oracle => Some(Box::new(oracle::OracleSegmenter { truth: truth.clone() })),
-        ModuleChoice::Learned => Some(Box::new(set()?.segmenter(sc.segmenter_model())?)),
-        ModuleChoice::None => None,
-    };
-    let depth: Box<dyn navigator::perception::DepthEstimator> = match p.depth {
-        DepthChoice::Oracle => Box::new(oracle::OracleDepth { truth: truth.clone() }),
-        DepthChoice::Sensor => Box::new(SensorDepth {
-            repair: sc.navigator.depth_repair,
-        }),
-        DepthChoice::LearnedRgb => Box::new(set()?.depth(crate::learned::DEPTH_RGB)?),
-        DepthChoice::LearnedRgbDelta => Box::new(set()?.depth(crate::learned::DEPTH_RGB_DELTA)?),
-    };
     let (cfg, seed) = (&p.perturb, sc.seed);
+    let oracles = oracle_modules(sc, truth);
+    let litter = match p.litter {
+        ModuleChoice::Oracle => oracles.litter,
+        ModuleChoice::Learned => Some(crate::perturb::litter(Box::new(set()?.litter()?), cfg, seed)),
+        ModuleChoice::None => None,
+    };
+    let wall_objects = match p.wall_objects {
+        ModuleChoice::Oracle => oracles.wall_objects,
+        ModuleChoice::Learned => Some(crate::perturb::wall_objects(
+            Box::new(set()?.wall_objects()?),
+            cfg,
+            seed,
+        )),
+        ModuleChoice::None => None,
+    };
+    let segmenter = match p.segmenter {
+        ModuleChoice::Oracle => oracles.segmenter,
+        ModuleChoice::Learned => Some(crate::perturb::segmenter(
+            Box::new(set()?.segmenter(sc.segmenter_model())?),
+            cfg,
+            seed,
+        )),
+        ModuleChoice::None => None,
+    };
+    let depth = match (oracles.depth, p.depth) {
+        (Some(oracle), _) => oracle,
+        (None, choice) => {
+            let m: Box<dyn navigator::perception::DepthEstimator> = match choice {
+                DepthChoice::Sensor => Box::new(SensorDepth {
+                    repair: sc.navigator.depth_repair,
+                }),
+                DepthChoice::LearnedRgb => Box::new(set()?.depth(crate::learned::DEPTH_RGB)?),
+                DepthChoice::LearnedRgbDelta => Box::new(set()?.depth(crate::learned::DEPTH_RGB_DELTA)?),
+                DepthChoice::Oracle => Box::new(oracle::OracleDepth { truth: truth.clone() }),
+            };
+            crate::perturb::depth(m, cfg, seed)
+        }
+    };
     Ok(Perception {
-        litter: litter.map(|m| crate::perturb::litter(m, cfg, seed)),
-        wall_objects: wall_objects.map(|m| crate::perturb::wall_objects(m, cfg, seed)),
-        segmenter: segmenter.map(|m| crate::perturb::segmenter(m, cfg, seed)),
-        depth: crate::perturb::depth(depth, cfg, seed),
+        litter,
+        wall_objects,
+        segmenter,
+        depth,
     })
 }
 
@@ -203,29 +212,13 @@ impl RobotSideModules {
     }
 }
 
-/// The node's setup for a scenario and the modules the robot side keeps.
-fn node_setup(
-    sc: &Scenario,
-    truth: &SharedTruth,
-    robot_from_camera: glam::Affine3A,
-) -> Result<(cleanbot_node::protocol::Setup, RobotSideModules), RunError> {
-    use cleanbot_node::protocol::{CameraSetup, DepthSource, ModuleSource, PerceptionSetup, Setup};
+/// The oracle modules a scenario chooses, each perturbed as it says: the
+/// modules that read the render's truth, which stay on the robot side when
+/// the navigator runs on a node.
+fn oracle_modules(sc: &Scenario, truth: &SharedTruth) -> RobotSideModules {
     let p = &sc.perception;
-    let learned = [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
-        || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
-    if learned && !p.perturb.is_identity() {
-        return Err(crate::link::LinkFailure::Setup(
-            "perturbed perception on networks runs in process only (the node runs the networks unperturbed)".into(),
-        )
-        .into());
-    }
     let (cfg, seed) = (&p.perturb, sc.seed);
-    let source = |c: ModuleChoice, model: &str| match c {
-        ModuleChoice::Oracle => ModuleSource::Robot,
-        ModuleChoice::Learned => ModuleSource::Node { model: model.into() },
-        ModuleChoice::None => ModuleSource::None,
-    };
-    let modules = RobotSideModules {
+    RobotSideModules {
         litter: (p.litter == ModuleChoice::Oracle).then(|| {
             crate::perturb::litter(
                 Box::new(oracle::OracleLitter {
@@ -250,6 +243,25 @@ fn node_setup(
             .then(|| crate::perturb::segmenter(Box::new(oracle::OracleSegmenter { truth: truth.clone() }), cfg, seed)),
         depth: (p.depth == DepthChoice::Oracle)
             .then(|| crate::perturb::depth(Box::new(oracle::OracleDepth { truth: truth.clone() }), cfg, seed)),
+    }
+}
+
+/// The node's setup for a scenario.
+fn node_setup(sc: &Scenario, robot_from_camera: glam::Affine3A) -> Result<cleanbot_node::protocol::Setup, RunError> {
+    use cleanbot_node::protocol::{CameraSetup, DepthSource, ModuleSource, PerceptionSetup, Setup};
+    let p = &sc.perception;
+    let learned = [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+        || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta);
+    if learned && !p.perturb.is_identity() {
+        return Err(crate::link::LinkFailure::Setup(
+            "perturbed perception on networks runs in process only (the node runs the networks unperturbed)".into(),
+        )
+        .into());
+    }
+    let source = |c: ModuleChoice, model: &str| match c {
+        ModuleChoice::Oracle => ModuleSource::Robot,
+        ModuleChoice::Learned => ModuleSource::Node { model: model.into() },
+        ModuleChoice::None => ModuleSource::None,
     };
     if p.depth == DepthChoice::Sensor && !p.perturb.is_identity() {
         return Err(crate::link::LinkFailure::Setup("perturbed sensor depth runs in process only".into()).into());
@@ -291,7 +303,7 @@ fn node_setup(
             threads: p.threads,
         },
     };
-    Ok((setup, modules))
+    Ok(setup)
 }
 
 /// Who decides: the navigator in this process, or a node behind a link.
@@ -671,8 +683,8 @@ fn run_loop(
     let robot_from_camera = spec.camera.robot_from_camera(sc.camera.pan_rad, sc.camera.tilt_rad);
     // What a navigator node would be set up with for this run, for
     // replaying its frames through one (`frames/frame_N_step.json`).
-    let node = node_setup(sc, &truth, robot_from_camera);
-    if let Ok((setup, _)) = &node {
+    let node = node_setup(sc, robot_from_camera);
+    if let Ok(setup) = &node {
         dump::save_json(&opts.out_dir.join("navigator_setup.json"), setup)?;
     }
     let mut driver = match &opts.navigator {
@@ -692,10 +704,9 @@ fn run_loop(
                 )
                 .into());
             }
-            let (setup, modules) = node?;
             Driver::Remote(
-                Box::new(crate::link::RemoteNavigator::connect(link, setup)?),
-                Box::new(modules),
+                Box::new(crate::link::RemoteNavigator::connect(link, node?)?),
+                Box::new(oracle_modules(sc, &truth)),
             )
         }
     };
