@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
+use navigator::Profile;
 use sim::render::Shading;
 use sim::scenario::report::Report;
 use sim::scenario::runner::{FramePolicy, RunOptions, run};
@@ -243,7 +244,7 @@ fn learned_sweep_runs_are_deterministic() {
             .iter()
             .all(|m| *m == ModuleChoice::Learned)
     );
-    assert!(sc.navigator.obstacle_boxes && sc.navigator.floor_edge_obstacles && sc.navigator.parallel_perception);
+    assert_eq!(sc.navigator, navigator::NavigatorConfig::for_monocular());
     let a = run_scenario(&sc, &out_dir("determinism_learned_sweep_a"));
     // The second run keeps every network on one thread: the same report.
     sc.navigator.parallel_perception = false;
@@ -281,8 +282,7 @@ fn learned_office_sweep_touches_nothing() {
 }
 
 /// The map planner (`navigator::grid`) leads exploration along shortest
-/// paths to frontiers, fast enough to sweep the oracle office within 300 s
-/// (heading straight for frontiers, `path_planning = false`, does not).
+/// paths to frontiers, fast enough to sweep the oracle office within 300 s.
 #[test]
 fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     let path = root().join("scenarios/office_sweep.toml");
@@ -294,30 +294,6 @@ fn oracle_office_sweep_with_the_map_planner_is_done_within_300_s() {
     let map = r.map.expect("a sweep reports its map");
     assert!(map.occupied_cells > 100 && map.known_cells > 2000, "{map:?}");
     assert!(map.phantom_share < 0.02, "phantom obstacles on the map: {map:?}");
-    assert_collected(&r, 0.95);
-}
-
-/// A near-sighted litter detector (the oracle reporting only items that
-/// cover 120 pixels or more, as a network misses small items far away)
-/// still finds the office's litter by the walls and furniture with the two
-/// settings for such a detector on: the floor next to obstacles is
-/// inspected from near (`inspect_near_obstacles`) and far misses count less
-/// (`far_miss_weight`): at least 95 % within 420 s, touching nothing.
-#[test]
-fn near_sighted_office_sweep_inspects_the_floor_by_the_walls() {
-    let path = root().join("scenarios/office_sweep.toml");
-    let mut sc = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    sc.perception.oracle_litter_min_pixels = 120;
-    sc.time_limit_secs = 420.0;
-    match &mut sc.task {
-        navigator::Task::Sweep(cfg) => {
-            cfg.inspect_near_obstacles = true;
-            cfg.far_miss_weight = 0.25;
-        }
-        other => panic!("the office is a sweep, not {other:?}"),
-    }
-    let r = run_scenario(&sc, &out_dir("office_sweep_near_sighted"));
-    assert!(r.collisions.is_empty(), "collisions: {:?}", r.collisions);
     assert_collected(&r, 0.95);
 }
 
@@ -568,52 +544,55 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
     assert_eq!(without_timing(&plain), without_timing(&report));
 }
 
-/// A learned sweep on a depth network leaves tight spots the way in, lets
-/// the detector's baseless furniture boxes block, clears its obstacle memory
-/// by what the segmentation sees, keeps that memory while it stands still
-/// and takes an approach held for 3 s as blocked, unless its file says
-/// otherwise; oracle runs and wall following are untouched.
+/// A sweep on a depth network runs on the monocular profile (obstacle
+/// sources beside depth, the memory cleared by the segmentation and kept
+/// while still, tight spots retraced, held approaches given up), the file's
+/// keys standing over it; oracle sweeps and wall following keep depth alone.
 #[test]
-fn learned_sweeps_retrace_block_baseless_boxes_and_trust_the_segmentation_unless_the_file_says() {
-    let retrace = |sc: &Scenario| match &sc.task {
-        navigator::Task::Sweep(cfg) => cfg.retrace_tight_spots,
-        _ => false,
-    };
-    let held_secs = |sc: &Scenario| match &sc.task {
-        navigator::Task::Sweep(cfg) => cfg.approach_held_secs,
-        _ => 0.0,
+fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
+    use navigator::freespace::Clearing;
+    let sweep_cfg = |sc: &Scenario| match &sc.task {
+        navigator::Task::Sweep(cfg) => (cfg.retrace_tight_spots, cfg.approach_held_secs),
+        _ => (false, 0.0),
     };
     let path = root().join("scenarios/dim_room_sweep.toml");
     let file = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
-    // The learned sweep's own rules, all off in the file.
-    let rules = |sc: &Scenario| {
-        let fs = sc.navigator.free_space;
-        [
-            retrace(sc),
-            fs.baseless_boxes_block,
-            fs.clearing_trusts_segmentation,
-            fs.memory_pauses_while_still,
-        ]
-    };
-    assert_eq!(rules(&file), [false; 4]);
-    assert_eq!(held_secs(&file), 0.0);
+    assert_eq!(file.navigator.profile, Profile::Oracle);
+    assert_eq!(file.navigator.free_space.sources.declared().count(), 1);
+    assert_eq!(sweep_cfg(&file), (false, 0.0));
     let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&learned), [true; 4]);
-    assert_eq!(held_secs(&learned), 3.0);
+    assert_eq!(learned.navigator, navigator::NavigatorConfig::for_monocular());
+    assert_eq!(sweep_cfg(&learned), (true, 3.0));
     let off = file
         .with_overrides(&[
             "task.retrace_tight_spots=false".into(),
-            "navigator.free_space.baseless_boxes_block=false".into(),
-            "navigator.free_space.clearing_trusts_segmentation=false".into(),
+            "navigator.free_space.sources.baseless_box=false".into(),
+            "navigator.free_space.sources.depth.clearing=\"depth\"".into(),
             "navigator.free_space.memory_pauses_while_still=false".into(),
             "task.approach_held_secs=0.0".into(),
         ])
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&off), [false; 4], "the file's word stands");
-    assert_eq!(held_secs(&off), 0.0);
+    let fs = off.navigator.free_space;
+    assert_eq!(off.navigator.profile, Profile::Monocular);
+    assert_eq!(fs.sources.baseless_box, None, "the file's word stands");
+    assert_eq!(fs.sources.depth.clearing, Clearing::Depth);
+    assert_eq!(
+        fs.sources.floor_edge.map(|r| r.clearing),
+        Some(Clearing::DepthAndSegmentation),
+        "what the file does not set is the profile's"
+    );
+    assert!(!fs.memory_pauses_while_still);
+    assert_eq!(sweep_cfg(&off), (false, 0.0));
+    // A profile named in the file: the monocular settings on oracle perception.
+    let named = file
+        .with_overrides(&["navigator.profile=\"monocular\"".into()])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(named.navigator, navigator::NavigatorConfig::for_monocular());
+    assert_eq!(sweep_cfg(&named), (true, 3.0));
     let wall = Scenario::from_file(&root().join("scenarios/wall_door_right.toml"))
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(rules(&wall)[1..], [false; 3], "wall following keeps its memory rules");
+    assert_eq!(wall.navigator.profile, Profile::DepthSensor);
+    assert_eq!(wall.navigator.free_space.sources.declared().count(), 1);
 }

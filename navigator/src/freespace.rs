@@ -1,4 +1,5 @@
-//! Free-space perception and the superpixel free-direction planner.
+//! The obstacle memory around the robot and the superpixel free-direction
+//! planner that reads it.
 //!
 //! The sweeping paper picks, every frame, the SLIC superpixel of the depth
 //! map with the largest mean depth and heads for it. A real robot needs more
@@ -8,17 +9,22 @@
 //!   the floor tolerance and the robot's height (plus a margin) are
 //!   obstacles, points above the robot are ignored (a table top the robot
 //!   fits under, the ceiling). Flat litter lies below the floor tolerance,
-//!   so the robot drives over it; litter that stands taller (a crumpled
-//!   paper ball) does too where the litter detector has boxed it, when
-//!   `litter_max_height_m` is set (opt-in).
+//!   so the robot drives over it.
+//! - **Declared sources.** Beside depth, a frame may carry obstacle points
+//!   from other perception ([`Observations`]): where the segmented floor
+//!   ends, the feet of detected floor obstacles. Each source is declared in
+//!   [`Sources`] with a [`SourceRule`]: how long its cells hold whatever the
+//!   depth map sees, and what may clear them. A source not declared gives no
+//!   points.
+//! - **Memory.** The camera cannot see the floor right in front of the
+//!   bumper, so obstacle points are kept in the odometry frame, one per
+//!   cell, and cleared when the camera sees through their cell again, or
+//!   forgotten by age and distance.
 //! - **The robot's width.** A direction is only as free as the corridor the
 //!   body sweeps along it: the free distance of heading `theta` is the
 //!   along-track distance to the first obstacle point within the body radius
 //!   plus a margin of the ray. A far wall seen *above* a near box gets the
 //!   box's distance, not the wall's.
-//! - **Memory.** The camera cannot see the floor right in front of the
-//!   bumper, so obstacle points are kept in the odometry frame for a while and
-//!   cleared when the camera sees through their cell again.
 //! - **Score.** A superpixel scores `min(mean depth, corridor free distance
 //!   along its centroid bearing)`, times a novelty factor supplied by the
 //!   caller (exploration coverage); the best one gives the heading.
@@ -30,7 +36,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{CameraIntrinsics, CameraModel, Pose2};
 use crate::image::DepthImage;
-use crate::perception::{BoundingBox, SegClass, SegMask};
+use crate::perception::{SegClass, SegMask};
 use crate::slic::Superpixels;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -57,144 +63,12 @@ pub struct FreeSpaceConfig {
     /// kept however long it waits. Forgetting stands in for odometry drift,
     /// which grows only while the robot moves, and for things that have
     /// moved away, which a camera that looks there sees through anyway.
-    /// Without it, a chair beside a robot held for half a minute by what it
-    /// sees ahead is forgotten all at once, and the robot's next turn meets
-    /// its legs. False by default (the lifetime is wall-clock time); the
-    /// simulator turns it on for learned sweeps
-    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
+    /// False: the lifetime is the frames' time.
     pub memory_pauses_while_still: bool,
-    /// How long a cell holding a detected obstacle's foot (`update_with`'s
-    /// `detected`) is kept even when the depth map seems to see through it:
-    /// monocular depth misses thin chair legs, so it must not erase what the
-    /// detector found. 0 treats detections like depth points.
-    pub detection_memory_secs: f64,
-    /// A remembered foot of a solid-based object (see
-    /// [`FreeSpacePlanner::set_solid_feet`]: a dustbin, a plant pot) gives
-    /// way to a nearer view of it: it is forgotten when this frame's solid
-    /// feet put the object's foot on the same bearing more than a cell
-    /// farther, seen from nearer than the old foot was, and the segmentation
-    /// sees floor where the old foot stood. A box's bottom edge lies on the
-    /// object's nearest point only roughly (a learned box's edge sits a few
-    /// pixels low, a round base rises towards the box's sides), and the
-    /// error in metres grows with the square of the range: a foot placed
-    /// 10 cm in front of a plant pot from a metre away would otherwise close
-    /// the gap to litter beside it for `detection_memory_secs`. Feet of
-    /// furniture are never replaced: a chair's box seen from nearby may lose
-    /// its legs (they leave the image, or the box shrinks to the seat) and
-    /// put its feet behind them, and the segmentation does not see thin legs
-    /// to object. Needs the segmentation; false (the default) keeps every
-    /// foot for its whole memory.
-    pub nearer_view_replaces_feet: bool,
-    /// A floor obstacle's box (furniture, a dustbin, a plant pot) that
-    /// reaches the image's bottom edge hides where the object stands: it
-    /// stands somewhere between the nearest floor the camera sees and the
-    /// body, in the band below the view. Its feet then run along each
-    /// sampled column's ground ray from that nearest floor point back to
-    /// the body (a point every 2.5 cm, the last one a cell outside it)
-    /// instead of lying only at the bottom row's floor. Without it the
-    /// object is believed as far as the nearest visible floor (0.52 m from
-    /// the TurtleBot2's centre, 0.35 m beyond its bumper), and a box corner
-    /// left in that band as the
-    /// robot turns away is driven into. Those band points (see
-    /// [`FreeSpacePlanner::set_hidden_feet`]) are kept only in cells where
-    /// the segmentation has not labelled floor within `memory_secs`: the
-    /// world holds still, so floor seen there from farther back (the way to
-    /// litter beside the object) stays open; without a segmentation every
-    /// band point is kept. False by default.
-    pub cut_off_feet_reach_the_body: bool,
-    /// A column whose bottom pixel the segmentation calls wall (not inside a
-    /// litter box) shows a wall nearer than the nearest floor the camera
-    /// sees: its base lies in the band below the view, between that floor
-    /// and the body. (Litter the detector lost at the bottom edge, and
-    /// furniture, are "other": the rule leaves them to their own.) Without this the
-    /// column gives one point, at that nearest floor (0.52 m from the
-    /// TurtleBot2's centre, 0.35 m beyond its bumper), and a wall's end seen
-    /// edge-on in a doorway, a few centimetres beyond the bumper, is
-    /// believed that far and driven into as the robot turns past it. With
-    /// it the column's points run along its ground ray from that floor
-    /// back to the body (see [`FreeSpacePlanner::set_covered_bases`]), as
-    /// `cut_off_feet_reach_the_body` does for boxes. They are kept only in
-    /// cells where the segmentation has not labelled floor within
-    /// `memory_secs`, in the cell and on its four sides (floor seen there
-    /// from farther back, the way the robot came, stays open; a wall's end
-    /// seen from the side shares its cell with the floor beside it, not
-    /// with floor all round), then like detected feet, for
-    /// `detection_memory_secs`, and below the view until the memory forgets
-    /// them. Needs the segmentation. False by default.
-    pub covered_columns_reach_the_body: bool,
-    /// A remembered cell where the segmented floor ended inside a detected
-    /// floor obstacle's box (see [`FreeSpacePlanner::set_boxed_bases`]: a
-    /// chair leg's foot, seen by both the segmentation and the detector) is
-    /// cleared only when the segmentation sees floor throughout the cell's
-    /// projection just above the floor, or after `memory_secs`, not when the
-    /// depth map sees past it. Monocular depth misses thin chair legs that
-    /// the segmentation sees, and a leg whose cell the depth map has cleared
-    /// is driven into once it is in the band below the view (the
-    /// TurtleBot2's camera sees the floor from 0.52 m). False by default.
-    pub boxed_bases_clear_only_on_floor: bool,
-    /// A floor obstacle's box (furniture, a dustbin, a plant pot) whose
-    /// bottom edge the segmentation sees as floor in every column, which
-    /// otherwise gives no feet (a doorway taken for furniture stands on
-    /// nothing), gives its bottom edge's feet as plain obstacle points:
-    /// they block while the box is detected and are cleared like depth
-    /// points once it is not. Light metal chair legs on a light floor are
-    /// seen by neither the segmentation nor monocular depth, only by the
-    /// detector; on the shipped worlds' frames (`unseen_worlds`) every such
-    /// box at the detector's threshold overlaps a real floor obstacle, on
-    /// `train_v3`'s test split 84 % (87 % of the boxes that stand on
-    /// something). Needs the segmentation. False by default; the simulator
-    /// turns it on for learned sweeps
-    /// (docs/decisions/0011-retrace-tight-spots-and-baseless-boxes.md).
-    pub baseless_boxes_block: bool,
-    /// A remembered cell is not seen through where the segmentation calls a
-    /// pixel of its projection neither floor nor wall (something standing
-    /// there, a chair leg the depth map misses), whatever the depth map says.
-    /// False by default.
-    pub segmented_objects_keep_cells: bool,
-    /// A remembered cell is cleared by what the camera sees at its base: it
-    /// is kept while its base (its projection just above the floor) lies
-    /// below the image, whatever the depth map sees past its upper part, and
-    /// its base's depth samples see past it where they land on the floor
-    /// beyond its point. Without it the floor just behind a cell is within
-    /// the see-through margin, so cells are cleared almost only in the band
-    /// below the view, where a thin leg or a wall's end the depth map misses
-    /// is then driven into. False by default.
-    pub band_keeps_cells: bool,
-    /// A remembered cell is judged seen through by the depth this frame's
-    /// own obstacle points believe, not by the raw depth map: a sample the
-    /// segmentation calls floor, within the floor that runs up its column
-    /// from the image bottom, sees past the cell when its ray meets the
-    /// floor plane beyond the cell's point (the frame draws no obstacle on
-    /// segmented floor, whatever the depth map says), and, with
-    /// `wall_base_bound`, a sample it calls wall lies no nearer than that
-    /// floor's end. Without it a cell that monocular depth once read
-    /// short stays while the same depth map, read short again, keeps it,
-    /// though every frame since has shown floor there: such cells, left
-    /// 0.5-0.6 m ahead, block every heading of a robot facing open floor.
-    /// Only cells that depth or the segmentation put there are judged so; a
-    /// detector's feet stand where the segmentation may see floor (a
-    /// baseless chair box's light legs) and keep the depth map's judgement.
-    /// Needs the segmentation. False by default; the simulator turns it on
-    /// for learned sweeps, with `memory_pauses_while_still`, whose kept
-    /// memory guards the nearer courses it opens
-    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
-    pub clearing_trusts_segmentation: bool,
+    /// What marks the memory beside depth, and how each source's cells clear.
+    pub sources: Sources,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
-    /// With a wall/floor segmentation, a pixel segmented as wall is placed
-    /// no nearer than where the floor below it ends (see `update_with`):
-    /// walls stand on the floor, and monocular depth reads them short.
-    pub wall_base_bound: bool,
-    /// Depth inside a detected litter item's box (see
-    /// [`FreeSpacePlanner::set_litter_boxes`]) lower than this above the
-    /// floor is the litter, not an obstacle: a crumpled paper ball stands
-    /// 6.4 cm tall, above `floor_tolerance_m`, and would otherwise block
-    /// the way to itself and to litter behind it. A remembered cell whose
-    /// view lands on such litter counts as seen through. What stands taller
-    /// inside a litter box (a chair leg taken for litter) still blocks above
-    /// this height. Set it no higher than what the robot can drive over. 0
-    /// (the default) treats litter like anything else.
-    pub litter_max_height_m: f32,
 }
 
 impl Default for FreeSpaceConfig {
@@ -209,19 +83,241 @@ impl Default for FreeSpaceConfig {
             memory_secs: 30.0,
             memory_radius_m: 3.0,
             memory_pauses_while_still: false,
-            detection_memory_secs: 10.0,
-            nearer_view_replaces_feet: false,
-            cut_off_feet_reach_the_body: false,
-            covered_columns_reach_the_body: false,
-            boxed_bases_clear_only_on_floor: false,
-            baseless_boxes_block: false,
-            segmented_objects_keep_cells: false,
-            band_keeps_cells: false,
-            clearing_trusts_segmentation: false,
+            sources: Sources::default(),
             min_superpixel_share: 0.002,
-            wall_base_bound: true,
-            litter_max_height_m: 0.0,
         }
+    }
+}
+
+/// What gave an obstacle point. Its [`SourceRule`] (in [`Sources`]) decides
+/// how long the point's cell holds and what clears it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleSource {
+    /// Depth above the floor tolerance.
+    #[default]
+    Depth,
+    /// Where the segmented floor ends below something standing on it.
+    FloorEdge,
+    /// The bottom edge of a detected floor obstacle's box standing on
+    /// nothing the segmentation shows (light chair legs on a light floor).
+    BaselessBox,
+    /// Where the segmented floor ends inside a detected floor obstacle's box.
+    BoxedBase,
+    /// The feet of a detected floor obstacle's box (furniture).
+    BoxFeet,
+    /// The feet of a detected object that stands on a solid base the camera
+    /// sees (a dustbin, a plant pot).
+    SolidFeet,
+}
+
+impl ObstacleSource {
+    /// Every source, in the order a frame's points are fused.
+    pub const ALL: [ObstacleSource; 6] = [
+        Self::Depth,
+        Self::FloorEdge,
+        Self::BaselessBox,
+        Self::BoxedBase,
+        Self::BoxFeet,
+        Self::SolidFeet,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Depth => "depth",
+            Self::FloorEdge => "floor_edge",
+            Self::BaselessBox => "baseless_box",
+            Self::BoxedBase => "boxed_base",
+            Self::BoxFeet => "box_feet",
+            Self::SolidFeet => "solid_feet",
+        }
+    }
+
+    /// Whether the source reads the wall/floor segmentation.
+    pub fn needs_segmentation(self) -> bool {
+        matches!(self, Self::FloorEdge | Self::BaselessBox | Self::BoxedBase)
+    }
+
+    /// Whether the source reads the floor-obstacle detector.
+    pub fn needs_obstacle_detector(self) -> bool {
+        matches!(
+            self,
+            Self::BaselessBox | Self::BoxedBase | Self::BoxFeet | Self::SolidFeet
+        )
+    }
+}
+
+/// What may clear a remembered cell: the camera sees past all of it (its
+/// projection two cells wide, at mid obstacle height and just above the
+/// floor, lies inside the image and every sample there is well beyond it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clearing {
+    /// The raw depth map's samples lie beyond the cell.
+    #[default]
+    Depth,
+    /// The depth this frame's own obstacle points believe: a sample the
+    /// segmentation calls floor, within the floor that runs up its column
+    /// from the image bottom, sees past the cell where its ray meets the
+    /// floor plane beyond the cell's point (the frame draws no obstacle on
+    /// segmented floor), and a sample it calls wall lies no nearer than that
+    /// floor's end. Monocular depth read short once must not keep a cell
+    /// every later frame shows as floor. Without a segmentation, as `Depth`.
+    DepthAndSegmentation,
+}
+
+/// How one source marks and clears the obstacle memory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceRule {
+    /// A cell this source marked holds for this long whatever the camera
+    /// sees through it (a detector finds thin chair legs that monocular
+    /// depth misses); 0 clears it like any other.
+    pub hold_secs: f64,
+    /// What clears the cell afterwards.
+    pub clearing: Clearing,
+}
+
+/// The obstacle sources a navigator fuses, as in navigation2's
+/// `observation_sources`: depth always, each other one when declared. In
+/// TOML, `floor_edge = {}` declares a source with the default rule, a table
+/// sets its rule, and `false` leaves it out (to undo a profile's choice).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sources {
+    pub depth: SourceRule,
+    #[serde(with = "declared")]
+    pub floor_edge: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub baseless_box: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub boxed_base: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub box_feet: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub solid_feet: Option<SourceRule>,
+}
+
+impl Default for Sources {
+    /// Depth alone.
+    fn default() -> Self {
+        Self {
+            depth: SourceRule::default(),
+            floor_edge: None,
+            baseless_box: None,
+            boxed_base: None,
+            box_feet: None,
+            solid_feet: None,
+        }
+    }
+}
+
+impl Sources {
+    /// The rule of `source`, `None` when it is not declared.
+    pub fn rule(&self, source: ObstacleSource) -> Option<SourceRule> {
+        match source {
+            ObstacleSource::Depth => Some(self.depth),
+            ObstacleSource::FloorEdge => self.floor_edge,
+            ObstacleSource::BaselessBox => self.baseless_box,
+            ObstacleSource::BoxedBase => self.boxed_base,
+            ObstacleSource::BoxFeet => self.box_feet,
+            ObstacleSource::SolidFeet => self.solid_feet,
+        }
+    }
+
+    /// Declares `source` with `rule`, or leaves it out (`None`). Depth is
+    /// always declared: `None` leaves its rule as it is.
+    pub fn set(&mut self, source: ObstacleSource, rule: Option<SourceRule>) {
+        match source {
+            ObstacleSource::Depth => {
+                if let Some(r) = rule {
+                    self.depth = r;
+                }
+            }
+            ObstacleSource::FloorEdge => self.floor_edge = rule,
+            ObstacleSource::BaselessBox => self.baseless_box = rule,
+            ObstacleSource::BoxedBase => self.boxed_base = rule,
+            ObstacleSource::BoxFeet => self.box_feet = rule,
+            ObstacleSource::SolidFeet => self.solid_feet = rule,
+        }
+    }
+
+    /// The declared sources, in fusion order.
+    pub fn declared(&self) -> impl Iterator<Item = (ObstacleSource, SourceRule)> + '_ {
+        ObstacleSource::ALL
+            .into_iter()
+            .filter_map(|s| self.rule(s).map(|r| (s, r)))
+    }
+}
+
+/// `Option<SourceRule>` as `false` (not declared) or a rule table (`true`
+/// declares the default rule).
+mod declared {
+    use super::SourceRule;
+    use serde::de::{self, MapAccess, Visitor};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(rule: &Option<SourceRule>, s: S) -> Result<S::Ok, S::Error> {
+        match rule {
+            Some(r) => r.serialize(s),
+            None => s.serialize_bool(false),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<SourceRule>, D::Error> {
+        struct Declared;
+        impl<'de> Visitor<'de> for Declared {
+            type Value = Option<SourceRule>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "a source rule table (`{}` for the default rule), `true`, or `false` to leave the source out",
+                )
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Self::Value, E> {
+                Ok(v.then(SourceRule::default))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
+                SourceRule::deserialize(de::value::MapAccessDeserializer::new(map)).map(Some)
+            }
+        }
+        d.deserialize_any(Declared)
+    }
+}
+
+/// A frame's obstacle points from the sources beside depth (robot frame, on
+/// the floor), filled by the navigator's perception stage and read once by
+/// [`FreeSpacePlanner::update_with`].
+#[derive(Clone, Debug, Default)]
+pub struct Observations {
+    /// Per source in [`ObstacleSource::ALL`]'s order, its points.
+    points: [Vec<Vec2>; 6],
+}
+
+impl Observations {
+    fn index(source: ObstacleSource) -> usize {
+        ObstacleSource::ALL.iter().position(|&s| s == source).unwrap_or(0)
+    }
+
+    /// Empties every source, keeping the buffers.
+    pub fn clear(&mut self) {
+        self.points.iter_mut().for_each(Vec::clear);
+    }
+
+    /// The buffer of `source`'s points.
+    pub fn points_mut(&mut self, source: ObstacleSource) -> &mut Vec<Vec2> {
+        &mut self.points[Self::index(source)]
+    }
+
+    pub fn points(&self, source: ObstacleSource) -> &[Vec2] {
+        &self.points[Self::index(source)]
+    }
+
+    /// Every point with its source, in fusion order.
+    pub fn iter(&self) -> impl Iterator<Item = (ObstacleSource, Vec2)> + '_ {
+        ObstacleSource::ALL
+            .into_iter()
+            .zip(&self.points)
+            .flat_map(|(s, ps)| ps.iter().map(move |p| (s, *p)))
     }
 }
 
@@ -256,19 +352,10 @@ pub(crate) fn floor_run_top(px: &[SegClass], w: u32, h: u32, u: u32) -> u32 {
 /// column's wall base, `base_m` horizontally from the eye: the factor that
 /// scales its depth, or `None` when it already lies there (or the column
 /// has no base, `base_m` 0). Walls stand on the floor and do not overhang
-/// it (`FreeSpaceConfig::wall_base_bound`).
+/// it.
 fn wall_base_factor(base_m: f32, p_robot: glam::Vec3, eye_robot: glam::Vec3A) -> Option<f32> {
     let across_m = (p_robot - glam::Vec3::from(eye_robot)).truncate().length();
     (base_m > 0.0 && across_m > 0.0 && across_m < base_m).then(|| base_m / across_m)
-}
-
-/// Whether pixel coordinates `(u, v)` lie inside any of `boxes` or within
-/// 2 px of one (a box hugs its item; depth at its rim is the item's too).
-fn in_boxes(boxes: &[BoundingBox], u: f32, v: f32) -> bool {
-    const RIM_PX: f32 = 2.0;
-    boxes
-        .iter()
-        .any(|b| u >= b.x_min - RIM_PX && u <= b.x_max + RIM_PX && v >= b.y_min - RIM_PX && v <= b.y_max + RIM_PX)
 }
 
 /// Where a remembered cell's point, raised to a height, falls in the image:
@@ -309,11 +396,6 @@ impl CellView {
             && self.v0 + self.side_px < height_px as f32
     }
 
-    /// Whether the square reaches below the image's bottom row.
-    fn below(&self, height_px: u32) -> bool {
-        self.v0 + self.side_px >= height_px as f32
-    }
-
     fn samples(&self) -> impl Iterator<Item = (f32, f32)> + '_ {
         (0..5).flat_map(move |a| {
             (0..5).map(move |b| {
@@ -328,7 +410,7 @@ impl CellView {
 
 /// Obstacle cells in the odometry frame: for each, the exact obstacle point
 /// last seen in it (so corridor checks carry no quantisation error), when,
-/// and whether that frame's segmentation saw an object's base in it.
+/// and what put it there.
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), MemoryCell>,
@@ -337,9 +419,8 @@ pub struct ObstacleMemory {
     age_clock_secs: f64,
     /// The previous frame's stamp and odometry pose, to advance the clock.
     last_frame: Option<(f64, Pose2)>,
-    /// When a detected obstacle last fell in a cell, its horizontal range
-    /// from the camera then, and whether it was a solid-based object's foot.
-    detected: BTreeMap<(i32, i32), (f64, f32, bool)>,
+    /// Cells a source with a hold marked: when, and for how long they hold.
+    held: BTreeMap<(i32, i32), (f64, f64)>,
 }
 
 impl ObstacleMemory {
@@ -353,7 +434,7 @@ impl ObstacleMemory {
 
     pub fn clear(&mut self) {
         self.cells.clear();
-        self.detected.clear();
+        self.held.clear();
     }
 
     /// Advances the ageing clock to a frame at `stamp_secs`, the robot at
@@ -378,8 +459,7 @@ impl ObstacleMemory {
             point_odom: c.point_odom,
             last_secs: c.last_secs,
             age_secs: self.age_clock_secs - c.seen_clock_secs,
-            detected: self.detected.contains_key(key),
-            base: c.base,
+            held: self.held.contains_key(key),
             source: c.source,
         })
     }
@@ -396,39 +476,11 @@ pub struct RememberedCell {
     /// since `last_secs`, less the time the robot stood still with
     /// `memory_pauses_while_still`).
     pub age_secs: f64,
-    /// A detected foot keeps it whatever the depth map sees
-    /// (`detection_memory_secs`).
-    pub detected: bool,
-    /// A boxed base (`boxed_bases_clear_only_on_floor`).
-    pub base: bool,
+    /// A source's hold keeps it whatever the depth map sees
+    /// ([`SourceRule::hold_secs`]).
+    pub held: bool,
     /// What put its point there last.
-    pub source: PointSource,
-}
-
-/// What gave an obstacle point: for debugging (which perception put an
-/// obstacle where), never for deciding.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PointSource {
-    /// Depth above the floor tolerance.
-    #[default]
-    Depth,
-    /// Where the segmented floor ends below something (`extra_obstacles`).
-    FloorEdge,
-    /// The bottom edge of a detected box standing on nothing the
-    /// segmentation shows (`set_baseless_feet`).
-    BaselessBox,
-    /// A base inside a detected floor obstacle's box (`set_boxed_bases`).
-    BoxedBase,
-    /// The feet of a detected floor obstacle's box (`detected`).
-    BoxFeet,
-    /// Where a box cut off by the image's bottom edge may stand (`set_hidden_feet`).
-    HiddenFeet,
-    /// Where a wall that covers a column's bottom pixel may stand, below
-    /// the view (`set_covered_bases`).
-    CoveredBase,
-    /// The feet of a solid-based obstacle's box (`set_solid_feet`).
-    SolidFeet,
+    pub source: ObstacleSource,
 }
 
 /// A remembered cell.
@@ -440,15 +492,13 @@ struct MemoryCell {
     last_secs: f64,
     /// The memory's ageing clock then (`ObstacleMemory::age_clock_secs`).
     seen_clock_secs: f64,
-    /// Whether it is a boxed base.
-    base: bool,
     /// What gave the point.
-    source: PointSource,
+    source: ObstacleSource,
 }
 
 /// One obstacle point of a frame: its memory cell, squared range from the
-/// robot, odometry position, whether it is a boxed base, and its source.
-type FramePoint = ((i32, i32), f32, [f64; 2], bool, PointSource);
+/// robot, odometry position and source.
+type FramePoint = ((i32, i32), f32, [f64; 2], ObstacleSource);
 
 /// A chosen heading.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -470,19 +520,50 @@ pub struct CorridorProfile {
     pub free_m: Vec<f32>,
 }
 
-/// Obstacle perception from depth and the superpixel direction choice.
+/// What one update knows of the frame it fuses: its size, sampling, the
+/// camera and the robot's pose.
+struct FrameView<'a> {
+    camera: &'a CameraModel,
+    width_px: u32,
+    height_px: u32,
+    /// Sampled every this many pixels, rows and columns.
+    step_px: u32,
+    /// Floor rows a few rows below where a column's floor run ends: the
+    /// segmentation's floor bleeds a little way up a wall's base.
+    margin_rows: u32,
+    to_odom: crate::geometry::PointMap2,
+    to_robot: crate::geometry::PointMap2,
+    /// The camera's foot, robot frame.
+    eye_xy: Vec2,
+    stamp_secs: f64,
+}
+
+impl FrameView<'_> {
+    /// The point's sampled column.
+    fn column(&self, u_px: u32) -> usize {
+        (u_px / self.step_px) as usize
+    }
+}
+
+/// The memory cell of an odometry-frame point.
+fn cell_key(cell_m: f32, p: [f64; 2]) -> (i32, i32) {
+    (
+        (p[0] / f64::from(cell_m)).floor() as i32,
+        (p[1] / f64::from(cell_m)).floor() as i32,
+    )
+}
+
+/// The obstacle memory and the corridor checks and direction choice over it.
 #[derive(Clone, Debug)]
 pub struct FreeSpacePlanner {
     cfg: FreeSpaceConfig,
     body_radius_m: f32,
     memory: ObstacleMemory,
-    /// Obstacle points of this frame and memory, in the robot frame, and
-    /// what gave each.
+    /// Obstacle points of the memory, in the robot frame, and what gave each.
     points: Vec<Vec2>,
-    point_sources: Vec<PointSource>,
+    point_sources: Vec<ObstacleSource>,
     profile: CorridorProfile,
-    /// Per-frame obstacle points: (cell, squared range, odometry position,
-    /// a boxed base).
+    /// This frame's obstacle points, the nearest one per memory cell.
     scratch: Vec<FramePoint>,
     /// Floor seen in this frame within 4 m, odometry frame.
     floor: Vec<[f64; 2]>,
@@ -494,30 +575,6 @@ pub struct FreeSpacePlanner {
     wall_base_m: Vec<f32>,
     fov_half_rad: f32,
     mount_yaw_rad: f32,
-    /// Detected litter boxes of the frame the next update sees (pixels).
-    litter_boxes: Vec<BoundingBox>,
-    /// Detected feet of solid-based objects on the frame the next update
-    /// sees (robot frame).
-    solid_feet: Vec<Vec2>,
-    /// Where an object cut off by the image's bottom edge may stand unseen,
-    /// on the frame the next update sees (robot frame).
-    hidden_feet: Vec<Vec2>,
-    /// Where the segmented floor ends inside a detected floor obstacle's box,
-    /// on the frame the next update sees (robot frame).
-    boxed_bases: Vec<Vec2>,
-    /// The bottom edges of detected boxes standing on nothing the
-    /// segmentation shows, on the frame the next update sees (robot frame).
-    baseless_feet: Vec<Vec2>,
-    /// Where what covers a column's bottom pixel may stand, on the frame the
-    /// next update sees (robot frame).
-    covered_bases: Vec<Vec2>,
-    /// With `cut_off_feet_reach_the_body` or `covered_columns_reach_the_body`:
-    /// when floor was last seen in each memory cell (odometry frame).
-    floor_seen: BTreeMap<(i32, i32), f64>,
-    /// This frame's solid feet as (bearing, horizontal range) from the
-    /// camera, and the remembered feet they replace.
-    feet_polar: Vec<(f32, f32)>,
-    replaced: Vec<(i32, i32)>,
 }
 
 impl FreeSpacePlanner {
@@ -527,91 +584,22 @@ impl FreeSpacePlanner {
             body_radius_m,
             memory: ObstacleMemory::default(),
             points: Vec::new(),
+            point_sources: Vec::new(),
             profile: CorridorProfile::default(),
             scratch: Vec::new(),
-            point_sources: Vec::new(),
-            baseless_feet: Vec::new(),
             floor: Vec::new(),
             run_top: Vec::new(),
             wall_base_m: Vec::new(),
             fov_half_rad: 0.5,
             mount_yaw_rad: 0.0,
-            litter_boxes: Vec::new(),
-            solid_feet: Vec::new(),
-            hidden_feet: Vec::new(),
-            covered_bases: Vec::new(),
-            boxed_bases: Vec::new(),
-            floor_seen: BTreeMap::new(),
-            feet_polar: Vec::new(),
-            replaced: Vec::new(),
         }
-    }
-
-    /// The litter detector's boxes, in the depth image's pixels, on the
-    /// frame the next update sees (see `FreeSpaceConfig::litter_max_height_m`).
-    /// That update uses them and forgets them.
-    pub fn set_litter_boxes(&mut self, boxes: impl IntoIterator<Item = BoundingBox>) {
-        self.litter_boxes.clear();
-        self.litter_boxes.extend(boxes);
-    }
-
-    /// Detected feet (robot frame) of objects that stand on a solid base
-    /// the camera sees (dustbins, plant pots), on the frame the next update
-    /// sees: that update treats them like its `detected` feet and, with
-    /// `FreeSpaceConfig::nearer_view_replaces_feet`, lets them replace the
-    /// same object's feet remembered from farther away. Then it forgets them.
-    pub fn set_solid_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
-        self.solid_feet.clear();
-        self.solid_feet.extend(feet);
-    }
-
-    /// Points (robot frame) where an object whose box the image's bottom
-    /// edge cuts off may stand, below the view, on the frame the next update
-    /// sees. With `FreeSpaceConfig::cut_off_feet_reach_the_body` that update
-    /// treats those in cells where no floor was seen within `memory_secs`
-    /// as detected feet; without it, it ignores them. Then it forgets them.
-    pub fn set_hidden_feet(&mut self, feet: impl IntoIterator<Item = Vec2>) {
-        self.hidden_feet.clear();
-        self.hidden_feet.extend(feet);
-    }
-
-    /// Points (robot frame) where something that covers a column's bottom
-    /// pixel may stand, below the view, on the frame the next update sees.
-    /// With `FreeSpaceConfig::covered_columns_reach_the_body` that update
-    /// treats those in cells where no floor was seen within `memory_secs`
-    /// as detected feet; without it, it ignores them. Then it forgets them.
-    pub fn set_covered_bases(&mut self, points: impl IntoIterator<Item = Vec2>) {
-        self.covered_bases.clear();
-        self.covered_bases.extend(points);
-    }
-
-    /// Points (robot frame) where the segmented floor ends below something
-    /// standing on it inside a detected floor obstacle's box (a chair leg's
-    /// foot), on the frame the next update sees. With
-    /// `FreeSpaceConfig::boxed_bases_clear_only_on_floor` and a segmentation,
-    /// that update keeps their cells until the segmentation sees floor
-    /// there; otherwise it treats them like its `extra_obstacles`. Then it
-    /// forgets them.
-    pub fn set_boxed_bases(&mut self, points: impl IntoIterator<Item = Vec2>) {
-        self.boxed_bases.clear();
-        self.boxed_bases.extend(points);
-    }
-
-    /// Points (robot frame) along the bottom edge of a detected box that
-    /// stands on nothing the segmentation shows
-    /// (`FreeSpaceConfig::baseless_boxes_block`), on the frame the next
-    /// update sees: plain obstacles like its `extra_obstacles`. Then it
-    /// forgets them.
-    pub fn set_baseless_feet(&mut self, points: impl IntoIterator<Item = Vec2>) {
-        self.baseless_feet.clear();
-        self.baseless_feet.extend(points);
     }
 
     pub fn body_radius_m(&self) -> f32 {
         self.body_radius_m
     }
 
-    /// This frame's obstacle points (depth, extra and detected ones; the
+    /// This frame's obstacle points (depth and every declared source; the
     /// nearest per memory cell), odometry frame.
     pub fn frame_obstacles_odom(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
         self.scratch.iter().map(|e| e.2)
@@ -647,97 +635,117 @@ impl FreeSpacePlanner {
     /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
-        self.update_with(depth, camera, odom_from_robot, stamp_secs, &[], &[], None);
+        self.update_with(
+            depth,
+            camera,
+            odom_from_robot,
+            stamp_secs,
+            &Observations::default(),
+            None,
+        );
     }
 
-    /// [`update`](Self::update) with extra obstacle points of this frame
-    /// (robot frame, on the floor): `extra_obstacles` are treated like depth
-    /// points (e.g. where the segmented floor ends), `detected` are the feet
-    /// of detected furniture that the depth map may not show, kept for
-    /// `detection_memory_secs` whatever the depth map says afterwards.
-    /// `floor`, a wall/floor segmentation of the same frame, marks pixels
-    /// whose depth is not used for obstacles: a pixel segmented as floor is
-    /// floor, and its floor point comes from the ray's intersection with the
-    /// floor plane. Monocular depth needs this: a floor pixel whose depth is
-    /// underestimated by a tenth back-projects a few centimetres above the
-    /// floor, a phantom obstacle in front of the robot. Likewise (with
-    /// `wall_base_bound`) a pixel segmented as wall, above the floor that
-    /// runs up its column from the image bottom, is moved out along its ray
-    /// to no nearer than where that floor ends (less the rows floor may
-    /// bleed up a wall's base): read short, it would be an obstacle standing
-    /// on floor the same frame sees empty, and a map built from such frames
-    /// draws every wall half a metre into the room.
-    #[allow(clippy::too_many_arguments)]
+    /// [`update`](Self::update) with the frame's points from the other
+    /// sources (`observations`; those of sources [`Sources`] does not
+    /// declare are ignored) and its wall/floor segmentation.
+    ///
+    /// The segmentation marks pixels whose depth is not used for obstacles:
+    /// a pixel segmented as floor is floor, and its floor point comes from
+    /// the ray's intersection with the floor plane. Monocular depth needs
+    /// this: a floor pixel whose depth is underestimated by a tenth
+    /// back-projects a few centimetres above the floor, a phantom obstacle
+    /// in front of the robot. Likewise a pixel segmented as wall, above the
+    /// floor that runs up its column from the image bottom, is moved out
+    /// along its ray to no nearer than where that floor ends (less the rows
+    /// floor may bleed up a wall's base): walls stand on the floor, and read
+    /// short, a wall would be an obstacle standing on floor the same frame
+    /// sees empty.
+    ///
+    /// Stages: the floor runs of the segmentation, depth back-projected into
+    /// obstacle and floor points, the other sources' points, marking (the
+    /// nearest point per cell), clearing what the camera sees through, and
+    /// the corridor profile.
     pub fn update_with(
         &mut self,
         depth: &DepthImage,
         camera: &CameraModel,
         odom_from_robot: &Pose2,
         stamp_secs: f64,
-        extra_obstacles: &[Vec2],
-        detected: &[Vec2],
+        observations: &Observations,
         floor: Option<&SegMask>,
     ) {
-        let cfg = self.cfg;
         let (w, h) = depth.dimensions();
         let floor_px = floor.filter(|m| m.dimensions() == (w, h)).map(SegMask::pixels);
-        // About 80 samples across the image whatever its resolution, at most every `sample_step_px`.
-        let step = cfg.sample_step_px.max(w / 80).max(1);
-        let cell = cfg.cell_m;
-        let robot_from_odom = odom_from_robot.inverse();
-        let (to_odom, to_robot) = (odom_from_robot.point_map(), robot_from_odom.point_map());
-        let key = |p: [f64; 2]| {
-            (
-                (p[0] / f64::from(cell)).floor() as i32,
-                (p[1] / f64::from(cell)).floor() as i32,
-            )
+        let eye = camera.robot_from_camera.translation;
+        let frame = FrameView {
+            camera,
+            width_px: w,
+            height_px: h,
+            // About 80 samples across the image whatever its resolution, at
+            // most every `sample_step_px`.
+            step_px: self.cfg.sample_step_px.max(w / 80).max(1),
+            margin_rows: (h / 60).max(2),
+            to_odom: odom_from_robot.point_map(),
+            to_robot: odom_from_robot.inverse().point_map(),
+            eye_xy: Vec2::new(eye.x, eye.y),
+            stamp_secs,
         };
-        // This frame's obstacle points, the nearest one per cell, gathered in a
-        // flat buffer (sorted by cell) before touching the memory map once per cell.
         self.scratch.clear();
         self.floor.clear();
-        // Floor pixels give floor points only within the floor that runs up
-        // each column from the bottom of the image (a pixel labelled floor
-        // above a wall's base, segmentation noise, would put floor behind the wall)...
+        self.read_floor_runs(&frame, floor_px);
+        self.back_project(&frame, depth, floor_px);
+        self.add_observations(&frame, observations);
+        self.mark(&frame, odom_from_robot);
+        self.clear_seen_through(&frame, depth, floor_px);
+        self.refresh_profile(&frame);
+    }
+
+    /// Per sampled column, where the segmented floor that runs up from the
+    /// image bottom ends (`run_top`) and how far from the eye that is on the
+    /// floor (`wall_base_m`).
+    fn read_floor_runs(&mut self, f: &FrameView, floor_px: Option<&[SegClass]>) {
         self.run_top.clear();
-        // ...nor within a few rows of where it ends: the segmentation's floor
-        // bleeds a little way up a wall's base, and those rows lie behind it.
-        let margin_rows = (h / 60).max(2);
-        // Walls stand on the floor and do not overhang it: no wall pixel of a
-        // column is nearer than where its floor run ends, less the same
-        // margin (`wall_base_bound`, see the doc comment).
         self.wall_base_m.clear();
-        let eye = camera.robot_from_camera.translation;
-        if let Some(px) = floor_px {
-            self.run_top
-                .extend((0..w).step_by(step as usize).map(|u| floor_run_top(px, w, h, u)));
-            for (i, &top) in self.run_top.iter().enumerate() {
-                let u = i as u32 * step;
-                let base = (top < h)
-                    .then(|| camera.floor_point(u as f32 + 0.5, (top + margin_rows).min(h) as f32))
-                    .flatten()
-                    .map_or(0.0, |e| (e - Vec2::new(eye.x, eye.y)).length());
-                self.wall_base_m.push(base);
-            }
+        let Some(px) = floor_px else {
+            return;
+        };
+        let (w, h) = (f.width_px, f.height_px);
+        self.run_top
+            .extend((0..w).step_by(f.step_px as usize).map(|u| floor_run_top(px, w, h, u)));
+        for (i, &top) in self.run_top.iter().enumerate() {
+            let u = i as u32 * f.step_px;
+            let base = (top < h)
+                .then(|| {
+                    f.camera
+                        .floor_point(u as f32 + 0.5, (top + f.margin_rows).min(h) as f32)
+                })
+                .flatten()
+                .map_or(0.0, |e| (e - f.eye_xy).length());
+            self.wall_base_m.push(base);
         }
-        for v in (0..h).step_by(step as usize) {
+    }
+
+    /// Depth samples as this frame's obstacle points (between the floor
+    /// tolerance and the obstacle height) and floor points. Floor pixels
+    /// give floor points only within the floor that runs up each column
+    /// from the bottom of the image (a pixel labelled floor above a wall's
+    /// base, segmentation noise, would put floor behind the wall), less a
+    /// few rows where it ends.
+    fn back_project(&mut self, f: &FrameView, depth: &DepthImage, floor_px: Option<&[SegClass]>) {
+        let cfg = self.cfg;
+        let (w, h) = (f.width_px, f.height_px);
+        let camera = f.camera;
+        let eye = camera.robot_from_camera.translation;
+        for v in (0..h).step_by(f.step_px as usize) {
             let row = depth.row(v);
-            for u in (0..w).step_by(step as usize) {
-                if let Some(px) = floor_px
-                    && px[(v * w + u) as usize] == SegClass::Floor
-                {
-                    if v >= self.run_top[(u / step) as usize] + margin_rows
+            for u in (0..w).step_by(f.step_px as usize) {
+                let label = floor_px.map(|px| px[(v * w + u) as usize]);
+                if label == Some(SegClass::Floor) {
+                    if v >= self.run_top[f.column(u)] + f.margin_rows
                         && let Some(p) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
                         && p.length_squared() < 16.0
                     {
-                        let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-                        self.floor.push(q);
-                        if cfg.cut_off_feet_reach_the_body || cfg.covered_columns_reach_the_body {
-                            // Only floor the segmentation labels: where monocular
-                            // depth puts an object's pixel at floor height, that
-                            // is no sign of free floor behind its face.
-                            self.floor_seen.insert(key(q), stamp_secs);
-                        }
+                        self.floor.push(f.to_odom.apply([f64::from(p.x), f64::from(p.y)]));
                     }
                     continue;
                 }
@@ -745,123 +753,65 @@ impl FreeSpacePlanner {
                 if d.is_nan() || d <= 0.0 || d > cfg.max_range_m {
                     continue;
                 }
-                let label = floor_px.map(|px| px[(v * w + u) as usize]);
                 let mut p = camera.point_in_robot(u as f32 + 0.5, v as f32 + 0.5, d);
-                if cfg.litter_max_height_m > 0.0
-                    && p.z > cfg.floor_tolerance_m
-                    && p.z < cfg.litter_max_height_m
-                    && in_boxes(&self.litter_boxes, u as f32 + 0.5, v as f32 + 0.5)
-                {
-                    continue;
-                }
-                if cfg.wall_base_bound && label == Some(SegClass::Wall) {
+                if label == Some(SegClass::Wall) {
                     // Out along the ray from the eye to the wall's base.
-                    let base_m = self.wall_base_m.get((u / step) as usize).copied().unwrap_or(0.0);
-                    if let Some(f) = wall_base_factor(base_m, p, eye) {
-                        if d * f > cfg.max_range_m {
+                    let base_m = self.wall_base_m.get(f.column(u)).copied().unwrap_or(0.0);
+                    if let Some(k) = wall_base_factor(base_m, p, eye) {
+                        if d * k > cfg.max_range_m {
                             continue;
                         }
-                        p = glam::Vec3::from(eye) + (p - glam::Vec3::from(eye)) * f;
+                        p = glam::Vec3::from(eye) + (p - glam::Vec3::from(eye)) * k;
                     }
                 }
                 if p.z > cfg.floor_tolerance_m && p.z < cfg.obstacle_max_height_m {
-                    let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
+                    let q = f.to_odom.apply([f64::from(p.x), f64::from(p.y)]);
                     self.scratch
-                        .push((key(q), p.x * p.x + p.y * p.y, q, false, PointSource::Depth));
+                        .push((cell_key(cfg.cell_m, q), p.x * p.x + p.y * p.y, q, ObstacleSource::Depth));
                 } else if label == Some(SegClass::Other) && p.z <= cfg.floor_tolerance_m {
                     // A pixel the segmentation calls neither wall nor floor is
                     // furniture, or floor it did not recognise (another room's,
                     // through a doorway): at floor height, it is floor, where
                     // its ray meets the floor plane.
-                    if let Some(f) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
-                        && f.length_squared() < 16.0
+                    if let Some(g) = camera.floor_point(u as f32 + 0.5, v as f32 + 0.5)
+                        && g.length_squared() < 16.0
                     {
-                        self.floor.push(to_odom.apply([f64::from(f.x), f64::from(f.y)]));
+                        self.floor.push(f.to_odom.apply([f64::from(g.x), f64::from(g.y)]));
                     }
                 } else if label.is_none() && p.z.abs() <= cfg.floor_tolerance_m && p.x * p.x + p.y * p.y < 16.0 {
                     // Without a segmentation, depth at floor height is floor.
                     // (With one, a pixel it calls wall is not: at a wall's base,
                     // depth read long lands on the floor plane behind the wall.)
-                    self.floor.push(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
+                    self.floor.push(f.to_odom.apply([f64::from(p.x), f64::from(p.y)]));
                 }
             }
         }
-        let remember_detections = cfg.detection_memory_secs > 0.0;
-        let eye_xy = Vec2::new(eye.x, eye.y);
-        let solid_feet = std::mem::take(&mut self.solid_feet);
-        let mut hidden_feet = std::mem::take(&mut self.hidden_feet);
-        let mut covered_bases = std::mem::take(&mut self.covered_bases);
-        if cfg.cut_off_feet_reach_the_body || cfg.covered_columns_reach_the_body {
-            self.floor_seen.retain(|_, t| stamp_secs - *t <= cfg.memory_secs);
-        }
-        let floor_seen = &self.floor_seen;
-        let unseen_floor = |p: &Vec2| !floor_seen.contains_key(&key(to_odom.apply([f64::from(p.x), f64::from(p.y)])));
-        if cfg.cut_off_feet_reach_the_body {
-            hidden_feet.retain(unseen_floor);
-        } else {
-            hidden_feet.clear();
-        }
-        if cfg.covered_columns_reach_the_body {
-            // Floor seen around the cell too: a wall's end seen from the side
-            // shares its cell with the floor beside it, not with the floor
-            // on all four sides.
-            covered_bases.retain(|p| {
-                let (i, j) = key(to_odom.apply([f64::from(p.x), f64::from(p.y)]));
-                ![(i, j), (i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)]
-                    .iter()
-                    .all(|k| floor_seen.contains_key(k))
-            });
-        } else {
-            covered_bases.clear();
-        }
-        let boxed_bases = std::mem::take(&mut self.boxed_bases);
-        let baseless_feet = std::mem::take(&mut self.baseless_feet);
-        // Without the setting (or a segmentation to clear them) boxed bases
-        // are plain extra obstacles.
-        let bases = cfg.boxed_bases_clear_only_on_floor && floor_px.is_some();
-        let first_boxed = extra_obstacles.len() + baseless_feet.len();
-        let plain = first_boxed + boxed_bases.len();
-        let first_covered = plain + detected.len() + hidden_feet.len();
-        let first_solid = first_covered + covered_bases.len();
-        let source_of = |i: usize| {
-            if i < extra_obstacles.len() {
-                PointSource::FloorEdge
-            } else if i < first_boxed {
-                PointSource::BaselessBox
-            } else if i < plain {
-                PointSource::BoxedBase
-            } else if i < plain + detected.len() {
-                PointSource::BoxFeet
-            } else if i < first_covered {
-                PointSource::HiddenFeet
-            } else if i < first_solid {
-                PointSource::CoveredBase
-            } else {
-                PointSource::SolidFeet
-            }
-        };
-        for (i, p) in extra_obstacles
-            .iter()
-            .chain(&baseless_feet)
-            .chain(&boxed_bases)
-            .chain(detected)
-            .chain(&hidden_feet)
-            .chain(&covered_bases)
-            .chain(&solid_feet)
-            .enumerate()
-        {
-            let q = to_odom.apply([f64::from(p.x), f64::from(p.y)]);
-            let base = bases && i >= first_boxed && i < plain;
-            self.scratch.push((key(q), p.length_squared(), q, base, source_of(i)));
-            if remember_detections && i >= plain {
-                let range_m = (*p - eye_xy).length();
-                let solid = i >= first_solid;
-                self.memory.detected.insert(key(q), (stamp_secs, range_m, solid));
+    }
+
+    /// The declared sources' points of this frame, and the holds they put
+    /// on their cells.
+    fn add_observations(&mut self, f: &FrameView, observations: &Observations) {
+        let cell_m = self.cfg.cell_m;
+        for (source, p) in observations.iter() {
+            let Some(rule) = self.cfg.sources.rule(source) else {
+                continue;
+            };
+            let q = f.to_odom.apply([f64::from(p.x), f64::from(p.y)]);
+            self.scratch.push((cell_key(cell_m, q), p.length_squared(), q, source));
+            if rule.hold_secs > 0.0 {
+                self.memory
+                    .held
+                    .insert(cell_key(cell_m, q), (f.stamp_secs, rule.hold_secs));
             }
         }
         self.memory
-            .detected
-            .retain(|_, (t, _, _)| stamp_secs - *t <= cfg.detection_memory_secs);
+            .held
+            .retain(|_, (t, hold_secs)| f.stamp_secs - *t <= *hold_secs);
+    }
+
+    /// This frame's points into the memory: the nearest one per cell, which
+    /// bounds the free space, replaces what the cell held.
+    fn mark(&mut self, f: &FrameView, odom_from_robot: &Pose2) {
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
             a.0.cmp(&b.0)
@@ -869,88 +819,69 @@ impl FreeSpacePlanner {
                 .then(a.2[0].total_cmp(&b.2[0]))
                 .then(a.2[1].total_cmp(&b.2[1]))
         });
-        // A cell holds a base when any of its points is one.
-        for i in (1..self.scratch.len()).rev() {
-            if self.scratch[i].0 == self.scratch[i - 1].0 && self.scratch[i].3 {
-                self.scratch[i - 1].3 = true;
-            }
-        }
         self.scratch.dedup_by_key(|e| e.0);
         self.memory
-            .advance_clock(stamp_secs, odom_from_robot, cfg.memory_pauses_while_still);
+            .advance_clock(f.stamp_secs, odom_from_robot, self.cfg.memory_pauses_while_still);
         let now_clock_secs = self.memory.age_clock_secs;
-        for &(k, _, q, base, source) in &self.scratch {
-            // Keep the point nearest to the robot within a cell: it bounds the free space.
+        for &(k, _, q, source) in &self.scratch {
             self.memory.cells.insert(
                 k,
                 MemoryCell {
                     point_odom: q,
-                    last_secs: stamp_secs,
+                    last_secs: f.stamp_secs,
                     seen_clock_secs: now_clock_secs,
-                    base,
                     source,
                 },
             );
         }
-        if cfg.nearer_view_replaces_feet
-            && remember_detections
-            && !solid_feet.is_empty()
-            && let Some(px) = floor_px
-        {
-            self.replace_feet_seen_nearer(&solid_feet, camera, &to_robot, stamp_secs, px);
-        }
-        // The buffers go back for the next frame's feet, emptied.
-        self.solid_feet = solid_feet;
-        self.solid_feet.clear();
-        self.hidden_feet = hidden_feet;
-        self.hidden_feet.clear();
-        self.covered_bases = covered_bases;
-        self.covered_bases.clear();
-        self.boxed_bases = boxed_bases;
-        self.boxed_bases.clear();
-        self.baseless_feet = baseless_feet;
-        self.baseless_feet.clear();
-        // Clear remembered cells the camera now sees through; forget old or far ones.
+    }
+
+    /// Forgets remembered cells the camera now sees through (by their
+    /// source's [`Clearing`]), those older than `memory_secs` and those
+    /// farther than `memory_radius_m`. A held cell stays; a cell this frame
+    /// marked stays.
+    fn clear_seen_through(&mut self, f: &FrameView, depth: &DepthImage, floor_px: Option<&[SegClass]>) {
+        let cfg = self.cfg;
+        let camera = f.camera;
         let k = camera.intrinsics;
         let camera_from_robot = camera.robot_from_camera.inverse();
+        let eye = camera.robot_from_camera.translation;
+        let eye_xy = f.eye_xy;
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        let detected_cells = &self.memory.detected;
-        let litter_boxes: &[BoundingBox] = if cfg.litter_max_height_m > 0.0 {
-            &self.litter_boxes
-        } else {
-            &[]
-        };
-        let bases_need_floor = cfg.boxed_bases_clear_only_on_floor;
-        let other_keeps = cfg.segmented_objects_keep_cells;
-        let band_keeps = cfg.band_keeps_cells;
-        // With `clearing_trusts_segmentation`: whether a sample the
-        // segmentation calls floor, within its column's floor run, shows the
-        // floor beyond the cell's point (its horizontal range from the eye),
-        // and the depth a sample it calls wall is believed at.
-        let trusted = floor_px.filter(|_| cfg.clearing_trusts_segmentation && !self.run_top.is_empty());
+        let now_clock_secs = self.memory.age_clock_secs;
+        let held = &self.memory.held;
+        let sources = cfg.sources;
+        // The segmentation, where it has floor runs, for sources cleared by it.
+        let segmented = floor_px.filter(|_| !self.run_top.is_empty());
         let (run_top, wall_base_m) = (&self.run_top, &self.wall_base_m);
         let label_at = |u: f32, v: f32| {
             let (ui, vi) = (u as u32, v as u32);
-            let col = (ui / step) as usize;
-            trusted.and_then(|px| px.get((vi * w + ui) as usize)).map(|&label| {
-                let in_run = run_top.get(col).is_some_and(|&top| vi >= top + margin_rows);
-                (label, in_run, col)
-            })
+            let col = f.column(ui);
+            segmented
+                .and_then(|px| px.get((vi * f.width_px + ui) as usize))
+                .map(|&label| {
+                    let in_run = run_top.get(col).is_some_and(|&top| vi >= top + f.margin_rows);
+                    (label, in_run, col)
+                })
         };
+        // Whether a sample the segmentation calls floor, within its column's
+        // floor run, shows the floor beyond the cell's point (its horizontal
+        // range from the eye).
         let floor_beyond_cell = |u: f32, v: f32, cell_range_m: f32| {
             label_at(u, v).is_some_and(|(label, in_run, _)| {
                 label == SegClass::Floor
                     && in_run
                     && camera
                         .floor_point(u, v)
-                        .is_some_and(|f| (f - eye_xy).length() > cell_range_m)
+                        .is_some_and(|g| (g - eye_xy).length() > cell_range_m)
             })
         };
+        // The depth this frame's own points believe a sample at: no wall
+        // pixel nearer than its column's floor end. Floor outside the floor
+        // run is the rows floor bleeds up a wall's base: the wall's.
         let believed_depth = |u: f32, v: f32, measured: f32| -> f32 {
             match label_at(u, v) {
-                // Floor outside the floor run is the rows floor bleeds up a
-                // wall's base: the wall's, bounded like it.
-                Some((SegClass::Wall | SegClass::Floor, _, col)) if cfg.wall_base_bound && measured > 0.0 => {
+                Some((SegClass::Wall | SegClass::Floor, _, col)) if measured > 0.0 => {
                     let base_m = wall_base_m.get(col).copied().unwrap_or(0.0);
                     let p = camera.point_in_robot(u, v, measured);
                     wall_base_factor(base_m, p, eye).map_or(measured, |f| measured * f)
@@ -959,110 +890,45 @@ impl FreeSpacePlanner {
             }
         };
         self.memory.cells.retain(|key, remembered| {
-            let (c, base, source) = (remembered.point_odom, remembered.base, remembered.source);
-            if remembered.last_secs == stamp_secs {
+            if remembered.last_secs == f.stamp_secs {
                 return true;
             }
             if now_clock_secs - remembered.seen_clock_secs > cfg.memory_secs {
                 return false;
             }
-            let r = to_robot.apply(c);
+            let r = f.to_robot.apply(remembered.point_odom);
             if r[0] * r[0] + r[1] * r[1] > radius2 {
                 return false;
             }
-            if detected_cells.contains_key(key) {
+            if held.contains_key(key) {
                 return true;
             }
-            if bases_need_floor
-                && base
-                && let Some(px) = floor_px
-            {
-                // Where the segmentation saw an object's base, only its seeing
-                // floor there clears the cell: the projection of the cell just
-                // above the floor, two cells wide, lies inside the image and is
-                // floor throughout (the floor behind an empty cell). Depth seeing
-                // past it does not: monocular depth misses thin legs.
-                let base = glam::Vec3::new(r[0] as f32, r[1] as f32, cfg.floor_tolerance_m + 0.02);
-                let Some(view) = CellView::of(&camera_from_robot, &k, cell, base).filter(|c| c.inside(w, h)) else {
-                    return true;
-                };
-                let floor_throughout = view
-                    .samples()
-                    .all(|(u, v)| px[(v as u32 * w + u as u32) as usize] == SegClass::Floor);
-                return !floor_throughout;
-            }
-            // The segmentation's word clears only what depth or the
-            // segmentation itself put there, never what a detector saw where
-            // the segmentation sees floor (a baseless box's feet: light chair
-            // legs).
-            let by_segmentation = matches!(source, PointSource::Depth | PointSource::FloorEdge);
-            // A cell is cleared only when the camera sees past all of it: its
-            // projection (two cells wide, at mid obstacle height and just above
-            // the floor) lies inside the image and every depth sample there is
-            // well beyond it. Edges and partial views keep the cell.
+            let by_segmentation = sources
+                .rule(remembered.source)
+                .is_some_and(|rule| rule.clearing == Clearing::DepthAndSegmentation);
+            let r_xy = Vec2::new(r[0] as f32, r[1] as f32);
+            let cell_range_m = (r_xy - eye_xy).length();
+            // Cleared only when the camera sees past all of it, at mid
+            // obstacle height and just above the floor: edges and partial
+            // views keep the cell.
             let mut checked = 0;
             for z in [
                 0.5 * (cfg.floor_tolerance_m + cfg.obstacle_max_height_m.min(0.4)),
                 cfg.floor_tolerance_m + 0.02,
             ] {
-                // `camera.project_robot_point`, with the inverse computed once.
-                let Some(view) = CellView::of(
-                    &camera_from_robot,
-                    &k,
-                    cell,
-                    glam::Vec3::new(r[0] as f32, r[1] as f32, z),
-                ) else {
+                let Some(view) = CellView::of(&camera_from_robot, &k, cfg.cell_m, r_xy.extend(z)) else {
                     continue;
                 };
-                let cam_depth = view.depth_m;
-                let cell_range_m = (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length();
-                let base_level = z < cfg.floor_tolerance_m + 0.05;
                 if !view.inside(k.width_px, k.height_px) {
-                    // With `band_keeps_cells`, a cell whose base lies below the
-                    // view is kept: its upper part alone proves nothing.
-                    if band_keeps && base_level && view.below(k.height_px) {
-                        return true;
-                    }
                     continue;
                 }
                 let blocked = view.samples().any(|(u, v)| {
                     let raw = depth.get(u as u32, v as u32).copied().unwrap_or(0.0);
-                    let measured = if by_segmentation {
-                        believed_depth(u, v, raw)
+                    if by_segmentation {
+                        believed_depth(u, v, raw) <= view.depth_m + 0.15 && !floor_beyond_cell(u, v, cell_range_m)
                     } else {
-                        raw
-                    };
-                    // Depth that lands on boxed litter (valid, and lower than
-                    // `litter_max_height_m`) does not keep the cell.
-                    let on_litter = || {
-                        measured > 0.0
-                            && in_boxes(litter_boxes, u, v)
-                            && camera.point_in_robot(u, v, measured).z < cfg.litter_max_height_m
-                    };
-                    // With `segmented_objects_keep_cells`, a sample the segmentation
-                    // calls neither floor nor wall is something standing there.
-                    let object = || {
-                        other_keeps
-                            && floor_px.is_some_and(|px| {
-                                px.get(v as usize * w as usize + u as usize) == Some(&SegClass::Other)
-                            })
-                    };
-                    // With `band_keeps_cells`, the base's samples see past the cell
-                    // where they land on the floor beyond its point: the floor just
-                    // behind a cell is nearer than the margin.
-                    let floor_beyond = || {
-                        band_keeps && base_level && measured > 0.0 && {
-                            let q = camera.point_in_robot(u, v, measured);
-                            q.z.abs() <= cfg.floor_tolerance_m
-                                && (Vec2::new(q.x, q.y) - eye_xy).length()
-                                    > (Vec2::new(r[0] as f32, r[1] as f32) - eye_xy).length()
-                        }
-                    };
-                    // With `clearing_trusts_segmentation`, a sample the
-                    // segmentation calls floor shows the floor beyond the cell.
-                    let floor_seen_beyond = || by_segmentation && floor_beyond_cell(u, v, cell_range_m);
-                    (measured <= cam_depth + 0.15 && !on_litter() && !floor_beyond() && !floor_seen_beyond())
-                        || object()
+                        raw <= view.depth_m + 0.15
+                    }
                 });
                 if blocked {
                     return true;
@@ -1071,15 +937,20 @@ impl FreeSpacePlanner {
             }
             checked == 0
         });
+    }
+
+    /// The memory's points in the robot frame, and the corridor profile
+    /// over the field of view.
+    fn refresh_profile(&mut self, f: &FrameView) {
         self.points.clear();
         self.point_sources.clear();
         for cell in self.memory.cells.values() {
-            let r = to_robot.apply(cell.point_odom);
+            let r = f.to_robot.apply(cell.point_odom);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
             self.point_sources.push(cell.source);
         }
-        // Corridor profile over the field of view.
-        self.fov_half_rad = 0.5 * k.hfov_rad();
+        let camera = f.camera;
+        self.fov_half_rad = 0.5 * camera.intrinsics.hfov_rad();
         let axis = camera.robot_from_camera.transform_vector3(glam::Vec3::Z);
         self.mount_yaw_rad = axis.y.atan2(axis.x);
         let n = 41;
@@ -1089,85 +960,6 @@ impl FreeSpacePlanner {
             let a = self.mount_yaw_rad - self.fov_half_rad + 2.0 * self.fov_half_rad * i as f32 / (n - 1) as f32;
             self.profile.headings_rad.push(a);
             self.profile.free_m.push(self.corridor_free_distance(a));
-        }
-        self.litter_boxes.clear();
-    }
-
-    /// Forgets remembered solid feet that this frame's solid feet
-    /// (`detected`, robot frame) show too near (see
-    /// `FreeSpaceConfig::nearer_view_replaces_feet`); `floor_px` is this
-    /// frame's segmentation, of the camera's size.
-    fn replace_feet_seen_nearer(
-        &mut self,
-        detected: &[Vec2],
-        camera: &CameraModel,
-        to_robot: &crate::geometry::PointMap2,
-        stamp_secs: f64,
-        floor_px: &[SegClass],
-    ) {
-        let cell = self.cfg.cell_m;
-        let k = camera.intrinsics;
-        let (w, h) = (k.width_px, k.height_px);
-        let eye = camera.robot_from_camera.translation;
-        let eye_xy = Vec2::new(eye.x, eye.y);
-        self.feet_polar.clear();
-        self.feet_polar.extend(detected.iter().map(|p| {
-            let d = *p - eye_xy;
-            (d.y.atan2(d.x), d.length())
-        }));
-        // A few rows above the old foot's pixel, and a pixel either side, must
-        // all be floor: the camera sees the floor where it stood.
-        let rise = i64::from((h / 30).max(2));
-        let floor_at = |u: f32, v: f32| {
-            let (u, v) = (u as i64, v as i64);
-            if u < 1 || u + 1 >= i64::from(w) || v < rise || v >= i64::from(h) {
-                return false;
-            }
-            ((v - rise)..=v)
-                .all(|y| ((u - 1)..=(u + 1)).all(|x| floor_px[(y * i64::from(w) + x) as usize] == SegClass::Floor))
-        };
-        self.replaced.clear();
-        for (key, &(seen_secs, seen_m, solid)) in &self.memory.detected {
-            if !solid || seen_secs == stamp_secs {
-                continue;
-            }
-            let Some(&MemoryCell {
-                point_odom: c,
-                last_secs: last,
-                ..
-            }) = self.memory.cells.get(key)
-            else {
-                continue;
-            };
-            if last == stamp_secs {
-                // Something in this frame fell in the cell.
-                continue;
-            }
-            let r = to_robot.apply(c);
-            let old = Vec2::new(r[0] as f32, r[1] as f32);
-            let d = old - eye_xy;
-            let (bearing, range_m) = (d.y.atan2(d.x), d.length());
-            if range_m < cell {
-                continue;
-            }
-            let half_width_rad = 0.5 * cell / range_m;
-            let behind = self.feet_polar.iter().any(|&(b, foot_m)| {
-                crate::geometry::wrap_angle(f64::from(b - bearing)).abs() <= f64::from(half_width_rad)
-                    && foot_m > range_m + cell
-                    && foot_m < seen_m
-            });
-            if !behind {
-                continue;
-            }
-            if let Some(p) = camera.project_robot_point(glam::Vec3::new(old.x, old.y, 0.0))
-                && floor_at(p.x, p.y)
-            {
-                self.replaced.push(*key);
-            }
-        }
-        for key in &self.replaced {
-            self.memory.detected.remove(key);
-            self.memory.cells.remove(key);
         }
     }
 
@@ -1182,7 +974,7 @@ impl FreeSpacePlanner {
     /// [`Self::corridor_free_distance`]), the obstacle point, robot frame,
     /// that bounds it, and what gave that point; `None` when no point does
     /// within the sensing range.
-    pub fn corridor_blocker(&self, heading_rad: f32) -> Option<(f32, Vec2, PointSource)> {
+    pub fn corridor_blocker(&self, heading_rad: f32) -> Option<(f32, Vec2, ObstacleSource)> {
         let dir = Vec2::from_angle(heading_rad);
         let half = self.body_radius_m + self.cfg.clearance_margin_m;
         let mut best = self.cfg.max_range_m;

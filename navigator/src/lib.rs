@@ -16,6 +16,7 @@ pub mod learned;
 #[allow(clippy::module_inception)]
 pub mod navigator;
 pub mod perception;
+pub mod profile;
 pub mod slic;
 pub mod sweep;
 pub mod telemetry;
@@ -27,3 +28,4 @@ pub use frame::{Frame, SensorInput};
 pub use geometry::{CameraIntrinsics, CameraModel, Pose2};
 pub use image::{DepthImage, Image, RgbImage};
 pub use navigator::{FrameRefusal, NavError, Navigator, NavigatorConfig, Perception, RobotModel, StepOutput, Task};
+pub use profile::{ConfigError, DepthKind, Profile, Provides};

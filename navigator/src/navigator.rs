@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use crate::depth_repair::{self, DiffusionParams};
 use crate::drive::{DriveModel, Odometry, OdometryIntegrator, WheelCommand};
 use crate::frame::{Frame, SensorInput};
-use crate::freespace::{FreeDirection, FreeSpaceConfig, FreeSpacePlanner};
+use crate::freespace::{Clearing, FreeDirection, FreeSpaceConfig, FreeSpacePlanner, Observations, ObstacleSource};
+use crate::geometry::Pose2;
 use crate::image::DepthImage;
 use crate::perception::{
     BoundingBox, DepthEstimator, Detection, LitterClass, LitterDetector, PerceptionError, SegClass, SegMask,
@@ -42,6 +43,8 @@ pub enum Task {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NavigatorConfig {
+    /// The profile these settings started from ([`NavigatorConfig::for_profile`]).
+    pub profile: crate::profile::Profile,
     pub slic: SlicParams,
     /// SLIC runs on the depth map box-filtered down to at most this width
     /// (planning needs regions, not pixels); centroids are reported in full-resolution pixels.
@@ -51,16 +54,6 @@ pub struct NavigatorConfig {
     pub depth_repair: Option<DiffusionParams>,
     /// Deceleration the safety filter assumes, as a share of the drive's limit.
     pub braking_share: f64,
-    /// Sweeping: floor obstacles found by the wall-object/obstacle detector
-    /// (furniture, dustbins, plant pots) also enter the free-space map, along
-    /// their boxes' bottom edges on the floor — for depth that misses thin
-    /// chair legs (the monocular networks). Off by default.
-    pub obstacle_boxes: bool,
-    /// Sweeping: where the segmented floor ends below something standing on
-    /// it (not litter), that foot point enters the free-space map — the
-    /// floor mask bounds free space even where monocular depth is wrong.
-    /// Needs a segmenter. Off by default.
-    pub floor_edge_obstacles: bool,
     /// Run independent perception modules on a second thread: for a sweep
     /// the depth estimator and segmenter beside the detectors; for wall
     /// following the wall-object detector beside the segmenter, when it
@@ -77,13 +70,12 @@ pub struct NavigatorConfig {
 impl Default for NavigatorConfig {
     fn default() -> Self {
         Self {
+            profile: crate::profile::Profile::Oracle,
             slic: SlicParams::default(),
             slic_max_width_px: 160,
             free_space: FreeSpaceConfig::default(),
             depth_repair: Some(DiffusionParams::default()),
             braking_share: 0.5,
-            obstacle_boxes: false,
-            floor_edge_obstacles: false,
             parallel_perception: false,
             max_frame_age_secs: 0.3,
         }
@@ -116,6 +108,8 @@ impl std::fmt::Debug for Perception {
 pub enum NavError {
     #[error("the {task} task needs a {module} perception module")]
     MissingModule { task: &'static str, module: &'static str },
+    #[error("navigator setting {0}")]
+    Config(crate::profile::ConfigError),
     #[error("frame {seq}: {reason}")]
     BadInput { seq: u64, reason: String },
     #[error(transparent)]
@@ -178,6 +172,54 @@ enum Behavior {
     Follow(Box<WallFollower>),
 }
 
+/// What perception made of the current frame. The decisions read it; the
+/// debug record copies it afterwards.
+#[derive(Debug, Default)]
+struct Percepts {
+    depth: DepthImage,
+    /// The wall/floor segmentation's buffer; this frame's for a sweep only
+    /// when `segmented`, always for wall following.
+    segmentation: Option<SegMask>,
+    segmented: bool,
+    litter: Vec<Detection<LitterClass>>,
+    /// A sweep's floor-obstacle detections, when its sources read them.
+    obstacle_boxes: Option<Vec<Detection<WallObjectClass>>>,
+    /// Wall following's wall objects.
+    wall_objects: Vec<Detection<WallObjectClass>>,
+    superpixels: Superpixels,
+    superpixel_scale: u32,
+}
+
+impl Percepts {
+    /// This frame's segmentation, when a sweep's sources read it.
+    fn floor(&self) -> Option<&SegMask> {
+        self.segmentation.as_ref().filter(|_| self.segmented)
+    }
+}
+
+/// A mission's decision on one frame, before the safety limit.
+struct Decision {
+    v_mps: f64,
+    w_radps: f64,
+    stop_margin_m: f64,
+    done: bool,
+    alerts: Vec<Alert>,
+    record: Decided,
+}
+
+/// What a mission's decision leaves for the debug record.
+enum Decided {
+    Sweep {
+        state: String,
+        events: Vec<SweepEvent>,
+        decision: SweepDecision,
+    },
+    Follow {
+        state: String,
+        decision: FollowDecision,
+    },
+}
+
 pub struct Navigator {
     robot: RobotModel,
     cfg: NavigatorConfig,
@@ -189,22 +231,11 @@ pub struct Navigator {
     previous: Option<Frame>,
     small_depth: DepthImage,
     small_rgb: crate::image::RgbImage,
-    /// This frame's floor-obstacle feet from detector boxes (robot frame).
-    box_obstacles: Vec<Vec2>,
-    /// The same for dustbins and plant pots, whose base the camera sees.
-    solid_feet: Vec<Vec2>,
-    /// Where objects cut off by the image's bottom edge may stand unseen (robot frame).
-    hidden_feet: Vec<Vec2>,
-    /// Where walls covering the image's bottom row may stand unseen (robot frame).
-    covered_bases: Vec<Vec2>,
-    edge_obstacles: Vec<Vec2>,
-    /// This frame's floor obstacle boxes (furniture, dustbins, plant pots),
-    /// and the floor's edge points inside them.
+    /// This frame's obstacle points from the sources beside depth.
+    observations: Observations,
+    /// This frame's floor obstacle boxes (furniture, dustbins, plant pots).
     floor_obstacle_boxes: Vec<BoundingBox>,
-    boxed_bases: Vec<Vec2>,
-    /// Feet of floor obstacle boxes with nothing but floor under their bottom
-    /// edge (`free_space.baseless_boxes_block`).
-    baseless_feet: Vec<Vec2>,
+    percepts: Percepts,
     debug: DebugRecord,
     last_stamp: Option<f64>,
     last_now: Option<f64>,
@@ -221,7 +252,22 @@ impl std::fmt::Debug for Navigator {
 }
 
 impl Navigator {
+    /// A navigator for `robot` on `task`. The settings are checked first
+    /// ([`NavigatorConfig::validate`], [`Task::validate`]), then that
+    /// `perception` has every module the task and the declared obstacle
+    /// sources read.
     pub fn new(robot: RobotModel, task: Task, cfg: NavigatorConfig, perception: Perception) -> Result<Self, NavError> {
+        cfg.validate().map_err(NavError::Config)?;
+        task.validate(robot.drive.max_speed_mps)
+            .map_err(|e| NavError::Config(e.within("task")))?;
+        let provides = crate::profile::Provides {
+            // Only the modules are checked.
+            depth: crate::profile::DepthKind::Sensor,
+            segmentation: perception.segmenter.is_some(),
+            obstacle_detector: perception.wall_objects.is_some(),
+            networks: false,
+        };
+        cfg.check_perception(&task, &provides).map_err(NavError::Config)?;
         let behavior = match task {
             Task::Sweep(c) => {
                 if perception.litter.is_none() {
@@ -261,14 +307,9 @@ impl Navigator {
             previous: None,
             small_depth: DepthImage::default(),
             small_rgb: Default::default(),
-            box_obstacles: Vec::new(),
-            solid_feet: Vec::new(),
-            hidden_feet: Vec::new(),
-            covered_bases: Vec::new(),
-            edge_obstacles: Vec::new(),
+            observations: Observations::default(),
             floor_obstacle_boxes: Vec::new(),
-            boxed_bases: Vec::new(),
-            baseless_feet: Vec::new(),
+            percepts: Percepts::default(),
             debug: DebugRecord::default(),
             last_stamp: None,
             last_now: None,
@@ -393,10 +434,52 @@ impl Navigator {
         }
     }
 
-    /// One control step: perceive, decide, and return the wheel command.
+    /// One control step, as a pipeline: check the input, integrate the
+    /// encoders, perceive, fuse into the obstacle memory, decide, limit for
+    /// safety; the debug record is filled last, from what the stages made.
     /// A frame too old or not newer than the last one is refused: the robot
     /// stops ([`FrameRefusal`], in the debug record).
     pub fn step(&mut self, input: SensorInput<'_>) -> Result<StepOutput, NavError> {
+        let frame = input.frame;
+        self.check_input(&input)?;
+        let now = input.now_secs;
+        self.last_now = Some(now);
+        // The wheels turned whatever the camera did.
+        let odom = self.odometry.update(now, input.encoders);
+        if let Some(refusal) = self.refusal(frame, now) {
+            return Ok(self.refuse(frame, odom, refusal));
+        }
+        if let Some(t) = self.last_stamp {
+            self.frame_period_secs = 0.8 * self.frame_period_secs + 0.2 * (frame.stamp_secs - t);
+        }
+        self.last_stamp = Some(frame.stamp_secs);
+        let pose = odom.odom_from_robot;
+        let camera = frame.camera();
+        self.perceive(frame)?;
+        self.fuse(frame, &camera, &pose);
+        let front = self.free.corridor_free_distance(0.0);
+        let decision = self.decide(frame, camera, pose)?;
+        // Safety: never drive into what depth shows inside the stopping distance.
+        let (v, limited) = self.safety_limit(decision.v_mps, decision.w_radps, decision.stop_margin_m, front);
+        let command = self.robot.drive.limit(v, decision.w_radps);
+        self.record(frame, odom, decision.record, limited, front);
+        if self.perception.depth.uses_previous_frame() {
+            match &mut self.previous {
+                Some(p) => p.clone_from(frame),
+                None => self.previous = Some(frame.clone()),
+            }
+        }
+        Ok(StepOutput {
+            command,
+            state: self.debug.state.clone(),
+            done: decision.done,
+            alerts: decision.alerts,
+        })
+    }
+
+    /// A frame whose image disagrees with its intrinsics, a clock that runs
+    /// backwards, or a frame from the future is an error.
+    fn check_input(&self, input: &SensorInput<'_>) -> Result<(), NavError> {
         let frame = input.frame;
         let (w, h) = frame.rgb.dimensions();
         if w == 0 || h == 0 || w != frame.intrinsics.width_px || h != frame.intrinsics.height_px {
@@ -424,25 +507,21 @@ impl Navigator {
                 ),
             });
         }
-        self.last_now = Some(now);
-        // The wheels turned whatever the camera did.
-        let odom = self.odometry.update(now, input.encoders);
-        if let Some(refusal) = self.refusal(frame, now) {
-            return Ok(self.refuse(frame, odom, refusal));
-        }
-        if let Some(t) = self.last_stamp {
-            self.frame_period_secs = 0.8 * self.frame_period_secs + 0.2 * (frame.stamp_secs - t);
-        }
-        self.last_stamp = Some(frame.stamp_secs);
-        let pose = odom.odom_from_robot;
-        let camera = frame.camera();
+        Ok(())
+    }
 
-        // Depth, from the sensor or estimated from the image(s), and for a
-        // sweep the detections and floor segmentation that bound free space:
-        // independent of each other, so optionally on two threads.
+    /// Depth, from the sensor or estimated from the image(s), and for a
+    /// sweep the litter and what the declared obstacle sources read (the
+    /// floor-obstacle detector, the segmentation): independent of each
+    /// other, so optionally on two threads.
+    fn perceive(&mut self, frame: &Frame) -> Result<(), NavError> {
         let sweeping = matches!(self.behavior, Behavior::Sweep(_));
-        let want_objects = self.cfg.obstacle_boxes && sweeping;
-        let want_seg = self.cfg.floor_edge_obstacles && sweeping;
+        let sources = self.cfg.free_space.sources;
+        let want_objects = sweeping && sources.declared().any(|(s, _)| s.needs_obstacle_detector());
+        let want_seg = sweeping
+            && sources
+                .declared()
+                .any(|(s, r)| s.needs_segmentation() || r.clearing == Clearing::DepthAndSegmentation);
         let Perception {
             litter: litter_detector,
             wall_objects,
@@ -454,8 +533,11 @@ impl Navigator {
         } else {
             None
         };
-        let depth_out = &mut self.debug.depth;
-        let seg_out = &mut self.debug.segmentation;
+        let Percepts {
+            depth: depth_out,
+            segmentation: seg_out,
+            ..
+        } = &mut self.percepts;
         let seg_job = segmenter.as_mut().filter(|_| want_seg);
         // Two independent halves of about equal cost on the shipped networks:
         // depth and litter, segmentation and obstacle boxes.
@@ -491,9 +573,12 @@ impl Navigator {
         } else {
             (worker(), floor_and_obstacles())
         };
-        let litter = litter?;
+        let percepts = &mut self.percepts;
+        percepts.litter = litter?;
         let (segmented, objects) = rest?;
-        if !self.debug.depth.same_size(&frame.rgb) {
+        percepts.segmented = segmented;
+        percepts.obstacle_boxes = objects;
+        if !percepts.depth.same_size(&frame.rgb) {
             return Err(NavError::BadInput {
                 seq: frame.seq,
                 reason: format!(
@@ -503,91 +588,86 @@ impl Navigator {
             });
         }
         if let Some(p) = &self.cfg.depth_repair {
-            depth_repair::fill_holes(&mut self.debug.depth, p);
+            depth_repair::fill_holes(&mut percepts.depth, p);
         }
-        self.box_obstacles.clear();
-        self.solid_feet.clear();
-        self.hidden_feet.clear();
+        Ok(())
+    }
+
+    /// The declared obstacle sources' points of this frame
+    /// ([`Observations`]), then the obstacle memory's update with them.
+    fn fuse(&mut self, frame: &Frame, camera: &crate::geometry::CameraModel, pose: &Pose2) {
+        let sources = self.cfg.free_space.sources;
+        let percepts = &self.percepts;
+        let floor = percepts.floor();
+        let width_px = frame.intrinsics.width_px;
+        self.observations.clear();
         self.floor_obstacle_boxes.clear();
-        self.baseless_feet.clear();
-        let floor = self.debug.segmentation.as_ref().filter(|_| segmented);
-        // Band points (what may stand below the view) stop a cell outside the body.
-        let body_m = self.robot.body_radius_m + self.cfg.free_space.cell_m;
-        if let Some(objects) = objects {
+        if let Some(objects) = &percepts.obstacle_boxes {
             // Dustbins and plant pots stand on a solid base the camera sees;
-            // furniture may stand on thin legs (see `nearer_view_replaces_feet`).
+            // furniture may stand on thin legs.
             let solid = |o: &&Detection<WallObjectClass>| o.class == WallObjectClass::DustbinPlantPot;
-            // With `cut_off_feet_reach_the_body`, where a cut-off box's object may stand unseen.
-            let reach = self.cfg.free_space.cut_off_feet_reach_the_body;
-            let baseless = self.cfg.free_space.baseless_boxes_block;
-            obstacle_feet(
-                objects.iter().filter(|o| !solid(o)),
-                &camera,
-                w,
-                floor,
-                &mut self.box_obstacles,
-                reach.then_some((body_m, &mut self.hidden_feet)),
-                baseless.then_some(&mut self.baseless_feet),
-            );
-            obstacle_feet(
-                objects.iter().filter(solid),
-                &camera,
-                w,
-                floor,
-                &mut self.solid_feet,
-                reach.then_some((body_m, &mut self.hidden_feet)),
-                baseless.then_some(&mut self.baseless_feet),
-            );
+            for (is_solid, feet) in [(false, ObstacleSource::BoxFeet), (true, ObstacleSource::SolidFeet)] {
+                let mut points = std::mem::take(self.observations.points_mut(feet));
+                let mut baseless = std::mem::take(self.observations.points_mut(ObstacleSource::BaselessBox));
+                obstacle_feet(
+                    objects.iter().filter(|o| solid(o) == is_solid),
+                    camera,
+                    width_px,
+                    floor,
+                    &mut points,
+                    sources.baseless_box.is_some().then_some(&mut baseless),
+                );
+                *self.observations.points_mut(feet) = points;
+                *self.observations.points_mut(ObstacleSource::BaselessBox) = baseless;
+            }
             self.floor_obstacle_boxes
                 .extend(objects.iter().filter(|o| o.class.is_floor_obstacle()).map(|o| o.bbox));
-            self.debug.wall_objects = objects;
         }
-        self.edge_obstacles.clear();
-        self.boxed_bases.clear();
-        self.covered_bases.clear();
-        if segmented && let Some(seg) = self.debug.segmentation.as_ref() {
-            // With `covered_columns_reach_the_body`, where a wall that covers
-            // a column's bottom pixel may stand below the view.
-            let covered = self.cfg.free_space.covered_columns_reach_the_body;
+        if let Some(seg) = floor {
+            let mut edge = std::mem::take(self.observations.points_mut(ObstacleSource::FloorEdge));
+            let mut bases = std::mem::take(self.observations.points_mut(ObstacleSource::BoxedBase));
             floor_edge_points(
                 seg,
-                &litter,
-                &camera,
-                &mut self.edge_obstacles,
-                Some((&self.floor_obstacle_boxes, &mut self.boxed_bases)),
-                covered.then_some((body_m, &mut self.covered_bases)),
+                &percepts.litter,
+                camera,
+                &mut edge,
+                &self.floor_obstacle_boxes,
+                &mut bases,
             );
+            *self.observations.points_mut(ObstacleSource::FloorEdge) = edge;
+            *self.observations.points_mut(ObstacleSource::BoxedBase) = bases;
         }
-        // Feet of boxes standing on nothing the segmentation sees are plain points too.
-        self.free.set_baseless_feet(self.baseless_feet.iter().copied());
-        self.free.set_boxed_bases(self.boxed_bases.iter().copied());
-        self.free.set_litter_boxes(litter.iter().map(|d| d.bbox));
-        self.free.set_solid_feet(self.solid_feet.iter().copied());
-        self.free.set_hidden_feet(self.hidden_feet.iter().copied());
-        self.free.set_covered_bases(self.covered_bases.iter().copied());
         self.free.update_with(
-            &self.debug.depth,
-            &camera,
-            &pose,
+            &percepts.depth,
+            camera,
+            pose,
             frame.stamp_secs,
-            &self.edge_obstacles,
-            &self.box_obstacles,
+            &self.observations,
             floor,
         );
-        let front = self.free.corridor_free_distance(0.0);
+    }
 
-        let mut alerts = Vec::new();
-        let mut done = false;
-        let (v, w, stop_margin) = match &mut self.behavior {
+    /// The mission's decision on this frame: the sweep on the depth map's
+    /// superpixels, or wall following on the segmentation and the wall
+    /// objects (perceived here, after the obstacle memory's update).
+    fn decide(
+        &mut self,
+        frame: &Frame,
+        camera: crate::geometry::CameraModel,
+        pose: Pose2,
+    ) -> Result<Decision, NavError> {
+        match &mut self.behavior {
             Behavior::Sweep(sweep) => {
-                let sp = self.debug.superpixels.get_or_insert_with(Superpixels::default);
+                let percepts = &mut self.percepts;
+                let w = frame.intrinsics.width_px;
+                let sp = &mut percepts.superpixels;
                 let scale = w.div_ceil(self.cfg.slic_max_width_px.max(8)).max(1);
-                self.debug.superpixel_scale = scale;
+                percepts.superpixel_scale = scale;
                 if scale == 1 {
                     let rgb = (self.cfg.slic.color_weight > 0.0).then_some(&frame.rgb);
-                    self.slic.segment(&self.debug.depth, rgb, sp)?;
+                    self.slic.segment(&percepts.depth, rgb, sp)?;
                 } else {
-                    downsample_depth(&self.debug.depth, scale, &mut self.small_depth);
+                    downsample_depth(&percepts.depth, scale, &mut self.small_depth);
                     let rgb = if self.cfg.slic.color_weight > 0.0 {
                         downsample_rgb(&frame.rgb, scale, &mut self.small_rgb);
                         Some(&self.small_rgb)
@@ -613,23 +693,29 @@ impl Navigator {
                     stamp_secs: frame.stamp_secs,
                     odom_from_robot: pose,
                     camera,
-                    detections: &litter,
-                    depth: Some(&self.debug.depth),
+                    detections: &percepts.litter,
+                    depth: Some(&percepts.depth),
                     superpixels: sp,
                     free: &self.free,
                     intake_min: imin,
                     intake_max: imax,
                 });
-                self.debug.litter = litter;
-                self.debug.sweep_events = sweep.events().to_vec();
-                self.debug.free_direction = d.free_direction;
-                self.debug.state = sweep.state().name().to_string();
-                let out = (d.v_mps, d.w_radps, d.stop_margin_m);
-                self.debug.sweep = Some(d);
-                out
+                Ok(Decision {
+                    v_mps: d.v_mps,
+                    w_radps: d.w_radps,
+                    stop_margin_m: d.stop_margin_m,
+                    done: false,
+                    alerts: Vec::new(),
+                    record: Decided::Sweep {
+                        state: sweep.state().name().to_string(),
+                        events: sweep.events().to_vec(),
+                        decision: d,
+                    },
+                })
             }
             Behavior::Follow(follower) => {
-                let seg = self.debug.segmentation.get_or_insert_with(SegMask::default);
+                let percepts = &mut self.percepts;
+                let seg = percepts.segmentation.get_or_insert_with(SegMask::default);
                 let segmenter = self.perception.segmenter.as_mut();
                 let objects = match self.perception.wall_objects.as_mut() {
                     // The detector only filters by the mask afterwards: run it
@@ -663,42 +749,66 @@ impl Navigator {
                     odom_from_robot: pose,
                     camera,
                     segmentation: seg,
-                    depth: &self.debug.depth,
+                    depth: &percepts.depth,
                     detections: &objects,
                     free: &self.free,
                     body_radius_m: f64::from(self.robot.body_radius_m),
                 });
-                self.debug.wall_objects = objects;
-                self.debug.state = follower.state().name().to_string();
-                done = matches!(follower.state(), crate::wallfollow::FollowState::Done);
-                alerts = d.new_alerts.clone();
-                let out = (d.v_mps, d.w_radps, 0.05);
-                self.debug.follow = Some(d);
-                out
-            }
-        };
-
-        // Safety: never drive into what depth shows inside the stopping distance.
-        let (v, limited) = self.safety_limit(v, w, stop_margin, front);
-        let command = self.robot.drive.limit(v, w);
-        self.debug.refused = None;
-        self.debug.seq = frame.seq;
-        self.debug.stamp_secs = frame.stamp_secs;
-        self.debug.odometry = odom;
-        self.debug.safety_limited_mps = limited;
-        self.debug.front_clearance_m = front;
-        if self.perception.depth.uses_previous_frame() {
-            match &mut self.previous {
-                Some(p) => p.clone_from(frame),
-                None => self.previous = Some(frame.clone()),
+                percepts.wall_objects = objects;
+                Ok(Decision {
+                    v_mps: d.v_mps,
+                    w_radps: d.w_radps,
+                    stop_margin_m: 0.05,
+                    done: matches!(follower.state(), crate::wallfollow::FollowState::Done),
+                    alerts: d.new_alerts.clone(),
+                    record: Decided::Follow {
+                        state: follower.state().name().to_string(),
+                        decision: d,
+                    },
+                })
             }
         }
-        Ok(StepOutput {
-            command,
-            state: self.debug.state.clone(),
-            done,
-            alerts,
-        })
+    }
+
+    /// Fills the debug record from what the stages perceived and decided:
+    /// a snapshot for pictures and logs, never read by a decision.
+    fn record(&mut self, frame: &Frame, odometry: Odometry, decided: Decided, limited: Option<f64>, front_m: f32) {
+        let p = &self.percepts;
+        let d = &mut self.debug;
+        d.depth.clone_from(&p.depth);
+        d.segmentation.clone_from(&p.segmentation);
+        match decided {
+            Decided::Sweep {
+                state,
+                events,
+                decision,
+            } => {
+                d.litter.clone_from(&p.litter);
+                if let Some(objects) = &p.obstacle_boxes {
+                    d.wall_objects.clone_from(objects);
+                }
+                match &mut d.superpixels {
+                    Some(sp) => sp.clone_from(&p.superpixels),
+                    None => d.superpixels = Some(p.superpixels.clone()),
+                }
+                d.superpixel_scale = p.superpixel_scale;
+                d.sweep_events = events;
+                d.free_direction = decision.free_direction;
+                d.state = state;
+                d.sweep = Some(decision);
+            }
+            Decided::Follow { state, decision } => {
+                d.wall_objects.clone_from(&p.wall_objects);
+                d.state = state;
+                d.follow = Some(decision);
+            }
+        }
+        d.refused = None;
+        d.seq = frame.seq;
+        d.stamp_secs = frame.stamp_secs;
+        d.odometry = odometry;
+        d.safety_limited_mps = limited;
+        d.front_clearance_m = front_m;
     }
 
     /// Caps forward speed so the robot can stop (at the braking share of its
@@ -810,23 +920,19 @@ fn downsample_rgb(src: &crate::image::RgbImage, f: u32, out: &mut crate::image::
 /// segmentation of the frame, a point is kept only where something other
 /// than floor stands at the box's bottom edge (within half a step either
 /// side and a few rows up): a box whose bottom edge is all floor (a doorway
-/// the detector took for furniture) stands on nothing there.
+/// the detector took for furniture, or light legs on a light floor) stands
+/// on nothing there, and gives its whole bottom edge to `baseless` when
+/// that is asked for, nothing otherwise.
 fn obstacle_feet<'a>(
     objects: impl IntoIterator<Item = &'a Detection<WallObjectClass>>,
     camera: &crate::geometry::CameraModel,
     width_px: u32,
     floor: Option<&SegMask>,
     out: &mut Vec<Vec2>,
-    mut hidden: Option<(f32, &mut Vec<Vec2>)>,
     mut baseless: Option<&mut Vec<Vec2>>,
 ) {
     let step = (width_px / 50).max(1);
     let height_px = camera.intrinsics.height_px as f32;
-    // A box whose bottom edge lies within a sixtieth of the height of the
-    // image's bottom is cut off by it.
-    let cut_off_from_px = height_px - (height_px / 60.0).max(1.0);
-    let eye = camera.robot_from_camera.translation;
-    let eye_xy = Vec2::new(eye.x, eye.y);
     let floor = floor.filter(|m| m.dimensions() == (camera.intrinsics.width_px, camera.intrinsics.height_px));
     let stands = |u: f32, v: f32| {
         let Some(m) = floor else {
@@ -848,7 +954,6 @@ fn obstacle_feet<'a>(
         }
         let b = o.bbox;
         let v = b.y_max.min(height_px - 0.5);
-        let cut_off = b.y_max >= cut_off_from_px;
         if let Some(plain) = baseless.as_mut()
             && floor.is_some()
         {
@@ -880,30 +985,9 @@ fn obstacle_feet<'a>(
                 && p.length_squared() < 16.0
             {
                 out.push(p);
-                if cut_off && let Some((body_m, band)) = hidden.as_mut() {
-                    ground_ray_to_body(p, eye_xy, *body_m, band);
-                }
             }
             u += step as f32;
         }
-    }
-}
-
-/// Points along the ground ray from `p` (robot frame) towards the camera's
-/// foot `eye_xy`, 2.5 cm apart, down to a cell outside the body (`body_m`
-/// from the robot's centre) or the camera's foot: where something seen
-/// standing at or nearer than `p`, whose base the view does not show, may
-/// stand.
-fn ground_ray_to_body(p: Vec2, eye_xy: Vec2, body_m: f32, band: &mut Vec<Vec2>) {
-    let ray = eye_xy - p;
-    let len = ray.length();
-    let n = (len / 0.025).floor() as usize;
-    for i in 1..=n {
-        let q = p + ray * (0.025 * i as f32 / len);
-        if q.length() < body_m {
-            break;
-        }
-        band.push(q);
     }
 }
 
@@ -912,18 +996,15 @@ fn ground_ray_to_body(p: Vec2, eye_xy: Vec2, body_m: f32, band: &mut Vec<Vec2>) 
 /// in the rows above it) and is not inside a litter box: its floor point, in
 /// the robot frame, within 4 m. A column whose bottom pixel is not floor
 /// gives the image's nearest floor point (the obstacle is at least that near).
-/// With `boxed`, a foot (floor seen below it) inside one of its boxes, or a
-/// few rows below one, goes to its points instead of `out`. With `covered`
-/// (`(body_m, points)`), a column whose bottom pixel is wall also gives
-/// points along its ground ray from that nearest floor back to the body
-/// (`FreeSpaceConfig::covered_columns_reach_the_body`).
+/// A foot (floor seen below it) inside one of `boxes`, or a few rows below
+/// one, goes to `bases` instead of `out`.
 fn floor_edge_points(
     seg: &SegMask,
     litter: &[Detection<LitterClass>],
     camera: &crate::geometry::CameraModel,
     out: &mut Vec<Vec2>,
-    mut boxed: Option<(&[BoundingBox], &mut Vec<Vec2>)>,
-    mut covered: Option<(f32, &mut Vec<Vec2>)>,
+    boxes: &[BoundingBox],
+    bases: &mut Vec<Vec2>,
 ) {
     let (w, h) = seg.dimensions();
     if w == 0 || h < 8 {
@@ -935,8 +1016,6 @@ fn floor_edge_points(
     let rise = (h / 12).max(3) as i64;
     let px = seg.pixels();
     let floor = |u: u32, v: i64| px[v as usize * w as usize + u as usize] == SegClass::Floor;
-    let eye = camera.robot_from_camera.translation;
-    let eye_xy = Vec2::new(eye.x, eye.y);
     for u in (0..w).step_by(step as usize) {
         let mut v = h as i64 - 1;
         while v >= 0 && floor(u, v) {
@@ -964,24 +1043,13 @@ fn floor_edge_points(
         if let Some(p) = camera.floor_point(uf, vf)
             && p.length_squared() < 16.0
         {
-            match boxed.as_mut() {
-                Some((boxes, bases))
-                    if foot_in_view
-                        && boxes.iter().any(|b| {
-                            uf >= b.x_min && uf <= b.x_max && vf >= b.y_min && vf <= b.y_max + below_box_px
-                        }) =>
-                {
-                    bases.push(p);
-                }
-                _ => out.push(p),
-            }
-            // Wall only: litter the detector lost at the bottom edge, and
-            // furniture, are "other", and their boxes have rules of their own.
-            if !foot_in_view
-                && px[v as usize * w as usize + u as usize] == SegClass::Wall
-                && let Some((body_m, band)) = covered.as_mut()
-            {
-                ground_ray_to_body(p, eye_xy, *body_m, band);
+            let in_box = boxes
+                .iter()
+                .any(|b| uf >= b.x_min && uf <= b.x_max && vf >= b.y_min && vf <= b.y_max + below_box_px);
+            if foot_in_view && in_box {
+                bases.push(p);
+            } else {
+                out.push(p);
             }
         }
     }
@@ -1122,7 +1190,7 @@ mod tests {
     fn floor_edge_points_lie_on_the_wall_base() {
         let cam = camera();
         let mut out = Vec::new();
-        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out, None, None);
+        floor_edge_points(&wall_at_row(70), &[], &cam, &mut out, &[], &mut Vec::new());
         assert_eq!(out.len(), 80, "one point per sampled column");
         let expect = cam.floor_point(80.5, 70.0).expect("floor");
         for p in &out {
@@ -1140,7 +1208,7 @@ mod tests {
             score: 0.9,
         }];
         out.clear();
-        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out, None, None);
+        floor_edge_points(&wall_at_row(70), &litter, &cam, &mut out, &[], &mut Vec::new());
         assert_eq!(out.len(), 60);
     }
 
@@ -1149,9 +1217,9 @@ mod tests {
         let cam = camera();
         let edges = |mask: &SegMask, b: BoundingBox| {
             let (mut out, mut bases) = (Vec::new(), Vec::new());
-            floor_edge_points(mask, &[], &cam, &mut out, Some((&[b], &mut bases)), None);
+            floor_edge_points(mask, &[], &cam, &mut out, &[b], &mut bases);
             let mut plain = Vec::new();
-            floor_edge_points(mask, &[], &cam, &mut plain, None, None);
+            floor_edge_points(mask, &[], &cam, &mut plain, &[], &mut Vec::new());
             assert_eq!(out.len() + bases.len(), plain.len(), "each point goes one way");
             (out.len(), bases.len())
         };
@@ -1173,60 +1241,6 @@ mod tests {
     }
 
     #[test]
-    fn a_column_whose_bottom_pixel_is_wall_reaches_the_body_when_asked() {
-        let cam = camera();
-        // A wall's end in the left quarter of the view comes down past the
-        // bottom row; floor to row 70 elsewhere.
-        let mut m = wall_at_row(70);
-        for (i, p) in m.pixels_mut().iter_mut().enumerate() {
-            if i as u32 % 160 < 40 {
-                *p = SegClass::Wall;
-            }
-        }
-        let body_m = 0.25;
-        let (mut out, mut covered) = (Vec::new(), Vec::new());
-        floor_edge_points(&m, &[], &cam, &mut out, None, Some((body_m, &mut covered)));
-        let mut without = Vec::new();
-        floor_edge_points(&m, &[], &cam, &mut without, None, None);
-        assert_eq!(out, without, "the single points are the same either way");
-        // Columns 0, 2, .., 38 are covered: each gives its nearest floor point
-        // in view and the ray from there back to the body.
-        let nearest = cam.floor_point(0.5, 119.5).expect("floor").length();
-        assert!(nearest > 0.45, "the bottom row sees the floor {nearest} m away");
-        assert!(!covered.is_empty());
-        let eye = cam.robot_from_camera.translation;
-        for q in &covered {
-            assert!(q.length() >= body_m && q.length() < nearest, "{q:?}");
-            // Left of the camera's axis, where the covered columns look.
-            assert!(q.y > 0.0 && (q.y / (q.x - eye.x)) > 0.25, "{q:?}");
-        }
-        let nearest_covered = covered.iter().map(|q| q.length()).fold(f32::MAX, f32::min);
-        assert!(nearest_covered < body_m + 0.03, "reaches the body: {nearest_covered}");
-        // Columns that see floor at the bottom row give none.
-        let (mut out, mut covered) = (Vec::new(), Vec::new());
-        floor_edge_points(
-            &wall_at_row(70),
-            &[],
-            &cam,
-            &mut out,
-            None,
-            Some((body_m, &mut covered)),
-        );
-        assert!(covered.is_empty());
-        // Nor do columns whose bottom pixel is something other than wall
-        // (litter the detector lost at the bottom edge, furniture).
-        for p in m.pixels_mut() {
-            if *p == SegClass::Wall {
-                *p = SegClass::Other;
-            }
-        }
-        let (mut out, mut covered) = (Vec::new(), Vec::new());
-        floor_edge_points(&m, &[], &cam, &mut out, None, Some((body_m, &mut covered)));
-        assert!(covered.is_empty());
-        assert!(!out.is_empty(), "they still give their nearest floor points");
-    }
-
-    #[test]
     fn flat_blobs_on_the_floor_and_floor_to_the_horizon_give_no_points() {
         let cam = camera();
         let mut out = Vec::new();
@@ -1236,8 +1250,8 @@ mod tests {
             &[],
             &cam,
             &mut out,
-            None,
-            None,
+            &[],
+            &mut Vec::new(),
         );
         assert!(out.is_empty());
         // A two-row stripe of "other" inside the floor (a rug edge, a stain)
@@ -1248,7 +1262,7 @@ mod tests {
                 *p = SegClass::Other;
             }
         }
-        floor_edge_points(&m, &[], &cam, &mut out, None, None);
+        floor_edge_points(&m, &[], &cam, &mut out, &[], &mut Vec::new());
         let near = cam.floor_point(80.5, 92.0).expect("floor");
         assert!(
             out.iter().all(|p| p.x > near.x + 0.2),
@@ -1278,7 +1292,7 @@ mod tests {
             },
         ];
         let mut out = Vec::new();
-        obstacle_feet(&objects, &cam, 160, None, &mut out, None, None);
+        obstacle_feet(&objects, &cam, 160, None, &mut out, None);
         assert!(!out.is_empty());
         let foot = cam.floor_point(80.0, 90.0).expect("floor");
         for p in &out {
@@ -1306,11 +1320,11 @@ mod tests {
         // doorway taken for furniture), so it stands on nothing.
         let mut mask = wall_at_row(40);
         let mut out = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, None);
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None);
         assert!(out.is_empty(), "{out:?}");
-        // Asked for them (`baseless_boxes_block`), its whole bottom edge gives plain points instead.
+        // Asked for them (the `baseless_box` source), its whole bottom edge gives plain points instead.
         let mut plain = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, Some(&mut plain));
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, Some(&mut plain));
         assert!(out.is_empty(), "{out:?}");
         assert_eq!(plain.len(), 21);
         let edge = cam.floor_point(80.0, 90.0).expect("floor");
@@ -1323,7 +1337,7 @@ mod tests {
             }
         }
         let mut plain = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, None, Some(&mut plain));
+        obstacle_feet(&doorway, &cam, 160, Some(&mask), &mut out, Some(&mut plain));
         assert!(!out.is_empty());
         assert!(plain.is_empty(), "it stands on something: {plain:?}");
         let (left, right) = (
@@ -1335,7 +1349,7 @@ mod tests {
         }
         // Without a mask (or one of another size) every column counts.
         let mut all = Vec::new();
-        obstacle_feet(&doorway, &cam, 160, None, &mut all, None, None);
+        obstacle_feet(&doorway, &cam, 160, None, &mut all, None);
         let mut other_size = Vec::new();
         obstacle_feet(
             &doorway,
@@ -1344,69 +1358,8 @@ mod tests {
             Some(&SegMask::filled(80, 60, SegClass::Floor)),
             &mut other_size,
             None,
-            None,
         );
         assert_eq!(all.len(), 21);
         assert_eq!(other_size, all);
-    }
-
-    #[test]
-    fn a_box_cut_off_by_the_bottom_edge_may_stand_anywhere_back_to_the_body() {
-        let cam = camera();
-        let body_m = 0.177 + 0.05;
-        let detection = |y_max: f32| Detection {
-            bbox: BoundingBox {
-                x_min: 60.0,
-                y_min: 30.0,
-                x_max: 100.0,
-                y_max,
-            },
-            class: WallObjectClass::Furniture,
-            score: 0.8,
-        };
-        let bottom = cam.floor_point(80.0, 119.5).expect("floor").length();
-        assert!(
-            bottom > body_m + 0.1,
-            "the test needs a band below the view: {bottom} m"
-        );
-        let feet = |y_max: f32| {
-            let (mut out, mut band) = (Vec::new(), Vec::new());
-            obstacle_feet(
-                &[detection(y_max)],
-                &cam,
-                160,
-                None,
-                &mut out,
-                Some((body_m, &mut band)),
-                None,
-            );
-            let mut without = Vec::new();
-            obstacle_feet(&[detection(y_max)], &cam, 160, None, &mut without, None, None);
-            assert_eq!(out, without, "the feet do not depend on the band");
-            (out, band)
-        };
-        // Cut off: the bottom row's floor, then each column's ray back to
-        // the body, the nearest within a step of its edge and none inside it.
-        let (plain, band) = feet(120.0);
-        assert_eq!(plain.len(), 14);
-        assert!(plain.iter().all(|p| p.length() > bottom - 0.02), "{plain:?}");
-        assert!(band.len() > 2 * plain.len(), "{} band points", band.len());
-        assert!(band.iter().all(|p| p.length() < bottom), "{band:?}");
-        let nearest = band.iter().map(|p| p.length()).fold(f32::INFINITY, f32::min);
-        assert!(nearest >= body_m && nearest < body_m + 0.03, "nearest {nearest} m");
-        for p in &band {
-            // On a ray from the camera's foot through a bottom-row foot.
-            let on_a_ray = plain.iter().any(|f| {
-                let (a, b) = (
-                    (*f - Vec2::new(0.1, 0.0)).normalize(),
-                    (*p - Vec2::new(0.1, 0.0)).normalize(),
-                );
-                a.dot(b) > 0.9999
-            });
-            assert!(on_a_ray, "{p:?} off every column's ray");
-        }
-        // A box whose foot the camera sees (above the bottom edge) has no band.
-        let (seen, band) = feet(110.0);
-        assert!(!seen.is_empty() && band.is_empty(), "{band:?}");
     }
 }

@@ -10,7 +10,7 @@
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
-use crate::freespace::{FreeDirection, FreeSpacePlanner, PointSource};
+use crate::freespace::{FreeDirection, FreeSpacePlanner, ObstacleSource};
 use crate::geometry::{CameraModel, Pose2, wrap_angle};
 use crate::grid::{CostField, GridConfig, OccupancyGrid, lookahead};
 use crate::perception::{Detection, LitterClass};
@@ -54,48 +54,6 @@ pub struct SweepConfig {
     /// that keeps steering exploration away from it means it is not reachable
     /// from here).
     pub max_reorients_per_frontier: u32,
-    /// Floor next to walls and furniture (coverage cells the robot cannot
-    /// stand in) is a frontier too until the camera has seen it from near
-    /// enough for the litter detector to find an item there: from where an
-    /// item `inspect_item_size_m` across looks `inspect_item_px` across
-    /// (1.35 m along the floor at 320x240 for the defaults), so "near"
-    /// follows the image. One floor point seen that near marks its whole
-    /// coverage cell as inspected.
-    /// Without this such floor is only seen from wherever exploration
-    /// happens to pass, and a detector that misses small items from afar
-    /// does not find litter by the walls. Off by default: it takes the
-    /// robot close to chair legs that monocular depth does not show.
-    pub inspect_near_obstacles: bool,
-    /// Footprint of a typical litter item: with `inspect_item_px`, where a
-    /// detector is taken to find it every frame. Used by the inspection and
-    /// by the miss weighting (`far_miss_weight`).
-    pub inspect_item_size_m: f64,
-    /// Apparent size (pixels across) from which a detector is taken to find
-    /// an item of `inspect_item_size_m` every frame.
-    pub inspect_item_px: f64,
-    /// The least a litter track's miss counts (a frame with the track in
-    /// view and no detection of it; four full misses drop it) where its
-    /// item looks smaller than `inspect_item_px`: below that size a miss
-    /// counts in proportion to the apparent size, since a detector finds
-    /// small items far away only now and then. 1 (the default) counts every
-    /// miss fully (see [`TrackerConfig`]).
-    pub far_miss_weight: f64,
-    /// A target dropped by the tracker while the robot stood farther from
-    /// it than where an item of `inspect_item_size_m` looks
-    /// `inspect_item_px` across is looked at again from nearer: its spot
-    /// becomes the next exploration goal (ahead of frontiers) until the
-    /// camera has it in view from within that range and within 0.7 of the
-    /// range it was lost from, a track is found there again, or the goal
-    /// times out like a frontier. A detector that misses small
-    /// items far away drops such a target as it turns to it, and nothing
-    /// would bring the robot back. Each spot is revisited once. Off by
-    /// default.
-    pub revisit_lost_targets: bool,
-    /// Reach frontiers along shortest paths over the occupancy map
-    /// ([`crate::grid`]) instead of heading straight for them: rank them by
-    /// path cost, skip those the map cannot reach, and steer for a point
-    /// `path_lookahead_m` along the path (through doorways).
-    pub path_planning: bool,
     pub map: GridConfig,
     /// How often the map's cost field is recomputed from the robot's position.
     pub replan_every_secs: f64,
@@ -158,12 +116,6 @@ impl Default for SweepConfig {
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
             max_reorients_per_frontier: 1,
-            inspect_near_obstacles: false,
-            inspect_item_size_m: 0.08,
-            inspect_item_px: 16.0,
-            far_miss_weight: 1.0,
-            revisit_lost_targets: false,
-            path_planning: true,
             map: GridConfig::default(),
             replan_every_secs: 0.5,
             path_lookahead_m: 0.8,
@@ -259,7 +211,7 @@ pub enum SweepEvent {
         needed_m: f64,
         obstacle_odom: Option<[f64; 2]>,
         /// What gave that point (depth, a floor edge, a box's feet...).
-        obstacle_source: Option<PointSource>,
+        obstacle_source: Option<ObstacleSource>,
     },
 }
 
@@ -300,8 +252,6 @@ pub struct SweepBehavior {
     tracker: LitterTracker,
     coverage: std::collections::BTreeMap<(i32, i32), u32>,
     seen_floor: std::collections::BTreeSet<(i32, i32)>,
-    /// Coverage cells whose floor the camera saw from near enough to find litter there.
-    inspected: std::collections::BTreeSet<(i32, i32)>,
     /// The frontier cell being headed for, and when it is given up.
     frontier: Option<((i32, i32), f64)>,
     /// Turns in place made towards the current frontier.
@@ -316,13 +266,6 @@ pub struct SweepBehavior {
     /// new track, and vanishes again whenever the robot turns to it is not
     /// chased for `retry_after_secs`.
     lost_spots: Vec<([f64; 2], f64, u32)>,
-    /// Spots of targets lost from afar still to be looked at from nearer
-    /// (`revisit_lost_targets`; odometry frame, and the range to see them
-    /// within), and those already revisited.
-    revisits: Vec<([f64; 2], f64)>,
-    revisited: Vec<[f64; 2]>,
-    /// The spot the current frontier goal looks at again, when it does.
-    revisit_goal: Option<[f64; 2]>,
     rng: u64,
     last_pose: Option<Pose2>,
     /// How long the current approach's forward commands have not moved the
@@ -340,9 +283,6 @@ pub struct SweepBehavior {
 
 /// Detections within this of a spot where targets vanished count as there.
 const LOST_SPOT_RADIUS_M: f64 = 0.4;
-/// A spot to look at again (`revisit_lost_targets`) is looked at from
-/// within this share of the range its target was lost from.
-const REVISIT_RANGE_SHARE: f64 = 0.7;
 /// Exploring, a direction is taken only where the corridor along it is free
 /// for this long.
 const EXPLORE_MIN_FREE_M: f64 = 0.35;
@@ -373,7 +313,7 @@ fn blocker_odom(
     free: &FreeSpacePlanner,
     odom_from_robot: &Pose2,
     heading_rad: f32,
-) -> (Option<[f64; 2]>, Option<PointSource>) {
+) -> (Option<[f64; 2]>, Option<ObstacleSource>) {
     free.corridor_blocker(heading_rad)
         .map_or((None, None), |(_, p, source)| {
             (
@@ -397,9 +337,6 @@ impl SweepBehavior {
         Self {
             tracker: LitterTracker::new(TrackerConfig {
                 min_score: cfg.min_detection_score,
-                item_size_m: cfg.inspect_item_size_m,
-                reliable_size_px: cfg.inspect_item_px,
-                min_miss_weight: cfg.far_miss_weight,
                 ..TrackerConfig::default()
             }),
             cfg,
@@ -410,7 +347,6 @@ impl SweepBehavior {
             },
             coverage: Default::default(),
             seen_floor: Default::default(),
-            inspected: Default::default(),
             frontier: None,
             frontier_reorients: 0,
             grid: OccupancyGrid::new(cfg.map),
@@ -418,9 +354,6 @@ impl SweepBehavior {
             planned_at_secs: None,
             path: Vec::new(),
             lost_spots: Vec::new(),
-            revisits: Vec::new(),
-            revisited: Vec::new(),
-            revisit_goal: None,
             rng,
             last_pose: None,
             held_secs: 0.0,
@@ -450,8 +383,7 @@ impl SweepBehavior {
 
     /// The frontier being explored towards (odometry frame).
     pub fn frontier(&self) -> Option<[f64; 2]> {
-        self.frontier
-            .map(|(c, _)| self.revisit_goal.unwrap_or_else(|| self.cell_centre(c)))
+        self.frontier.map(|(c, _)| self.cell_centre(c))
     }
 
     /// The map path to the current frontier (odometry frame).
@@ -483,25 +415,6 @@ impl SweepBehavior {
         (0.2 + 0.8 * acc / 4.0) as f32
     }
 
-    /// How far along the floor from the camera an item of
-    /// `inspect_item_size_m` still looks `inspect_item_px` across (0 with
-    /// inspection off).
-    fn inspect_range_m(&self, camera: &CameraModel) -> f64 {
-        if !self.cfg.inspect_near_obstacles {
-            return 0.0;
-        }
-        self.reliable_range_m(camera)
-    }
-
-    /// How far along the floor from the camera an item of
-    /// `inspect_item_size_m` still looks `inspect_item_px` across.
-    fn reliable_range_m(&self, camera: &CameraModel) -> f64 {
-        let f_px = f64::from(camera.intrinsics.fx_px);
-        let range_m = f_px * self.cfg.inspect_item_size_m / self.cfg.inspect_item_px.max(1e-6);
-        let h_m = f64::from(camera.height_m());
-        (range_m * range_m - h_m * h_m).max(0.0).sqrt()
-    }
-
     fn cell_centre(&self, c: (i32, i32)) -> [f64; 2] {
         [
             (f64::from(c.0) + 0.5) * self.cfg.coverage_cell_m,
@@ -524,52 +437,41 @@ impl SweepBehavior {
         obstacles: &[Vec2],
         body_radius_m: f64,
     ) -> Option<([f64; 2], [f64; 2])> {
-        let planning = self.cfg.path_planning;
-        let replanned = planning
-            && self
-                .planned_at_secs
-                .is_none_or(|t| now_secs - t >= self.cfg.replan_every_secs - 1e-9);
+        let replanned = self
+            .planned_at_secs
+            .is_none_or(|t| now_secs - t >= self.cfg.replan_every_secs - 1e-9);
         if replanned {
             self.field = self.grid.plan_from([pose.x_m, pose.y_m], body_radius_m);
             self.planned_at_secs = Some(now_secs);
         }
-        // The cheapest map cell of a coverage cell (none while not planning: the field stays empty).
+        // The cheapest map cell of a coverage cell.
         let half = 0.5 * self.cfg.coverage_cell_m;
         let reach =
             |field: &CostField, p: [f64; 2]| field.cheapest_in([p[0] - half, p[1] - half], [p[0] + half, p[1] + half]);
         // Cells where the robot could not stand (an obstacle within 0.3 m of
-        // the centre, as far as the obstacle memory knows) are not frontiers,
-        // unless they are to be inspected and not yet seen from near.
+        // the centre, as far as the obstacle memory knows) are not frontiers.
         let inv = pose.inverse();
         let blocked = |p: [f64; 2]| {
             let r = inv.transform_point(p);
             let r = Vec2::new(r[0] as f32, r[1] as f32);
             obstacles.iter().any(|o| o.distance_squared(r) < 0.09)
         };
-        let inspect = self.cfg.inspect_near_obstacles;
         if let Some((c, deadline_secs)) = self.frontier {
-            let p = self.revisit_goal.unwrap_or_else(|| self.cell_centre(c));
+            let p = self.cell_centre(c);
             let d = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
-            // Floor by an obstacle is done once seen from near; a spot to
-            // look at again, once it is no longer among the revisits.
-            let visited = match self.revisit_goal {
-                Some(g) => !self.revisits.iter().any(|(q, _)| *q == g),
-                None => self.coverage.contains_key(&c) || (inspect && self.inspected.contains(&c) && blocked(p)),
-            };
+            let visited = self.coverage.contains_key(&c);
             let timed_out = now_secs > deadline_secs;
             if timed_out {
                 self.abandon_frontier();
             } else if visited || d < 0.5 {
                 self.coverage.entry(c).or_insert(1);
                 self.frontier = None;
-                self.end_revisit();
             } else {
                 let goal = if replanned { reach(&self.field, p) } else { None };
                 if replanned && goal.is_none() && !self.path.is_empty() {
                     // The map no longer reaches it (what looked like a way there is closed).
                     self.coverage.entry(c).or_insert(1);
                     self.frontier = None;
-                    self.end_revisit();
                 } else {
                     if replanned {
                         self.path = goal.map_or_else(Vec::new, |(g, _)| self.field.path_to(g));
@@ -579,23 +481,6 @@ impl SweepBehavior {
             }
         }
         self.path.clear();
-        // A spot to look at again comes before any frontier: the nearest one.
-        if let Some(g) = self.revisits.iter().map(|(q, _)| *q).min_by(|a, b| {
-            (a[0] - pose.x_m)
-                .hypot(a[1] - pose.y_m)
-                .total_cmp(&(b[0] - pose.x_m).hypot(b[1] - pose.y_m))
-        }) {
-            self.frontier_reorients = 0;
-            self.path = reach(&self.field, g).map_or_else(Vec::new, |(cell, _)| self.field.path_to(cell));
-            let travel_secs = 2.0 * path_length_m(&self.path).max((g[0] - pose.x_m).hypot(g[1] - pose.y_m))
-                / self.cfg.cruise_speed_mps.max(0.05);
-            self.frontier = Some((
-                self.coverage_key(g),
-                now_secs + self.cfg.frontier_timeout_secs + travel_secs,
-            ));
-            self.revisit_goal = Some(g);
-            return Some((g, self.steering_point(pose, g)));
-        }
         let unswept = |c: &(i32, i32)| self.seen_floor.contains(c) && !self.coverage.contains_key(c);
         let r = self.cfg.frontier_gain_radius_cells.max(0);
         let window = f64::from((2 * r + 1) * (2 * r + 1));
@@ -617,11 +502,11 @@ impl SweepBehavior {
                 let p = self.cell_centre(*c);
                 (*c, p, (p[0] - pose.x_m).hypot(p[1] - pose.y_m))
             })
-            .filter(|(c, p, d)| *d >= 1.0 && (!blocked(*p) || inspect && !self.inspected.contains(c)))
+            .filter(|(_, p, d)| *d >= 1.0 && !blocked(*p))
             .map(|(c, p, d)| (c, p, d, reach(&self.field, p)))
             .collect();
         // On the map where it reaches any; by straight line where it does not
-        // (the robot is boxed in by what it believes, or planning is off).
+        // (the robot is boxed in by what it believes).
         let on_map = candidates.iter().any(|c| c.3.is_some());
         // The cell itself is unswept, so the gain is never 0 (and with
         // `r == 0` it is 1: distance alone decides).
@@ -668,12 +553,6 @@ impl SweepBehavior {
     /// tell, and so is the floor next to it.
     fn abandon_frontier(&mut self) {
         self.path.clear();
-        if self.revisit_goal.is_some() {
-            // A spot that could not be reached: no floor around it is given up.
-            self.frontier = None;
-            self.end_revisit();
-            return;
-        }
         if let Some((c, _)) = self.frontier.take() {
             for dx in -1..=1 {
                 for dy in -1..=1 {
@@ -681,36 +560,6 @@ impl SweepBehavior {
                 }
             }
         }
-    }
-
-    /// The current frontier goal no longer looks at a spot again; that spot
-    /// is done.
-    fn end_revisit(&mut self) {
-        if let Some(g) = self.revisit_goal.take() {
-            self.revisits.retain(|(q, _)| *q != g);
-        }
-    }
-
-    /// Forgets the spots to look at again that the camera now sees from
-    /// within their range (see `revisit_lost_targets`), or where a track
-    /// stands again.
-    fn prune_revisits(&mut self, pose: &Pose2, camera: &CameraModel, fov_half_rad: f64) {
-        if self.revisits.is_empty() {
-            return;
-        }
-        let eye = camera.robot_from_camera.translation;
-        let inv = pose.inverse();
-        let tracks = self.tracker.tracks();
-        self.revisits.retain(|(g, range_m)| {
-            let r = inv.transform_point(*g);
-            let (dx, dy) = (r[0] - f64::from(eye.x), r[1] - f64::from(eye.y));
-            let seen = dx > 0.0 && dx.hypot(dy) <= *range_m && dy.atan2(dx).abs() <= fov_half_rad;
-            let tracked = tracks.iter().any(|t| {
-                let p = t.position();
-                (p[0] - g[0]).hypot(p[1] - g[1]) < LOST_SPOT_RADIUS_M
-            });
-            !(seen || tracked)
-        });
     }
 
     fn pick_target(&self, pose: &Pose2, now_secs: f64) -> Option<u32> {
@@ -781,22 +630,16 @@ impl SweepBehavior {
         *self.coverage.entry(key).or_insert(0) += 1;
         let t = input.camera.robot_from_camera.translation;
         let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
-        let near_m = self.inspect_range_m(&input.camera);
         for p in input.free.floor_points() {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);
-            if near_m > 0.0 && (p[0] - eye[0]).hypot(p[1] - eye[1]) <= near_m {
-                self.inspected.insert(k);
-            }
         }
-        if self.cfg.path_planning {
-            self.grid.integrate(
-                [eye[0], eye[1], f64::from(t.z)],
-                input.free.floor_points(),
-                input.free.frame_obstacles_odom(),
-                ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
-            );
-        }
+        self.grid.integrate(
+            [eye[0], eye[1], f64::from(t.z)],
+            input.free.floor_points(),
+            input.free.frame_obstacles_odom(),
+            ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
+        );
 
         let target_before = match self.state {
             SweepState::Targeting { track, .. }
@@ -843,21 +686,6 @@ impl SweepBehavior {
                             spot.2 += 1;
                         }
                         None => self.lost_spots.push((p, now, 1)),
-                    }
-                    // Lost from farther than the detector reliably sees: look again from nearer, once.
-                    let lost_from_m = (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
-                    let reliable_m = self.reliable_range_m(&input.camera);
-                    let near = |q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < LOST_SPOT_RADIUS_M;
-                    if self.cfg.revisit_lost_targets
-                        && lost_from_m > reliable_m
-                        && !self.revisits.iter().any(|(q, _)| near(q))
-                        && !self.revisited.iter().any(near)
-                    {
-                        // Seen again from under REVISIT_RANGE_SHARE of where it was lost (and within
-                        // the reliable range), the item looks twice the area or more.
-                        self.revisits
-                            .push((p, reliable_m.min(REVISIT_RANGE_SHARE * lost_from_m)));
-                        self.revisited.push(p);
                     }
                 }
             }
@@ -917,7 +745,6 @@ impl SweepBehavior {
             };
         }
 
-        self.prune_revisits(&pose, &input.camera, f64::from(input.free.fov_half_rad()));
         let frontier = self.update_frontier(
             &pose,
             input.stamp_secs,

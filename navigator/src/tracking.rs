@@ -42,17 +42,6 @@ pub struct TrackerConfig {
     /// Tracks farther than this are not counted as "should be visible".
     pub visible_range_m: f64,
     pub forget_after_secs: f64,
-    /// Footprint of a typical item (metres) and the apparent size, in
-    /// pixels, from which a detector is expected to find it every frame: a
-    /// miss counts fully where the item would appear at least this large,
-    /// and in proportion to its apparent size below, but no less than
-    /// `min_miss_weight`. A small item far away is detected only now and
-    /// then, so missing it there says little about whether it is there; the
-    /// weight follows the image, so the same tracker suits any resolution.
-    /// The default `min_miss_weight` of 1 counts every miss fully.
-    pub item_size_m: f64,
-    pub reliable_size_px: f64,
-    pub min_miss_weight: f64,
 }
 
 impl Default for TrackerConfig {
@@ -63,27 +52,7 @@ impl Default for TrackerConfig {
             max_misses: 4.0,
             visible_range_m: 3.5,
             forget_after_secs: 120.0,
-            item_size_m: 0.08,
-            reliable_size_px: 16.0,
-            min_miss_weight: 1.0,
         }
-    }
-}
-
-impl TrackerConfig {
-    /// What one miss counts for an item `range_m` from the camera, seen
-    /// through a lens of focal length `focal_px`: 1 where it would appear at
-    /// least `reliable_size_px` across, less in proportion below.
-    pub fn miss_weight(&self, focal_px: f32, range_m: f64) -> f64 {
-        let apparent_px = f64::from(focal_px) * self.item_size_m / range_m.max(1e-3);
-        let reliable_px = self.reliable_size_px.max(1e-6);
-        // NaN counts fully (`f64::clamp` would panic on a NaN bound).
-        let least = if self.min_miss_weight.is_nan() {
-            1.0
-        } else {
-            self.min_miss_weight.clamp(0.0, 1.0)
-        };
-        (apparent_px / reliable_px).clamp(least, 1.0)
     }
 }
 
@@ -222,7 +191,7 @@ impl LitterTracker {
                     _ => false,
                 };
                 if in_view && !occluded && range < cfg.visible_range_m {
-                    t.misses += cfg.miss_weight(k.fx_px, f64::from(spot.length()));
+                    t.misses += 1.0;
                 }
             }
             if t.misses >= cfg.max_misses || stamp_secs - t.last_seen_secs > cfg.forget_after_secs {
@@ -303,27 +272,15 @@ mod tests {
     }
 
     #[test]
-    fn misses_count_less_where_the_item_looks_small() {
-        let cfg = TrackerConfig {
-            min_miss_weight: 0.25,
-            ..TrackerConfig::default()
-        };
-        let f = camera().intrinsics.fx_px;
-        // 0.08 m at f = 277 px appears 16 px across at 1.39 m.
-        assert_eq!(cfg.miss_weight(f, 1.0), 1.0);
-        let w2 = cfg.miss_weight(f, 2.0);
-        assert!((w2 - 277.1 * 0.08 / 2.0 / 16.0).abs() < 0.01, "{w2}");
-        assert_eq!(cfg.miss_weight(f, 30.0), cfg.min_miss_weight);
-        // Half the resolution: the same item looks half as large.
-        assert!((cfg.miss_weight(0.5 * f, 1.0) - 0.5 * 277.1 * 0.08 / 16.0).abs() < 0.01);
-        // Near, four misses drop a track; far, it takes more.
+    fn a_track_in_plain_view_is_dropped_after_max_misses_near_or_far() {
+        let cfg = TrackerConfig::default();
         assert_eq!(misses_until_dropped(cfg, 1.0), 4);
-        let far = misses_until_dropped(cfg, 2.5);
-        assert!((7..=9).contains(&far), "dropped after {far} misses at 2.5 m");
-        // By default every miss counts fully, near or far.
-        let plain = TrackerConfig::default();
-        assert_eq!(plain.miss_weight(f, 3.0), 1.0);
-        assert_eq!(misses_until_dropped(plain, 2.5), 4);
+        assert_eq!(misses_until_dropped(cfg, 2.5), 4);
+        let patient = TrackerConfig {
+            max_misses: 7.0,
+            ..cfg
+        };
+        assert_eq!(misses_until_dropped(patient, 2.5), 7);
     }
 
     #[test]

@@ -2,7 +2,9 @@
 //! inputs: analytic depth maps, noisy segmentation masks, scripted detections.
 
 use glam::{Vec2, Vec3};
-use navigator::freespace::{FreeSpaceConfig, FreeSpacePlanner, PointSource};
+use navigator::freespace::{
+    Clearing, FreeSpaceConfig, FreeSpacePlanner, Observations, ObstacleSource, SourceRule, Sources,
+};
 use navigator::geometry::{CameraIntrinsics, CameraModel, Pose2, robot_from_camera_pan_tilt};
 use navigator::image::{DepthImage, Image};
 use navigator::perception::{BoundingBox, Detection, LitterClass, SegClass, SegMask};
@@ -65,6 +67,42 @@ fn turtlebot_camera() -> CameraModel {
     }
 }
 
+/// No points beside depth.
+fn none() -> Observations {
+    Observations::default()
+}
+
+/// `points` from `source`.
+fn obs(source: ObstacleSource, points: &[Vec2]) -> Observations {
+    let mut o = Observations::default();
+    o.points_mut(source).extend_from_slice(points);
+    o
+}
+
+/// The free-space settings with every source declared: depth and floor
+/// edges cleared by `clearing`, detected feet held for 10 s.
+fn declared(clearing: Clearing) -> FreeSpaceConfig {
+    let plain = SourceRule {
+        hold_secs: 0.0,
+        clearing,
+    };
+    let held = SourceRule {
+        hold_secs: 10.0,
+        clearing: Clearing::Depth,
+    };
+    FreeSpaceConfig {
+        sources: Sources {
+            depth: plain,
+            floor_edge: Some(plain),
+            baseless_box: Some(SourceRule::default()),
+            boxed_base: Some(SourceRule::default()),
+            box_feet: Some(held),
+            solid_feet: Some(held),
+        },
+        ..FreeSpaceConfig::default()
+    }
+}
+
 fn plan(camera: &CameraModel, depth: &DepthImage) -> (FreeSpacePlanner, Superpixels) {
     let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
     free.update(depth, camera, &Pose2::IDENTITY, 0.0);
@@ -110,7 +148,7 @@ fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     let depth = depth_of(&cam, Some(4.0), &[BOX_AHEAD]);
     let (free, _) = plan(&cam, &depth);
     let (free_m, p, source) = free.corridor_blocker(0.0).expect("the box ends the corridor");
-    assert_eq!(source, navigator::freespace::PointSource::Depth);
+    assert_eq!(source, ObstacleSource::Depth);
     assert_eq!(free_m, free.corridor_free_distance(0.0));
     // The free distance is the least over every obstacle point in the corridor.
     let half = 0.176 + 0.04;
@@ -130,75 +168,6 @@ fn the_corridor_blocker_is_the_point_that_ends_the_corridor() {
     let (free, _) = plan(&cam, &open);
     assert_eq!(free.corridor_blocker(0.0), None);
     assert_eq!(free.corridor_free_distance(0.0), free.config().max_range_m);
-}
-
-/// The pixel box of an `Aabb`'s projection.
-fn image_box(cam: &CameraModel, b: &Aabb) -> BoundingBox {
-    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-    for i in 0..8 {
-        let c = Vec3::new(
-            if i & 1 == 0 { b.lo.x } else { b.hi.x },
-            if i & 2 == 0 { b.lo.y } else { b.hi.y },
-            if i & 4 == 0 { b.lo.z } else { b.hi.z },
-        );
-        let p = cam.project_robot_point(c).expect("in front of the camera");
-        lo = lo.min(p);
-        hi = hi.max(p);
-    }
-    BoundingBox {
-        x_min: lo.x,
-        y_min: lo.y,
-        x_max: hi.x,
-        y_max: hi.y,
-    }
-}
-
-/// Free distance straight ahead after one frame of `depth` with these litter
-/// boxes and `free_space.litter_max_height_m`.
-fn free_ahead_with_litter(
-    cam: &CameraModel,
-    depth: &DepthImage,
-    litter_max_height_m: f32,
-    boxes: &[BoundingBox],
-) -> f32 {
-    let cfg = FreeSpaceConfig {
-        litter_max_height_m,
-        ..FreeSpaceConfig::default()
-    };
-    let mut free = FreeSpacePlanner::new(cfg, 0.176);
-    free.set_litter_boxes(boxes.iter().copied());
-    free.update(depth, cam, &Pose2::IDENTITY, 0.0);
-    free.corridor_free_distance(0.0)
-}
-
-#[test]
-fn detected_litter_taller_than_the_floor_tolerance_blocks_only_when_asked_to() {
-    let cam = turtlebot_camera();
-    // A crumpled paper ball 1 m ahead, 6.4 cm tall.
-    let ball = Aabb {
-        lo: Vec3::new(0.96, -0.04, 0.0),
-        hi: Vec3::new(1.04, 0.04, 0.064),
-    };
-    let depth = depth_of(&cam, Some(4.0), &[ball]);
-    let straight = |h: f32, boxes: &[BoundingBox]| free_ahead_with_litter(&cam, &depth, h, boxes);
-    let detected = [image_box(&cam, &ball)];
-    // With the setting at 0 (the default) the ball is an obstacle, detected or not.
-    assert!(straight(FreeSpaceConfig::default().litter_max_height_m, &detected) < 0.9);
-    assert!(straight(0.12, &[]) < 0.9);
-    // Detected, and below `litter_max_height_m`, it is litter: the way is
-    // free to the wall 4 m ahead.
-    assert!(straight(0.12, &detected) > 3.0, "{}", straight(0.12, &detected));
-    // Something taller inside a litter box (a chair leg taken for litter,
-    // boxed whole) still blocks the way above that height...
-    let leg = Aabb {
-        lo: Vec3::new(0.98, -0.02, 0.0),
-        hi: Vec3::new(1.02, 0.02, 0.45),
-    };
-    let depth = depth_of(&cam, Some(4.0), &[leg]);
-    let leg_ahead = |h: f32| free_ahead_with_litter(&cam, &depth, h, &[image_box(&cam, &leg)]);
-    assert!(leg_ahead(0.12) < 0.9);
-    // ...and is driven over only when the threshold is above all of it.
-    assert!(leg_ahead(0.5) > 3.0, "{}", leg_ahead(0.5));
 }
 
 #[test]
@@ -544,15 +513,20 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let k = cam.intrinsics;
     let depth = DepthImage::filled(k.width_px, k.height_px, 4.0);
     let feet: Vec<Vec2> = (-3..=3).map(|i| Vec2::new(0.8, 0.05 * i as f32)).collect();
+    let cfg = declared(Clearing::Depth);
     let run = |as_detections: bool| {
-        let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
-        let (extra, detected): (&[Vec2], &[Vec2]) = if as_detections { (&[], &feet) } else { (&feet, &[]) };
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, extra, detected, None);
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        let source = if as_detections {
+            ObstacleSource::BoxFeet
+        } else {
+            ObstacleSource::FloorEdge
+        };
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &obs(source, &feet), None);
         let first = free.corridor_free_distance(0.0);
         // Later frames of the same view without the points: the depth map sees past them.
         let mut later = Vec::new();
         for i in 1..=30 {
-            free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.1 * f64::from(i), &[], &[], None);
+            free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.1 * f64::from(i), &none(), None);
             later.push(free.corridor_free_distance(0.0));
         }
         (first, later)
@@ -569,31 +543,46 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let (first, later) = run(true);
     assert!(first < 0.8, "detected feet block the corridor ({first} m)");
     assert!(later.iter().all(|d| *d < 0.8), "and stay while remembered: {later:?}");
-    // Past `detection_memory_secs` the depth map clears them too.
-    let cfg = FreeSpaceConfig::default();
+    // Past their hold the depth map clears them too.
+    let hold_secs = cfg.sources.box_feet.map_or(0.0, |r| r.hold_secs);
     let mut free = FreeSpacePlanner::new(cfg, 0.176);
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[], &feet, None);
     free.update_with(
         &depth,
         &cam,
         &Pose2::IDENTITY,
-        cfg.detection_memory_secs + 0.5,
-        &[],
-        &[],
+        0.0,
+        &obs(ObstacleSource::BoxFeet, &feet),
+        None,
+    );
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, hold_secs + 0.5, &none(), None);
+    assert!(free.corridor_free_distance(0.0) > 2.0);
+    // A source not declared gives no points.
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update_with(
+        &depth,
+        &cam,
+        &Pose2::IDENTITY,
+        0.0,
+        &obs(ObstacleSource::BoxFeet, &feet),
         None,
     );
     assert!(free.corridor_free_distance(0.0) > 2.0);
 }
 
 /// Free distance straight ahead after one frame of `depth` under a
-/// wall/floor `mask`, with or without `free_space.wall_base_bound`.
-fn corridor_ahead(depth: &DepthImage, cam: &CameraModel, mask: &SegMask, wall_base_bound: bool) -> f32 {
-    let cfg = FreeSpaceConfig {
-        wall_base_bound,
-        ..FreeSpaceConfig::default()
-    };
-    let mut free = FreeSpacePlanner::new(cfg, 0.176);
-    free.update_with(depth, cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(mask));
+/// wall/floor `mask`; with `walls_as_other`, its wall pixels called
+/// "other" (no wall base bounds them).
+fn corridor_ahead(depth: &DepthImage, cam: &CameraModel, mask: &SegMask, walls_as_other: bool) -> f32 {
+    let mut mask = mask.clone();
+    if walls_as_other {
+        for p in mask.pixels_mut() {
+            if *p == SegClass::Wall {
+                *p = SegClass::Other;
+            }
+        }
+    }
+    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+    free.update_with(depth, cam, &Pose2::IDENTITY, 0.0, &none(), Some(&mask));
     free.corridor_free_distance(0.0)
 }
 
@@ -608,9 +597,9 @@ fn a_wall_with_no_floor_below_it_in_view_keeps_its_depth() {
         *d *= 0.8;
     }
     let mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
-    let ahead = |bound: bool| corridor_ahead(&depth, &cam, &mask, bound);
-    assert!(ahead(true) < 0.3, "the wall blocks the corridor: {} m", ahead(true));
-    assert_eq!(ahead(true), ahead(false));
+    let ahead = |as_other: bool| corridor_ahead(&depth, &cam, &mask, as_other);
+    assert!(ahead(false) < 0.3, "the wall blocks the corridor: {} m", ahead(false));
+    assert_eq!(ahead(false), ahead(true));
 }
 
 #[test]
@@ -637,7 +626,7 @@ fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
     }
     let update = |depth: &DepthImage, floor: Option<&SegMask>| {
         let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
-        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], floor);
+        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.0, &none(), floor);
         free
     };
     let plain = update(&short, None);
@@ -657,7 +646,7 @@ fn segmented_floor_turns_underestimated_depth_into_floor_not_obstacles() {
         exact_ahead > 2.7 && exact_ahead < 2.85,
         "true depth: wall at {exact_ahead} m"
     );
-    let unbounded = corridor_ahead(&short, &cam, &mask, false);
+    let unbounded = corridor_ahead(&short, &cam, &mask, true);
     assert!(
         unbounded > 2.2 && unbounded < 2.4,
         "unbounded, the short wall reading stands: {unbounded} m"
@@ -717,507 +706,6 @@ fn view_of(cam: &CameraModel, odom_from_robot: &Pose2, boxes: &[Aabb]) -> (Depth
     (depth, mask)
 }
 
-/// A detector's feet across a pot-sized object's near face at `x_m`
-/// (odometry frame), given in the robot frame at `odom_from_robot`.
-fn feet_at(x_m: f64, odom_from_robot: &Pose2) -> Vec<Vec2> {
-    let robot_from_odom = odom_from_robot.inverse();
-    (-3..=3)
-        .map(|i| {
-            let p = robot_from_odom.transform_point([x_m, 0.04 * f64::from(i) + 0.01]);
-            Vec2::new(p[0] as f32, p[1] as f32)
-        })
-        .collect()
-}
-
-#[test]
-fn a_nearer_view_of_a_pot_replaces_its_feet_seen_from_afar() {
-    // A pot-sized object whose near face stands at x = 1.2 m. Seen from the
-    // origin, the detector's box puts its feet 9 cm short (x = 1.11 m); seen
-    // from 0.8 m nearer, 1 cm short. Depth sees the face.
-    let cam = turtlebot_camera();
-    let pot = Aabb {
-        lo: Vec3::new(1.2, -0.15, 0.0),
-        hi: Vec3::new(1.5, 0.15, 0.35),
-    };
-    let far = Pose2::IDENTITY;
-    let near = Pose2::new(0.4, 0.0, 0.0);
-    // Two frames, each with its feet: a solid-based object's (a pot's), or
-    // furniture's (`update_with`'s `detected`).
-    let feed = |free: &mut FreeSpacePlanner,
-                (pose, feet_x): (&Pose2, f64),
-                stamp_secs: f64,
-                mask: Option<&SegMask>,
-                solid: bool| {
-        let (depth, _) = view_of(&cam, pose, &[pot]);
-        let feet = feet_at(feet_x, pose);
-        let detected: &[Vec2] = if solid {
-            free.set_solid_feet(feet.iter().copied());
-            &[]
-        } else {
-            &feet
-        };
-        free.update_with(&depth, &cam, pose, stamp_secs, &[], detected, mask);
-    };
-    let frames = |cfg: FreeSpaceConfig, first: (&Pose2, f64), then: (&Pose2, f64), floor_seen: bool, solid: bool| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        let (_, mask) = view_of(&cam, first.0, &[pot]);
-        feed(&mut free, first, 0.0, Some(&mask), solid);
-        let (_, mut mask) = view_of(&cam, then.0, &[pot]);
-        if !floor_seen {
-            // Something the segmentation does not call floor stands where
-            // the first feet were: the whole lower half of the image.
-            let k = cam.intrinsics;
-            let half = (k.width_px * k.height_px / 2) as usize;
-            mask.pixels_mut()[half..].fill(SegClass::Other);
-        }
-        feed(&mut free, then, 0.1, Some(&mask), solid);
-        free.corridor_free_distance(0.0)
-    };
-    let run = |cfg, first, then, floor_seen| frames(cfg, first, then, floor_seen, true);
-    let off = FreeSpaceConfig::default();
-    assert!(!off.nearer_view_replaces_feet, "opt-in");
-    let on = FreeSpaceConfig {
-        nearer_view_replaces_feet: true,
-        ..off
-    };
-    // From nearer, the far view's feet (0.71 m ahead) give way to the near
-    // view's (0.79 m ahead): the object still blocks, where it stands.
-    let kept = run(off, (&far, 1.11), (&near, 1.19), true);
-    let replaced = run(on, (&far, 1.11), (&near, 1.19), true);
-    assert!(replaced > kept + 0.06, "replaced {replaced} m, kept {kept} m");
-    assert!(replaced < 0.8, "the object still blocks the corridor: {replaced} m");
-    // A view from farther away replaces nothing (the near view's feet, seen
-    // first, are the better ones)...
-    let a = run(on, (&near, 1.19), (&far, 1.26), true);
-    let b = run(off, (&near, 1.19), (&far, 1.26), true);
-    assert_eq!(a, b);
-    // ...nor a nearer one where the old feet's floor is not seen as floor.
-    assert_eq!(
-        run(on, (&far, 1.11), (&near, 1.19), false),
-        run(off, (&far, 1.11), (&near, 1.19), false)
-    );
-    // Furniture's feet stay: a chair's box seen from nearby may have lost
-    // the legs that its feet seen from afar stood on.
-    assert_eq!(
-        frames(on, (&far, 1.11), (&near, 1.19), true, false),
-        frames(off, (&far, 1.11), (&near, 1.19), true, false)
-    );
-    // Without a segmentation the rule has nothing to check against.
-    let blind = |cfg: FreeSpaceConfig| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        feed(&mut free, (&far, 1.11), 0.0, None, true);
-        feed(&mut free, (&near, 1.19), 0.1, None, true);
-        free.corridor_free_distance(0.0)
-    };
-    assert_eq!(blind(on), blind(off));
-}
-
-#[test]
-fn a_target_lost_from_afar_is_looked_at_again_from_nearer() {
-    // A near-sighted detector: it reports an item 2 m ahead on the first
-    // frames (a lucky glimpse), then only from within 1 m of the camera.
-    // Turning to it, the robot misses it every frame and drops the target
-    // at about 1.9 m, farther than where an 8 cm item looks 16 px across
-    // (1.35 m at 320x240).
-    let cam = CameraModel {
-        intrinsics: CameraIntrinsics::from_hfov(320, 240, std::f32::consts::FRAC_PI_3),
-        robot_from_camera: robot_from_camera_pan_tilt(Vec3::new(0.1, 0.0, 0.3), 0.0, -0.21),
-    };
-    let sp = open_ahead(&cam);
-    let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
-    free.update(&DepthImage::filled(320, 240, 0.0), &cam, &Pose2::IDENTITY, 0.0);
-    let item = [2.0, 0.0];
-    let run = |revisit: bool| {
-        let mut b = SweepBehavior::new(SweepConfig {
-            revisit_lost_targets: revisit,
-            ..SweepConfig::default()
-        });
-        let mut pose = Pose2::IDENTITY;
-        let dt = 0.1;
-        let (mut lost_at, mut goal_at) = (None, None);
-        for frame in 0..900 {
-            let eye = pose.transform_point([0.1, 0.0]);
-            let near = (item[0] - eye[0]).hypot(item[1] - eye[1]) < 1.0;
-            let dets: Vec<_> = if b.collected() == 0 && (frame < 3 || near) {
-                detection_at(&cam, &pose, item).into_iter().collect()
-            } else {
-                Vec::new()
-            };
-            let d = b.step(&turtlebot_sweep_input(
-                f64::from(frame) * dt,
-                pose,
-                cam,
-                &dets,
-                &sp,
-                &free,
-            ));
-            if lost_at.is_none() && b.events().iter().any(|e| matches!(e, SweepEvent::TargetLost { .. })) {
-                lost_at = Some((item[0] - pose.x_m).hypot(item[1] - pose.y_m));
-            }
-            // The spot is the track's estimate of where the item lies.
-            if goal_at.is_none()
-                && b.frontier()
-                    .is_some_and(|f| (f[0] - item[0]).hypot(f[1] - item[1]) < 0.1)
-            {
-                goal_at = Some(frame);
-            }
-            pose = pose.compose(&Pose2::new(d.v_mps * dt, 0.0, d.w_radps * dt));
-            if b.collected() > 0 {
-                break;
-            }
-        }
-        (lost_at, goal_at, b.collected())
-    };
-    let (lost_at, goal_at, collected) = run(true);
-    let lost_m = lost_at.expect("the target is dropped");
-    assert!(lost_m > 1.35, "dropped from {lost_m} m");
-    assert!(goal_at.is_some(), "its spot becomes the exploration goal");
-    assert_eq!(collected, 1, "seen again from nearer, it is collected");
-    // Off (the default), the spot is never a goal, and the item stays.
-    let (lost_at, goal_at, collected) = run(false);
-    assert!(lost_at.is_some());
-    assert_eq!((goal_at, collected), (None, 0));
-}
-
-/// A planner (0.176 m body) that saw open floor from `first` at its time, if
-/// any, then from `then`, with what `set` gives it just before that update.
-fn open_floor_then(
-    cfg: FreeSpaceConfig,
-    cam: &CameraModel,
-    first: (&Pose2, Option<f64>),
-    then: (&Pose2, f64),
-    set: impl FnOnce(&mut FreeSpacePlanner),
-) -> FreeSpacePlanner {
-    let mut free = FreeSpacePlanner::new(cfg, 0.176);
-    if let (pose, Some(t)) = first {
-        let (depth, mask) = view_of(cam, pose, &[]);
-        free.update_with(&depth, cam, pose, t, &[], &[], Some(&mask));
-    }
-    let (depth, mask) = view_of(cam, then.0, &[]);
-    set(&mut free);
-    free.update_with(&depth, cam, then.0, then.1, &[], &[], Some(&mask));
-    free
-}
-
-#[test]
-fn where_a_cut_off_object_may_stand_blocks_only_floor_not_seen_lately() {
-    // The robot drives 0.5 m along open floor. Then a box cut off by the
-    // image's bottom edge puts one of the points where its object may stand
-    // 0.24 m ahead, in the band below the view.
-    let cam = turtlebot_camera();
-    let start = Pose2::IDENTITY;
-    let there = Pose2::new(0.5, 0.0, 0.0);
-    let hidden = [Vec2::new(0.24, 0.0)];
-    let nearest_seen_m = cam.floor_point(
-        cam.intrinsics.width_px as f32 / 2.0,
-        cam.intrinsics.height_px as f32 - 0.5,
-    );
-    assert!(
-        nearest_seen_m.is_some_and(|p| p.x > 0.26),
-        "the test needs a band below the view: {nearest_seen_m:?}"
-    );
-    let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
-        // From the start, that floor (0.74 m ahead) was in view.
-        let free = open_floor_then(cfg, &cam, (&start, earlier), (&there, now_secs), |f| {
-            f.set_hidden_feet(hidden)
-        });
-        free.corridor_free_distance(0.0)
-    };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.cut_off_feet_reach_the_body, "opt-in");
-    let on = FreeSpaceConfig {
-        cut_off_feet_reach_the_body: true,
-        ..off
-    };
-    // Off: the points are ignored.
-    let open = corridor(off, None, 0.5);
-    assert!(open > 1.0, "open floor ahead: {open} m");
-    // On, floor never seen there: the object may stand there, the way is shut.
-    let shut = corridor(on, None, 0.5);
-    assert!(shut < 0.1, "{shut} m");
-    // On, that floor seen from the start 0.5 s ago: nothing stands there.
-    assert_eq!(corridor(on, Some(0.0), 0.5), open);
-    // On, that floor seen longer ago than the memory lasts: shut again.
-    let stale = corridor(on, Some(0.0), on.memory_secs + 1.0);
-    assert!(stale < 0.1, "{stale} m");
-    // What was shut stays in the memory like a detected foot.
-    let mut free = FreeSpacePlanner::new(on, 0.176);
-    let (depth, mask) = view_of(&cam, &there, &[]);
-    free.set_hidden_feet(hidden);
-    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
-    free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
-    assert!(free.corridor_free_distance(0.0) < 0.1, "forgotten on the next frame");
-}
-
-#[test]
-fn where_a_covered_column_may_stand_blocks_only_floor_not_seen_lately() {
-    // A wall's end seen edge-on comes down past the image's bottom row: it
-    // stands in the band below the view, somewhere along that column's
-    // ground ray, here 0.24 m ahead. The robot has driven 0.5 m along open
-    // floor to get there.
-    let cam = turtlebot_camera();
-    let start = Pose2::IDENTITY;
-    let there = Pose2::new(0.5, 0.0, 0.0);
-    let covered: Vec<Vec2> = (0..8).map(|i| Vec2::new(0.24 + 0.025 * i as f32, 0.0)).collect();
-    let corridor = |cfg: FreeSpaceConfig, earlier: Option<f64>, now_secs: f64| {
-        let free = open_floor_then(cfg, &cam, (&start, earlier), (&there, now_secs), |f| {
-            f.set_covered_bases(covered.iter().copied())
-        });
-        (
-            free.corridor_free_distance(0.0),
-            free.corridor_blocker(0.0).map(|(_, _, source)| source),
-        )
-    };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.covered_columns_reach_the_body, "opt-in");
-    let on = FreeSpaceConfig {
-        covered_columns_reach_the_body: true,
-        ..off
-    };
-    // Off, and with only the cut-off boxes' rule on, the points are ignored.
-    let (open, _) = corridor(off, None, 0.5);
-    assert!(open > 1.0, "open floor ahead: {open} m");
-    let boxes_only = FreeSpaceConfig {
-        cut_off_feet_reach_the_body: true,
-        ..off
-    };
-    assert_eq!(corridor(boxes_only, None, 0.5).0, open);
-    // On, floor never seen there: what covers the column may stand there.
-    let (shut, source) = corridor(on, None, 0.5);
-    assert!(shut < 0.1, "{shut} m");
-    assert_eq!(source, Some(PointSource::CoveredBase));
-    // On, that floor seen from the start 0.5 s ago: nothing stands there.
-    assert_eq!(corridor(on, Some(0.0), 0.5).0, open);
-    // On, seen longer ago than the memory lasts: shut again.
-    let (stale, _) = corridor(on, Some(0.0), on.memory_secs + 1.0);
-    assert!(stale < 0.1, "{stale} m");
-    // What was shut stays like a detected foot, for the detection memory,
-    // though the depth map sees open floor over it.
-    let mut free = FreeSpacePlanner::new(on, 0.176);
-    let (depth, mask) = view_of(&cam, &there, &[]);
-    free.set_covered_bases(covered.iter().copied());
-    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
-    free.update_with(&depth, &cam, &there, 0.6, &[], &[], Some(&mask));
-    assert!(free.corridor_free_distance(0.0) < 0.1, "kept on the next frame");
-    // Below the view, nothing sees through it after that: the memory's
-    // lifetime ends it.
-    free.update_with(
-        &depth,
-        &cam,
-        &there,
-        0.6 + on.detection_memory_secs + 0.1,
-        &[],
-        &[],
-        Some(&mask),
-    );
-    assert!(
-        free.corridor_free_distance(0.0) < 0.1,
-        "kept in the band below the view"
-    );
-    free.update_with(&depth, &cam, &there, 0.5 + on.memory_secs + 0.1, &[], &[], Some(&mask));
-    assert!(free.corridor_free_distance(0.0) > 1.0, "forgotten with the memory");
-
-    // Floor seen in a cell is not enough: floor must have been seen on its
-    // four sides too. From the start, the left half of the view is a wall
-    // down to the bottom row, so floor was seen only right of the axis.
-    let (depth, mut mask) = view_of(&cam, &start, &[]);
-    let k = cam.intrinsics;
-    for (i, p) in mask.pixels_mut().iter_mut().enumerate() {
-        if (i as u32 % k.width_px) < k.width_px / 2 {
-            *p = SegClass::Wall;
-        }
-    }
-    let mut free = FreeSpacePlanner::new(on, 0.176);
-    free.update_with(&depth, &cam, &start, 0.0, &[], &[], Some(&mask));
-    let (depth, mask) = view_of(&cam, &there, &[]);
-    // 0.3 m ahead of `there`, in the band below its view: one point in the
-    // cell just right of the axis (its floor seen, its left neighbour's
-    // not), one well inside the floor seen.
-    free.set_covered_bases([Vec2::new(0.3, -0.01), Vec2::new(0.3, -0.2)]);
-    free.update_with(&depth, &cam, &there, 0.5, &[], &[], Some(&mask));
-    let kept: Vec<[f64; 2]> = free
-        .memory()
-        .cells()
-        .filter(|c| c.source == PointSource::CoveredBase)
-        .map(|c| c.point_odom)
-        .collect();
-    assert_eq!(kept.len(), 1, "{kept:?}");
-    assert!((kept[0][1] + 0.01).abs() < 1e-6, "the one beside the wall: {kept:?}");
-}
-
-#[test]
-fn a_leg_the_segmentation_and_the_detector_see_outlasts_a_depth_map_that_misses_it() {
-    // A chair leg 2 cm thick stands 1 m ahead. The depth network misses it
-    // (it reads the floor behind), the segmentation sees it, and its foot
-    // lies inside the detector's furniture box. The robot drives up to
-    // 0.3 m from it, well inside the band below the view.
-    let cam = turtlebot_camera();
-    let leg = Aabb {
-        lo: Vec3::new(1.0, -0.01, 0.0),
-        hi: Vec3::new(1.02, 0.01, 0.45),
-    };
-    let nearest_seen = cam
-        .floor_point(
-            cam.intrinsics.width_px as f32 / 2.0,
-            cam.intrinsics.height_px as f32 - 0.5,
-        )
-        .expect("floor");
-    assert!(
-        nearest_seen.x > 0.45,
-        "the test needs a band below the view: {nearest_seen:?}"
-    );
-    // `boxed`: the floor's edge at the leg's foot is inside a furniture box
-    // (else a plain extra point); `segmented`: the frames have a mask.
-    let drive = |cfg: FreeSpaceConfig, boxed: bool, segmented: bool| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        for i in 0..=7 {
-            let pose = Pose2::new(0.1 * f64::from(i), 0.0, 0.0);
-            let (_, mask) = view_of(&cam, &pose, &[leg]);
-            let (missed, _) = view_of(&cam, &pose, &[]);
-            // The floor's edge at the leg's foot, while the foot is in view.
-            let foot = Vec2::new(1.0 - 0.1 * i as f32, 0.0);
-            let edge: &[Vec2] = if foot.x > nearest_seen.x { &[foot] } else { &[] };
-            let floor = segmented.then_some(&mask);
-            let stamp = 0.1 * f64::from(i);
-            if boxed {
-                free.set_boxed_bases(edge.iter().copied());
-                free.update_with(&missed, &cam, &pose, stamp, &[], &[], floor);
-            } else {
-                free.update_with(&missed, &cam, &pose, stamp, edge, &[], floor);
-            }
-        }
-        free
-    };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.boxed_bases_clear_only_on_floor, "opt-in");
-    let on = FreeSpaceConfig {
-        boxed_bases_clear_only_on_floor: true,
-        ..off
-    };
-    // Off: the depth map saw past the leg's cell and cleared it.
-    let open = drive(off, true, true).corridor_free_distance(0.0);
-    assert!(open > 1.0, "the leg is forgotten: {open} m ahead");
-    // On, but the foot outside any box: the same.
-    assert_eq!(drive(on, false, true).corridor_free_distance(0.0), open);
-    // On: the segmentation never saw floor there, the leg stays.
-    let mut free = drive(on, true, true);
-    let blocked = free.corridor_free_distance(0.0);
-    assert!(blocked < 0.3 - 0.1, "the leg blocks the way: {blocked} m");
-    // Without a segmentation boxed bases are plain depth points.
-    assert_eq!(
-        drive(on, true, false).corridor_free_distance(0.0),
-        drive(off, false, false).corridor_free_distance(0.0)
-    );
-    // Seen from where its foot is in view again, and gone (floor throughout
-    // its cell), the leg's cell clears.
-    let back = Pose2::new(0.2, 0.0, 0.0);
-    let (_, mask) = view_of(&cam, &back, &[leg]);
-    let (missed, gone) = view_of(&cam, &back, &[]);
-    free.update_with(&missed, &cam, &back, 1.0, &[], &[], Some(&mask));
-    assert!(free.corridor_free_distance(0.0) < 0.8, "still there, still blocking");
-    free.update_with(&missed, &cam, &back, 1.1, &[], &[], Some(&gone));
-    let cleared = free.corridor_free_distance(0.0);
-    assert!(cleared > 1.5, "floor where it stood clears it: {cleared} m");
-}
-
-#[test]
-fn a_cell_the_segmentation_sees_an_object_in_is_not_seen_through() {
-    // A chair leg 0.45 m ahead, its foot below the view, seen once by
-    // depth; then the depth network misses it (it reads the floor behind)
-    // while the segmentation still labels it neither floor nor wall. (A
-    // cell is cleared only where the camera sees past it at every height in
-    // view: the floor just behind a cell seen near the floor is no farther
-    // than the margin, so this is where depth clears cells.)
-    let cam = turtlebot_camera();
-    let leg = Aabb {
-        lo: Vec3::new(0.45, -0.02, 0.0),
-        hi: Vec3::new(0.47, 0.02, 0.45),
-    };
-    let (seen, with_leg) = view_of(&cam, &Pose2::IDENTITY, &[leg]);
-    let (missed, floor_only) = view_of(&cam, &Pose2::IDENTITY, &[]);
-    let later = |cfg: FreeSpaceConfig, mask: &SegMask| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&seen, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&with_leg));
-        let first = free.corridor_free_distance(0.0);
-        free.update_with(&missed, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(mask));
-        (first, free.corridor_free_distance(0.0))
-    };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.segmented_objects_keep_cells, "opt-in");
-    let on = FreeSpaceConfig {
-        segmented_objects_keep_cells: true,
-        ..off
-    };
-    let (first, after) = later(off, &with_leg);
-    assert!(first < 0.25, "seen, the leg blocks the way: {first} m");
-    assert!(after > 1.5, "off, the depth map clears it: {after} m");
-    let (_, kept) = later(on, &with_leg);
-    assert_eq!(kept, first, "on, the segmented leg keeps its cell");
-    // Floor where it stood clears it either way.
-    let (_, cleared) = later(on, &floor_only);
-    assert_eq!(cleared, after);
-}
-
-#[test]
-fn a_cell_whose_base_is_below_the_view_is_kept_with_band_keeps_cells() {
-    // A chair leg 0.45 m ahead: its foot is in the band below the view, its
-    // upper part in view. Seen once by depth, then missed.
-    let cam = turtlebot_camera();
-    let leg = Aabb {
-        lo: Vec3::new(0.45, -0.02, 0.0),
-        hi: Vec3::new(0.47, 0.02, 0.45),
-    };
-    let (seen, _) = view_of(&cam, &Pose2::IDENTITY, &[leg]);
-    let (missed, _) = view_of(&cam, &Pose2::IDENTITY, &[]);
-    let later = |cfg: FreeSpaceConfig| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update(&seen, &cam, &Pose2::IDENTITY, 0.0);
-        let first = free.corridor_free_distance(0.0);
-        free.update(&missed, &cam, &Pose2::IDENTITY, 0.1);
-        (first, free.corridor_free_distance(0.0))
-    };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.band_keeps_cells, "opt-in");
-    let (first, after) = later(off);
-    assert!(first < 0.25, "seen, the leg blocks the way: {first} m");
-    assert!(after > 1.5, "off, seeing past its upper part clears it: {after} m");
-    let on = FreeSpaceConfig {
-        band_keeps_cells: true,
-        ..off
-    };
-    assert_eq!(later(on), (first, first), "on, it stays");
-    // Seen from farther back, base in view and the floor behind it empty
-    // (a depth map reading 4 m everywhere sees past every height), the
-    // cell clears with the setting on too.
-    let mut free = FreeSpacePlanner::new(on, 0.176);
-    free.update(&seen, &cam, &Pose2::IDENTITY, 0.0);
-    let back = Pose2::new(-1.0, 0.0, 0.0);
-    let far = DepthImage::filled(cam.intrinsics.width_px, cam.intrinsics.height_px, 4.0);
-    free.update(&far, &cam, &back, 0.1);
-    assert!(
-        free.corridor_free_distance(0.0) > 2.0,
-        "{} m",
-        free.corridor_free_distance(0.0)
-    );
-    // A phantom 1 m ahead on open floor, then the floor seen there: with the
-    // setting its base's samples see the floor beyond it and clear it;
-    // without, the floor just behind it is within the margin and it stays.
-    let phantom = [Vec2::new(1.0, 0.0)];
-    let (floor, _) = view_of(&cam, &Pose2::IDENTITY, &[]);
-    let after_floor = |cfg: FreeSpaceConfig| {
-        let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&floor, &cam, &Pose2::IDENTITY, 0.0, &phantom, &[], None);
-        let first = free.corridor_free_distance(0.0);
-        free.update(&floor, &cam, &Pose2::IDENTITY, 0.1);
-        (first, free.corridor_free_distance(0.0))
-    };
-    let (first, kept) = after_floor(off);
-    assert!(first < 0.9, "the phantom blocks the way: {first} m");
-    assert_eq!(kept, first, "off: the floor behind it does not clear it");
-    let (_, cleared) = after_floor(on);
-    assert!(cleared > 2.0, "on: the floor beyond it clears it: {cleared} m");
-}
-
 #[test]
 fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it() {
     // The depth network put a 0.2 m tall phantom 1 m ahead on open floor,
@@ -1234,17 +722,13 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
     let (truth, floor_only) = view_of(&cam, &Pose2::IDENTITY, &[]);
     let later = |cfg: FreeSpaceConfig, depth: &DepthImage, mask: &SegMask| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&short, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&with_phantom));
+        free.update_with(&short, &cam, &Pose2::IDENTITY, 0.0, &none(), Some(&with_phantom));
         let first = free.corridor_free_distance(0.0);
-        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(mask));
+        free.update_with(depth, &cam, &Pose2::IDENTITY, 0.1, &none(), Some(mask));
         (first, free.corridor_free_distance(0.0))
     };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.clearing_trusts_segmentation, "opt-in");
-    let on = FreeSpaceConfig {
-        clearing_trusts_segmentation: true,
-        ..off
-    };
+    assert_eq!(FreeSpaceConfig::default().sources.depth.clearing, Clearing::Depth);
+    let (off, on) = (declared(Clearing::Depth), declared(Clearing::DepthAndSegmentation));
     let (first, kept) = later(off, &short, &floor_only);
     assert!(first < 0.9, "the phantom blocks the way: {first} m");
     assert_eq!(kept, first, "off: the depth map, read short again, keeps it");
@@ -1259,10 +743,10 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
     // chair box: light legs) is not the segmentation's to clear.
     let foot = |cfg: FreeSpaceConfig| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.set_baseless_feet([Vec2::new(1.0, 0.0)]);
-        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.0, &[], &[], Some(&floor_only));
+        let foot = obs(ObstacleSource::BaselessBox, &[Vec2::new(1.0, 0.0)]);
+        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.0, &foot, Some(&floor_only));
         let first = free.corridor_free_distance(0.0);
-        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&floor_only));
+        free.update_with(&truth, &cam, &Pose2::IDENTITY, 0.1, &none(), Some(&floor_only));
         (first, free.corridor_free_distance(0.0))
     };
     let (first_foot, kept_foot) = foot(on);
@@ -1281,8 +765,8 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
     // A wall 2 m ahead, a phantom point remembered 1.6 m ahead, and a frame
     // whose depth map reads the wall 20 % short (at 1.6 m) above floor the
     // segmentation sees running up to the wall's base: the frame's own wall
-    // points lie no nearer than that base (`wall_base_bound`), and with the
-    // setting the phantom is judged by the same belief.
+    // points lie no nearer than that base, and cleared by the segmentation
+    // the phantom is judged by the same belief.
     let wall = depth_of(&cam, Some(2.0), &[]);
     let k = cam.intrinsics;
     let mut mask = SegMask::filled(k.width_px, k.height_px, SegClass::Wall);
@@ -1305,16 +789,15 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
             &cam,
             &Pose2::IDENTITY,
             0.0,
-            &[Vec2::new(1.6, 0.0)],
-            &[],
+            &obs(ObstacleSource::FloorEdge, &[Vec2::new(1.6, 0.0)]),
             Some(&mask),
         );
-        free.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&mask));
+        free.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &none(), Some(&mask));
         free.corridor_free_distance(0.0)
     };
     let (kept, cleared) = (before_wall(off), before_wall(on));
     let mut alone = FreeSpacePlanner::new(on, 0.176);
-    alone.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &[], &[], Some(&mask));
+    alone.update_with(&wall_short, &cam, &Pose2::IDENTITY, 0.1, &none(), Some(&mask));
     let wall_alone = alone.corridor_free_distance(0.0);
     assert!(kept < 1.45, "off: the short wall keeps the phantom: {kept} m");
     assert_eq!(cleared, wall_alone, "on: only this frame's wall bounds the way");
@@ -1331,24 +814,31 @@ fn a_robot_that_stands_still_forgets_nothing_beside_it_when_the_memory_pauses() 
     let (depth, mask) = view_of(&cam, &Pose2::IDENTITY, &[]);
     let frames = |cfg: FreeSpaceConfig, still_secs: u32, then_moving_secs: u32| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &[leg], &[], Some(&mask));
+        free.update_with(
+            &depth,
+            &cam,
+            &Pose2::IDENTITY,
+            0.0,
+            &obs(ObstacleSource::FloorEdge, &[leg]),
+            Some(&mask),
+        );
         assert!(free.nearest_obstacle_m() < 0.15, "remembered beside the body");
         for t in 1..=still_secs {
-            free.update_with(&depth, &cam, &Pose2::IDENTITY, f64::from(t), &[], &[], Some(&mask));
+            free.update_with(&depth, &cam, &Pose2::IDENTITY, f64::from(t), &none(), Some(&mask));
         }
         for i in 1..=then_moving_secs {
             // 2 cm a second forwards: the leg falls behind, still out of view.
             let pose = Pose2::new(0.02 * f64::from(i), 0.0, 0.0);
             let stamp_secs = f64::from(still_secs + i);
-            free.update_with(&depth, &cam, &pose, stamp_secs, &[], &[], Some(&mask));
+            free.update_with(&depth, &cam, &pose, stamp_secs, &none(), Some(&mask));
         }
         free.memory()
             .cells()
             .map(|c| c.age_secs)
             .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))))
     };
-    let off = FreeSpaceConfig::default();
-    assert!(!off.memory_pauses_while_still, "opt-in");
+    let off = declared(Clearing::Depth);
+    assert!(!FreeSpaceConfig::default().memory_pauses_while_still, "opt-in");
     let on = FreeSpaceConfig {
         memory_pauses_while_still: true,
         ..off
@@ -1380,7 +870,7 @@ fn a_tight_spot_is_left_the_way_the_robot_came_in() {
             retrace_tight_spots: retrace,
             ..SweepConfig::default()
         });
-        let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
+        let mut free = FreeSpacePlanner::new(declared(Clearing::Depth), 0.176);
         let empty = DepthImage::filled(160, 120, 0.0);
         let mut pose = Pose2::IDENTITY;
         let dt = 0.1;
@@ -1397,7 +887,14 @@ fn a_tight_spot_is_left_the_way_the_robot_came_in() {
                 })
                 .collect();
             let stamp_secs = f64::from(frame) * dt;
-            free.update_with(&empty, &cam, &pose, stamp_secs, &[], &feet, None);
+            free.update_with(
+                &empty,
+                &cam,
+                &pose,
+                stamp_secs,
+                &obs(ObstacleSource::BoxFeet, &feet),
+                None,
+            );
             let dets: Vec<_> = if b.collected() == 0 {
                 detection_at(&cam, &pose, item).into_iter().collect()
             } else {

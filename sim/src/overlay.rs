@@ -203,8 +203,8 @@ pub fn annotate(
 /// (true pose; a chair leg at least a dot); the robot's disc and
 /// the camera's field of view, with the nearest floor in view (the band
 /// below the view lies between it and the body); the obstacle memory:
-/// white a depth or floor-edge point, orange a detected foot, magenta a
-/// boxed base, brighter when seen this frame.
+/// white a depth or floor-edge point, orange a cell a source's hold keeps
+/// (a detected foot), brighter when seen this frame.
 fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32, font: f32) -> RgbImage {
     let mut img = RgbImage::filled(w, h, [14, 16, 22]);
     let (ahead_m, behind_m) = (1.6f32, 0.4f32);
@@ -290,13 +290,7 @@ fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32
     for cell in m.free.memory().cells() {
         let r = robot_from_odom.transform_point(cell.point_odom);
         let (x, y) = to_px(Vec2::new(r[0] as f32, r[1] as f32));
-        let color = if cell.base {
-            draw::MAGENTA
-        } else if cell.detected {
-            draw::ORANGE
-        } else {
-            [220, 220, 220]
-        };
+        let color = if cell.held { draw::ORANGE } else { [220, 220, 220] };
         let now = (cell.last_secs - dbg.stamp_secs).abs() < 1e-9;
         c.disc(x, y, if now { 2.5 } else { 1.5 }, color);
     }

@@ -7,7 +7,8 @@ The navigator places a furniture, dustbin or plant-pot box's feet on its
 bottom edge only in columns where the sweep segmenter sees something other
 than floor there (`obstacle_feet` in navigator/src/navigator.rs: a doorway
 taken for furniture stands on nothing). A box with no such column gives no
-feet at all, unless `[navigator.free_space] baseless_boxes_block` is set.
+feet at all, unless the `baseless_box` obstacle source is declared
+(`[navigator.free_space.sources]`, on in the monocular profile).
 This script runs both shipped networks (ONNX Runtime, no PyTorch) on a
 split, applies the same column test to every floor-obstacle box at the
 detector's threshold, and prints, for boxes with and without a standing

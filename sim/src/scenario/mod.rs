@@ -17,7 +17,7 @@ use navigator::perception::WallObjectClass;
 use crate::perturb::PerturbConfig;
 use navigator::sweep::SweepConfig;
 use navigator::wallfollow::WallFollowConfig;
-use navigator::{NavigatorConfig, Pose2, Task};
+use navigator::{DepthKind, NavigatorConfig, Pose2, Profile, Provides, Task};
 use serde::{Deserialize, Serialize};
 
 use crate::faults::FaultConfig;
@@ -115,7 +115,10 @@ struct RawScenario {
     base: BaseConfig,
     #[serde(default)]
     physics: Option<PhysicsConfig>,
+    /// Parsed for its errors (unknown keys, wrong types, with their lines);
+    /// the settings are resolved on the profile ([`resolve_settings`]).
     #[serde(default)]
+    #[expect(dead_code, reason = "parsed for its errors; resolved by `resolve_settings`")]
     navigator: NavigatorConfig,
     #[serde(default)]
     criteria: Criteria,
@@ -126,8 +129,11 @@ struct RawScenario {
 
 #[derive(Debug, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-// Parsed once per scenario file, like `navigator::Task`.
+// Parsed once per scenario file, like `navigator::Task`, for its errors
+// (unknown keys, wrong types, with their lines); the settings are resolved
+// on the profile (`resolve_settings`).
 #[allow(clippy::large_enum_variant)]
+#[expect(dead_code, reason = "parsed for its errors; resolved by `resolve_settings`")]
 enum RawTask {
     Sweep(SweepConfig),
     WallFollow(WallFollowConfig),
@@ -367,6 +373,95 @@ pub struct Scenario {
     pub learned_criteria: Option<Criteria>,
 }
 
+/// What a scenario's perception modules provide the navigator.
+pub fn provides(p: &PerceptionConfig) -> Provides {
+    Provides {
+        depth: match p.depth {
+            DepthChoice::Oracle => DepthKind::Truth,
+            DepthChoice::Sensor => DepthKind::Sensor,
+            DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta => DepthKind::Estimated,
+        },
+        segmentation: p.segmenter != ModuleChoice::None,
+        obstacle_detector: p.wall_objects != ModuleChoice::None,
+        networks: [p.litter, p.wall_objects, p.segmenter].contains(&ModuleChoice::Learned)
+            || matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta),
+    }
+}
+
+/// The navigator's and the task's settings of a scenario document: those of
+/// its profile (`navigator.profile`, else the one that suits `perception`;
+/// see [`NavigatorConfig::for_perception`]) with the file's `[navigator]`
+/// and `[task]` keys on top, key by key. The sweep's seed is mixed with the
+/// scenario's.
+pub fn resolve_settings(
+    doc: &toml::Table,
+    file: &Path,
+    perception: &PerceptionConfig,
+    seed: u64,
+) -> Result<(NavigatorConfig, Task), LoadError> {
+    let err = |field: &str, reason: String| LoadError::invalid(file, field, reason);
+    let table = |key: &str| {
+        doc.get(key)
+            .and_then(toml::Value::as_table)
+            .cloned()
+            .unwrap_or_default()
+    };
+    let nav_keys = table("navigator");
+    let named = match nav_keys.get("profile") {
+        Some(v) => Some(
+            v.clone()
+                .try_into::<Profile>()
+                .map_err(|e| err("navigator.profile", e.to_string()))?,
+        ),
+        None => None,
+    };
+    let base = match named {
+        Some(p) => NavigatorConfig::for_profile(p),
+        None => NavigatorConfig::for_perception(&provides(perception)),
+    };
+    let navigator: NavigatorConfig = layered(&base, &nav_keys).map_err(|e| err("navigator", e))?;
+    let mut task_keys = table("task");
+    let kind = task_keys.remove("kind");
+    let task = match kind.as_ref().and_then(toml::Value::as_str) {
+        Some("sweep") => {
+            let s: SweepConfig =
+                layered(&SweepConfig::for_profile(navigator.profile), &task_keys).map_err(|e| err("task", e))?;
+            Task::Sweep(SweepConfig {
+                seed: s.seed ^ seed,
+                ..s
+            })
+        }
+        Some("wall_follow") => {
+            Task::WallFollow(layered(&WallFollowConfig::default(), &task_keys).map_err(|e| err("task", e))?)
+        }
+        other => {
+            return Err(err(
+                "task.kind",
+                format!("must be `sweep` or `wall_follow`, got {other:?}"),
+            ));
+        }
+    };
+    Ok((navigator, task))
+}
+
+/// `base` with the keys of `overrides` set on it, tables merged key by key.
+fn layered<T: Serialize + serde::de::DeserializeOwned>(base: &T, overrides: &toml::Table) -> Result<T, String> {
+    fn merge(into: &mut toml::Table, from: &toml::Table) {
+        for (k, v) in from {
+            match (into.get_mut(k), v) {
+                (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+                _ => {
+                    into.insert(k.clone(), v.clone());
+                }
+            }
+        }
+    }
+    let mut merged = toml::Table::try_from(base).map_err(|e| e.to_string())?;
+    merge(&mut merged, overrides);
+    let value = toml::Value::Table(merged);
+    serde_path_to_error::deserialize(value).map_err(|e| format!("{}: {}", e.path(), e.inner()))
+}
+
 impl Scenario {
     pub fn from_file(path: &Path) -> Result<Scenario, LoadError> {
         let text = read_source(path)?;
@@ -544,35 +639,6 @@ impl Scenario {
                 ),
             ));
         }
-        let slic = raw.navigator.slic;
-        if !(4..=5000).contains(&slic.num_superpixels) {
-            return Err(err(
-                "navigator.slic.num_superpixels",
-                format!("must lie in 4..=5000, got {}", slic.num_superpixels),
-            ));
-        }
-        if !(1..=100).contains(&slic.iterations) || slic.compactness.is_nan() || slic.compactness <= 0.0 {
-            return Err(err(
-                "navigator.slic",
-                format!(
-                    "iterations must lie in 1..=100 and compactness be positive, got {} and {}",
-                    slic.iterations, slic.compactness
-                ),
-            ));
-        }
-        if !(8..=4096).contains(&raw.navigator.slic_max_width_px) {
-            return Err(err(
-                "navigator.slic_max_width_px",
-                format!("must lie in 8..=4096, got {}", raw.navigator.slic_max_width_px),
-            ));
-        }
-        let a = raw.navigator.max_frame_age_secs;
-        if !(a.is_finite() && a > 0.0 && a <= 60.0) {
-            return Err(err(
-                "navigator.max_frame_age_secs",
-                format!("must lie in (0, 60] s, got {a}"),
-            ));
-        }
         let mut p = raw.perception;
         if let Some(m) = &p.models {
             p.models = Some(base.join(m));
@@ -601,8 +667,10 @@ impl Scenario {
             let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
             crate::learned::open(&dir, p.threads).map_err(|e| err("perception.models", e.to_string()))?;
         }
-        let task = match raw.task {
-            RawTask::Sweep(s) => {
+        // The task's table was parsed whole (its keys and types checked); its
+        // settings are resolved below, with the navigator's.
+        match raw.task {
+            RawTask::Sweep(_) => {
                 if !matches!(robot.tool, CleaningTool::Intake { .. }) {
                     return Err(err(
                         "task.kind",
@@ -615,128 +683,24 @@ impl Scenario {
                         "sweeping needs a litter detector (`oracle` or `learned`)".into(),
                     ));
                 }
-                for (f, v) in [
-                    ("task.cruise_speed_mps", s.cruise_speed_mps),
-                    ("task.approach_speed_mps", s.approach_speed_mps),
-                ] {
-                    if !(v > 0.0 && v <= 2.0) {
-                        return Err(err(f, format!("must be a speed in (0, 2] m/s, got {v}")));
-                    }
-                }
-                if !(s.coverage_cell_m >= 0.05 && s.coverage_cell_m <= 2.0) {
-                    return Err(err(
-                        "task.coverage_cell_m",
-                        format!("must lie in [0.05, 2] m, got {}", s.coverage_cell_m),
-                    ));
-                }
-                if !(0..=50).contains(&s.frontier_gain_radius_cells) {
-                    return Err(err(
-                        "task.frontier_gain_radius_cells",
-                        format!("must lie in 0..=50 cells, got {}", s.frontier_gain_radius_cells),
-                    ));
-                }
-                if !(s.inspect_item_size_m > 0.0 && s.inspect_item_size_m < 1.0) {
-                    return Err(err(
-                        "task.inspect_item_size_m",
-                        format!("must be an item size in 0..1 m, got {}", s.inspect_item_size_m),
-                    ));
-                }
-                if !(s.far_miss_weight > 0.0 && s.far_miss_weight <= 1.0) {
-                    return Err(err(
-                        "task.far_miss_weight",
-                        format!("must lie in (0, 1], got {}", s.far_miss_weight),
-                    ));
-                }
-                if !(s.inspect_item_px >= 1.0 && s.inspect_item_px.is_finite()) {
-                    return Err(err(
-                        "task.inspect_item_px",
-                        format!("must be an apparent size of 1 pixel or more, got {}", s.inspect_item_px),
-                    ));
-                }
-                if !(s.tight_spot_clearance_m >= 0.0 && s.tight_spot_clearance_m < 2.0) {
-                    return Err(err(
-                        "task.tight_spot_clearance_m",
-                        format!("must lie in 0..2 m, got {}", s.tight_spot_clearance_m),
-                    ));
-                }
-                if !(s.approach_held_secs >= 0.0 && s.approach_held_secs.is_finite()) {
-                    return Err(err(
-                        "task.approach_held_secs",
-                        format!("must be a duration of 0 s (off) or more, got {}", s.approach_held_secs),
-                    ));
-                }
-                if !(s.retrace_m > 0.0 && s.retrace_m <= 5.0) {
-                    return Err(err(
-                        "task.retrace_m",
-                        format!(
-                            "must lie in (0, 5] m (the path the robot remembers), got {}",
-                            s.retrace_m
-                        ),
-                    ));
-                }
-                let m = &s.map;
-                if !(m.cell_m >= 0.02 && m.cell_m <= 1.0) {
-                    return Err(err(
-                        "task.map.cell_m",
-                        format!("must lie in [0.02, 1] m, got {}", m.cell_m),
-                    ));
-                }
-                if !(1..=4000).contains(&m.max_cells_per_side) {
-                    return Err(err(
-                        "task.map.max_cells_per_side",
-                        format!("must lie in 1..=4000, got {}", m.max_cells_per_side),
-                    ));
-                }
-                if !(m.see_over_m >= 0.0 && m.see_over_m.is_finite()) {
-                    return Err(err(
-                        "task.map.see_over_m",
-                        format!("must be a height of 0 m or more, got {}", m.see_over_m),
-                    ));
-                }
-                if !(m.hit_log_odds > 0.0 && m.miss_log_odds > 0.0 && m.max_log_odds > 0.0) {
-                    return Err(err(
-                        "task.map.hit_log_odds",
-                        "hit, miss and max log-odds must be positive".into(),
-                    ));
-                }
-                Task::Sweep(SweepConfig {
-                    seed: s.seed ^ raw.seed,
-                    ..s
-                })
             }
-            RawTask::WallFollow(w) => {
+            RawTask::WallFollow(_) => {
                 if p.segmenter == ModuleChoice::None {
                     return Err(err(
                         "perception.segmenter",
                         "wall following needs a wall/floor segmenter".into(),
                     ));
                 }
-                if !(w.offset_m.is_finite() && w.offset_m >= 0.0 && w.offset_m < 2.0) {
-                    return Err(err("task.offset_m", format!("must lie in 0..2 m, got {}", w.offset_m)));
-                }
-                if !(w.lookahead_m > 0.05 && w.lookahead_m < 5.0) {
-                    return Err(err(
-                        "task.lookahead_m",
-                        format!("must lie in 0.05..5 m, got {}", w.lookahead_m),
-                    ));
-                }
-                if !(w.speed_mps > 0.0 && w.speed_mps <= robot.drive.max_speed_mps) {
-                    return Err(err(
-                        "task.speed_mps",
-                        format!(
-                            "must lie in (0, {}] (the robot's limit), got {}",
-                            robot.drive.max_speed_mps, w.speed_mps
-                        ),
-                    ));
-                }
-                if let Some(d) = w.distance_m
-                    && !(d > 0.0 && d.is_finite())
-                {
-                    return Err(err("task.distance_m", format!("must be positive, got {d}")));
-                }
-                Task::WallFollow(w)
             }
-        };
+        }
+        let doc: toml::Table = toml::from_str(text).map_err(|e| err("(document)", e.to_string()))?;
+        let (navigator, task) = resolve_settings(&doc, file, &p, raw.seed)?;
+        task.validate(robot.drive.max_speed_mps)
+            .map_err(|e| err(&format!("task.{}", e.field), e.reason))?;
+        navigator
+            .validate()
+            .and_then(|()| navigator.check_perception(&task, &provides(&p)))
+            .map_err(|e| err(&format!("navigator.{}", e.field), e.reason))?;
         if p.depth == DepthChoice::Sensor && !robot.camera.has_depth {
             return Err(err(
                 "perception.depth",
@@ -801,7 +765,7 @@ impl Scenario {
             base: raw.base,
             learned_criteria: raw.learned_criteria,
             physics,
-            navigator: raw.navigator,
+            navigator,
             criteria: raw.criteria,
         })
     }
@@ -870,19 +834,12 @@ impl Scenario {
     /// segmentation (wall following) become `learned`; oracle depth becomes
     /// the robot's depth sensor where it has one and the RGB-Delta network
     /// where it has a plain camera (a real sensor stays). A sweep on a depth
-    /// network also bounds free space by the learned floor segmentation and
-    /// the learned obstacle detector (`navigator.floor_edge_obstacles`,
-    /// `navigator.obstacle_boxes`), with the depth network and the
-    /// segmenter on a second thread (`navigator.parallel_perception`), and
-    /// turns on `navigator.free_space.baseless_boxes_block`,
-    /// `navigator.free_space.clearing_trusts_segmentation`,
-    /// `navigator.free_space.memory_pauses_while_still` and
-    /// `task.retrace_tight_spots` where the file does not set them, and sets
-    /// `task.approach_held_secs` to 3 s where it does not. Judged
-    /// by `[learned_criteria]` when the file has them.
+    /// network also runs the learned segmenter and floor-obstacle detector
+    /// (unless the file has them `none`). The navigator's and the task's
+    /// settings are resolved again for the new perception (its profile, the
+    /// file's keys on top; see [`resolve_settings`]). Judged by
+    /// `[learned_criteria]` when the file has them.
     pub fn with_learned_perception(&self) -> Result<Scenario, LoadError> {
-        /// `task.approach_held_secs` for learned sweeps.
-        const LEARNED_APPROACH_HELD_SECS: f64 = 3.0;
         let mut sc = self.clone();
         let sweep = matches!(sc.task, Task::Sweep(_));
         let p = &mut sc.perception;
@@ -910,55 +867,27 @@ impl Scenario {
             };
         }
         // Monocular depth misses thin chair legs and misjudges walls seen
-        // close up: a sweep on it also bounds free space by the segmented
-        // floor and takes floor obstacles from the obstacle detector.
+        // close up: a sweep on it also reads the segmented floor and the
+        // floor-obstacle detector, which the monocular profile declares as
+        // obstacle sources.
         if sweep && matches!(p.depth, DepthChoice::LearnedRgb | DepthChoice::LearnedRgbDelta) {
             for m in [&mut p.wall_objects, &mut p.segmenter] {
                 if *m != ModuleChoice::None {
                     *m = ModuleChoice::Learned;
                 }
             }
-            sc.navigator.obstacle_boxes = p.wall_objects == ModuleChoice::Learned;
-            sc.navigator.floor_edge_obstacles = p.segmenter == ModuleChoice::Learned;
-            // Four networks per frame: depth and segmentation on a second core.
-            sc.navigator.parallel_perception = true;
-            // What none of those networks shows is left to rules, unless
-            // the file sets them: the detector's chair boxes whose legs the
-            // segmentation calls floor block (`baseless_boxes_block`), and a
-            // tight spot is left the way in (`retrace_tight_spots`;
-            // docs/decisions/0011-retrace-tight-spots-and-baseless-boxes.md).
-            let doc = toml::Value::Table(toml::from_str(&self.source_text).unwrap_or_default());
-            let in_file = |path: &[&str]| path.iter().try_fold(&doc, |v, k| v.get(*k)).is_some();
-            if !in_file(&["navigator", "free_space", "baseless_boxes_block"]) {
-                sc.navigator.free_space.baseless_boxes_block = true;
-            }
-            // And the obstacle memory is cleared by what the segmentation
-            // sees (`clearing_trusts_segmentation`), is kept while the robot
-            // stands still (`memory_pauses_while_still`), and an approach
-            // held still is a blocked one (`approach_held_secs`;
-            // docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
-            let free_space = &mut sc.navigator.free_space;
-            if !in_file(&["navigator", "free_space", "clearing_trusts_segmentation"]) {
-                free_space.clearing_trusts_segmentation = true;
-            }
-            if !in_file(&["navigator", "free_space", "memory_pauses_while_still"]) {
-                free_space.memory_pauses_while_still = true;
-            }
-            if let Task::Sweep(cfg) = &mut sc.task {
-                if !in_file(&["task", "retrace_tight_spots"]) {
-                    cfg.retrace_tight_spots = true;
-                }
-                // A robot that forgets nothing while it waits must not wait
-                // long: an approach held still for 3 s is a blocked one.
-                if !in_file(&["task", "approach_held_secs"]) {
-                    cfg.approach_held_secs = LEARNED_APPROACH_HELD_SECS;
-                }
-            }
         }
-        // Wall following on two networks: the detector beside the segmenter.
-        if !sweep && p.wall_objects == ModuleChoice::Learned && p.segmenter == ModuleChoice::Learned {
-            sc.navigator.parallel_perception = true;
-        }
+        // The navigator's settings follow the new perception: its profile,
+        // with the file's keys on top.
+        let doc: toml::Table = toml::from_str(&self.source_text)
+            .map_err(|e| LoadError::invalid(&self.source, "(document)", e.to_string()))?;
+        let (navigator, task) = resolve_settings(&doc, &self.source, &sc.perception, self.seed)?;
+        navigator
+            .check_perception(&task, &provides(&sc.perception))
+            .map_err(|e| LoadError::invalid(&self.source, format!("navigator.{}", e.field), e.reason))?;
+        sc.navigator = navigator;
+        sc.task = task;
+        let p = &sc.perception;
         let dir = p.models.clone().unwrap_or_else(crate::learned::default_models_dir);
         crate::learned::open(&dir, p.threads)
             .map_err(|e| LoadError::invalid(&self.source, "perception.models", e.to_string()))?;

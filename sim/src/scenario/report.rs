@@ -314,7 +314,7 @@ pub struct BlockReport {
     pub by_litter: usize,
     pub by_phantom: usize,
     /// The phantom blocks by what gave the navigator their point.
-    pub phantom_sources: std::collections::BTreeMap<navigator::freespace::PointSource, usize>,
+    pub phantom_sources: std::collections::BTreeMap<navigator::freespace::ObstacleSource, usize>,
     /// Targets given up as unreachable, and those whose last block was by a
     /// litter item or a phantom point.
     pub targets_unreachable: usize,

@@ -387,7 +387,7 @@ mod tests {
             free_m: 0.1,
             needed_m: 0.5,
             obstacle_odom: Some([1.0, 0.0]),
-            obstacle_source: Some(navigator::freespace::PointSource::FloorEdge),
+            obstacle_source: Some(navigator::freespace::ObstacleSource::FloorEdge),
         }
     }
 
@@ -420,7 +420,7 @@ mod tests {
                 path_blocked: 7,
                 by_litter: 1,
                 by_phantom: 4,
-                phantom_sources: [(navigator::freespace::PointSource::FloorEdge, 4)].into(),
+                phantom_sources: [(navigator::freespace::ObstacleSource::FloorEdge, 4)].into(),
                 targets_unreachable: 5,
                 unreachable_after_litter: 1,
                 unreachable_after_phantom: 1,
