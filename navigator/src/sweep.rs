@@ -591,8 +591,74 @@ impl SweepBehavior {
         }
     }
 
+    /// One frame, in stages: what the robot's motion and the frame add to
+    /// its maps (`observe`), litter tracks and the targets they make
+    /// (`track`, `retarget`), the frontier to explore towards (`guidance`),
+    /// then the current state's own step.
     pub fn step(&mut self, input: &SweepInput<'_>) -> SweepDecision {
         self.events.clear();
+        let pose = input.odom_from_robot;
+        let (turned, moved) = self.observe(input);
+        self.track(input);
+        let mut decision = SweepDecision {
+            stop_margin_m: self.cfg.stop_margin_m,
+            ..Default::default()
+        };
+        // Something seen or remembered close by (`retrace_tight_spots` only),
+        // and a path to leave along.
+        let near_obstacle = self.cfg.retrace_tight_spots
+            && f64::from(input.free.nearest_obstacle_m()) < self.cfg.tight_spot_clearance_m;
+        let tight = near_obstacle && self.trail.len() >= 2;
+        self.retarget(input);
+        let (frontier_bearing, path_heading) = self.guidance(input, &mut decision);
+        let s = StepContext {
+            input,
+            pose,
+            inv: pose.inverse(),
+            turned,
+            moved,
+            near_obstacle,
+            tight,
+            frontier_bearing,
+            path_heading,
+        };
+        match self.state {
+            SweepState::Inspection {
+                turned_rad,
+                direction,
+                limit_rad,
+            } => self.inspect(&s, turned_rad, direction, limit_rad, &mut decision),
+            SweepState::Targeting { track, since_secs } => self.face_target(&s, track, since_secs, &mut decision),
+            SweepState::Approach { track, since_secs } => self.approach(&s, track, since_secs, &mut decision),
+            SweepState::Detour {
+                track,
+                heading_odom_rad,
+                until_m,
+                since_secs,
+            } => self.detour(&s, track, heading_odom_rad, until_m, since_secs, &mut decision),
+            SweepState::Exploration {
+                heading_odom_rad,
+                travelled_m,
+            } => self.explore(&s, heading_odom_rad, travelled_m, &mut decision),
+            SweepState::Reorient {
+                target_yaw_rad,
+                turned_rad,
+            } => self.reorient(&s, target_yaw_rad, turned_rad, &mut decision),
+            SweepState::Escape { direction, turned_rad } => self.escape(&s, direction, turned_rad, &mut decision),
+            SweepState::Retrace {
+                travelled_m,
+                since_secs,
+            } => self.retrace(&s, travelled_m, since_secs, &mut decision),
+        }
+        let forward = decision.v_mps > 0.0 && matches!(self.state, SweepState::Approach { .. });
+        self.last_step = Some((input.stamp_secs, forward));
+        decision
+    }
+
+    /// The robot's motion since the last frame (turned, moved), and what it
+    /// and the frame add: the held time of an approach, the trail, coverage,
+    /// the floor seen and the map. Returns the turn and the distance moved.
+    fn observe(&mut self, input: &SweepInput<'_>) -> (f64, f64) {
         let pose = input.odom_from_robot;
         let turned = self
             .last_pose
@@ -640,14 +706,19 @@ impl SweepBehavior {
             input.free.frame_obstacles_odom(),
             ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
         );
+        (turned, moved)
+    }
 
+    /// Litter tracks and what the robot drove over; a target the tracker
+    /// dropped ends in a short look around, and its spot is remembered.
+    fn track(&mut self, input: &SweepInput<'_>) {
+        let pose = input.odom_from_robot;
         let target_before = match self.state {
             SweepState::Targeting { track, .. }
             | SweepState::Approach { track, .. }
             | SweepState::Detour { track, .. } => self.tracker.get(track).map(|t| t.position()),
             _ => None,
         };
-        // Environment perception: litter tracks and what the robot drove over.
         let upd = self
             .tracker
             .update(input.detections, &input.camera, input.depth, &pose, input.stamp_secs);
@@ -696,24 +767,15 @@ impl SweepBehavior {
                 limit_rad: std::f64::consts::FRAC_PI_2,
             };
         }
-        let mut decision = SweepDecision {
-            stop_margin_m: self.cfg.stop_margin_m,
-            ..Default::default()
-        };
-        let inv = pose.inverse();
-        // Something seen or remembered close by (`retrace_tight_spots` only),
-        // and a path to leave along.
-        let near_obstacle = self.cfg.retrace_tight_spots
-            && f64::from(input.free.nearest_obstacle_m()) < self.cfg.tight_spot_clearance_m;
-        let tight = near_obstacle && self.trail.len() >= 2;
-        let retrace = SweepState::Retrace {
-            travelled_m: 0.0,
-            since_secs: input.stamp_secs,
-        };
+    }
 
+    /// A target interrupts inspection, exploration, escape and reorienting;
+    /// a target chased longer than `target_timeout_secs` is given up for
+    /// `retry_after_secs`.
+    fn retarget(&mut self, input: &SweepInput<'_>) {
+        let pose = input.odom_from_robot;
         let retry = self.cfg.retry_after_secs;
         self.lost_spots.retain(|(_, t, _)| input.stamp_secs - t < retry);
-        // Targets interrupt inspection, exploration and escape.
         if matches!(
             self.state,
             SweepState::Inspection { .. }
@@ -728,8 +790,6 @@ impl SweepBehavior {
                 since_secs: input.stamp_secs,
             };
         }
-
-        // Timeouts on targets.
         if let SweepState::Targeting { track, since_secs }
         | SweepState::Approach { track, since_secs }
         | SweepState::Detour { track, since_secs, .. } = self.state
@@ -744,7 +804,14 @@ impl SweepBehavior {
                 limit_rad: std::f64::consts::FRAC_PI_2,
             };
         }
+    }
 
+    /// The frontier to explore towards (into `decision`), its bearing, and
+    /// the map path's heading while the camera sees the corridor along it
+    /// free.
+    fn guidance(&mut self, input: &SweepInput<'_>, decision: &mut SweepDecision) -> (Option<f32>, Option<f32>) {
+        let pose = input.odom_from_robot;
+        let inv = pose.inverse();
         let frontier = self.update_frontier(
             &pose,
             input.stamp_secs,
@@ -756,317 +823,368 @@ impl SweepBehavior {
             r[1].atan2(r[0]) as f32
         });
         decision.frontier = frontier.map(|f| f.0);
-        // Following a map path: its bearing, while the camera sees the corridor along it free.
         let path_heading = frontier_bearing.filter(|b| {
             !self.path.is_empty()
                 && b.abs() <= input.free.fov_half_rad()
                 && input.free.corridor_free_distance(*b) > 0.35
         });
-        let novelty = |b: f32| {
-            let n = self.novelty(&pose, b);
-            match frontier_bearing {
-                Some(fb) => n * (1.0 + 1.5 * (b - fb).cos().max(0.0)),
-                None => n,
-            }
-        };
-        match self.state {
-            SweepState::Inspection {
+        (frontier_bearing, path_heading)
+    }
+
+    /// Novelty of heading `b`, raised towards the frontier's bearing.
+    fn novelty_towards(&self, s: &StepContext<'_, '_>, b: f32) -> f32 {
+        let n = self.novelty(&s.pose, b);
+        match s.frontier_bearing {
+            Some(fb) => n * (1.0 + 1.5 * (b - fb).cos().max(0.0)),
+            None => n,
+        }
+    }
+
+    /// A retrace starting now.
+    fn retrace_from(s: &StepContext<'_, '_>) -> SweepState {
+        SweepState::Retrace {
+            travelled_m: 0.0,
+            since_secs: s.input.stamp_secs,
+        }
+    }
+
+    fn inspect(
+        &mut self,
+        s: &StepContext<'_, '_>,
+        turned_rad: f64,
+        direction: f64,
+        limit_rad: f64,
+        decision: &mut SweepDecision,
+    ) {
+        let turned_rad = turned_rad + s.turned.abs();
+        if turned_rad >= limit_rad && s.tight {
+            self.state = Self::retrace_from(s);
+        } else if turned_rad >= limit_rad {
+            let fd = s
+                .input
+                .free
+                .choose(s.input.superpixels, &s.input.camera, &|b| self.novelty_towards(s, b));
+            decision.free_direction = fd;
+            let heading = s.pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0);
+            self.state = SweepState::Exploration {
+                heading_odom_rad: heading,
+                travelled_m: 0.0,
+            };
+        } else {
+            self.state = SweepState::Inspection {
                 turned_rad,
                 direction,
                 limit_rad,
-            } => {
-                let turned_rad = turned_rad + turned.abs();
-                if turned_rad >= limit_rad && tight {
-                    self.state = retrace;
-                } else if turned_rad >= limit_rad {
-                    let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
-                    decision.free_direction = fd;
-                    let heading = pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0);
-                    self.state = SweepState::Exploration {
-                        heading_odom_rad: heading,
-                        travelled_m: 0.0,
-                    };
-                } else {
-                    self.state = SweepState::Inspection {
-                        turned_rad,
-                        direction,
-                        limit_rad,
-                    };
-                    decision.w_radps = direction * self.cfg.inspect_turn_rate_radps;
-                }
-            }
-            SweepState::Targeting { track, since_secs } => {
-                if let Some(t) = self.tracker.get(track) {
-                    let r = inv.transform_point(t.position());
-                    let bearing = r[1].atan2(r[0]);
-                    decision.target = Some(track);
-                    decision.distance_to_target_m = Some(r[0].hypot(r[1]));
-                    if bearing.abs() <= self.cfg.center_tolerance_rad {
-                        self.state = SweepState::Approach { track, since_secs };
-                    } else {
-                        let w = (self.cfg.heading_gain * bearing)
-                            .clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
-                        decision.w_radps = w.signum() * w.abs().max(0.3);
-                    }
-                }
-            }
-            SweepState::Approach { track, since_secs } => {
-                if let Some(t) = self.tracker.get(track) {
-                    let r = inv.transform_point(t.position());
-                    let dist = r[0].hypot(r[1]);
-                    let bearing = r[1].atan2(r[0]);
-                    decision.target = Some(track);
-                    decision.distance_to_target_m = Some(dist);
-                    // Is the corridor towards the litter clear up to it?
-                    let free = f64::from(input.free.corridor_free_distance(bearing as f32));
-                    let reach = dist - f64::from(input.intake_max.x);
-                    let blocked_towards = free + 0.05 < reach && input.free.in_view(bearing as f32);
-                    // Held by the safety filter: what ends the corridor straight ahead holds it.
-                    let held = self.cfg.approach_held_secs > 0.0 && self.held_secs >= self.cfg.approach_held_secs;
-                    if blocked_towards || held {
-                        let along_rad = if blocked_towards { bearing as f32 } else { 0.0 };
-                        let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &pose, along_rad);
-                        self.events.push(SweepEvent::PathBlocked {
-                            track: Some(track),
-                            free_m: f64::from(input.free.corridor_free_distance(along_rad)),
-                            needed_m: reach - 0.05,
-                            obstacle_odom,
-                            obstacle_source,
-                        });
-                        let toward = |b: f32| 1.0 / (1.0 + 2.0 * (b - bearing as f32).abs());
-                        let fd = input.free.choose(input.superpixels, &input.camera, &toward);
-                        decision.free_direction = fd;
-                        match fd {
-                            Some(f) if f.free_distance_m > 0.4 => {
-                                self.state = SweepState::Detour {
-                                    track,
-                                    heading_odom_rad: pose.yaw_rad + f64::from(f.bearing_rad),
-                                    until_m: 0.5,
-                                    since_secs,
-                                };
-                            }
-                            _ => {
-                                self.tracker
-                                    .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
-                                self.events.push(SweepEvent::TargetUnreachable { track });
-                                self.state = if tight {
-                                    retrace
-                                } else {
-                                    SweepState::Escape {
-                                        direction: 1.0,
-                                        turned_rad: 0.0,
-                                    }
-                                };
-                            }
-                        }
-                    } else {
-                        // Slow down for the last stretch and creep onto litter near walls.
-                        let speed = if reach < 0.4 {
-                            self.cfg.approach_speed_mps * 0.6
-                        } else {
-                            self.cfg.approach_speed_mps
-                        };
-                        let speed = if reach < 0.5 {
-                            // Creeping: a smaller clearance, at a speed the robot can stop from within it.
-                            decision.stop_margin_m = self.cfg.creep_margin_m;
-                            speed.min(0.08)
-                        } else {
-                            speed
-                        };
-                        let (v, w) = self.steer(bearing, speed);
-                        decision.v_mps = v;
-                        decision.w_radps = w;
-                    }
-                }
-            }
-            SweepState::Detour {
-                track,
-                heading_odom_rad,
-                until_m,
-                since_secs,
-            } => {
-                let remaining = until_m - moved;
-                let bearing = wrap_angle(heading_odom_rad - pose.yaw_rad);
-                if remaining <= 0.0 || f64::from(input.free.corridor_free_distance(bearing as f32)) < 0.25 {
-                    self.state = SweepState::Targeting { track, since_secs };
-                } else {
-                    self.state = SweepState::Detour {
-                        track,
-                        heading_odom_rad,
-                        until_m: remaining,
-                        since_secs,
-                    };
-                    let (v, w) = self.steer(bearing, self.cfg.cruise_speed_mps * 0.8);
-                    decision.v_mps = v;
-                    decision.w_radps = w;
-                    decision.target = Some(track);
-                }
-            }
-            SweepState::Exploration {
-                heading_odom_rad,
-                travelled_m,
-            } => {
-                let travelled_m = travelled_m + moved;
-                // Direction calibration: re-plan every frame, keeping to the current heading when it is as good.
-                let current = wrap_angle(heading_odom_rad - pose.yaw_rad) as f32;
-                let keep = |b: f32| novelty(b) * (1.0 + 0.3 / (1.0 + 4.0 * (b - current).abs()));
-                let fd = input.free.choose(input.superpixels, &input.camera, &keep);
-                decision.free_direction = fd;
-                match fd {
-                    // A turn in a tight spot waits: leaving it would cross floor out of view.
-                    _ if travelled_m >= self.cfg.inspect_every_m && !near_obstacle => {
-                        self.state = SweepState::Inspection {
-                            turned_rad: 0.0,
-                            direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
-                            limit_rad: std::f64::consts::TAU,
-                        };
-                    }
-                    _ if frontier_bearing.is_some_and(|fb| fb.abs() > input.free.fov_half_rad() + 0.15)
-                        && travelled_m > 0.3 =>
-                    {
-                        // Along a map path, turning to face it is how the path is
-                        // followed; only a straight-line frontier counts turns.
-                        if self.path.is_empty() && self.frontier_reorients >= self.cfg.max_reorients_per_frontier {
-                            // Free space keeps leading away from it: give it up and keep exploring.
-                            self.abandon_frontier();
-                            self.state = SweepState::Exploration {
-                                heading_odom_rad,
-                                travelled_m,
-                            };
-                        } else {
-                            self.frontier_reorients += 1;
-                            let fb = f64::from(frontier_bearing.unwrap_or(0.0));
-                            self.state = SweepState::Reorient {
-                                target_yaw_rad: pose.yaw_rad + fb,
-                                turned_rad: 0.0,
-                            };
-                        }
-                    }
-                    _ if let Some(b) = path_heading => {
-                        self.state = SweepState::Exploration {
-                            heading_odom_rad: pose.yaw_rad + f64::from(b),
-                            travelled_m,
-                        };
-                        let (v, w) = self.steer(f64::from(b), self.cfg.cruise_speed_mps);
-                        decision.v_mps = v;
-                        decision.w_radps = w;
-                    }
-                    Some(f) if f64::from(f.free_distance_m) > EXPLORE_MIN_FREE_M => {
-                        let heading = pose.yaw_rad + f64::from(f.bearing_rad);
-                        self.state = SweepState::Exploration {
-                            heading_odom_rad: heading,
-                            travelled_m,
-                        };
-                        let (v, w) = self.steer(f64::from(f.bearing_rad), self.cfg.cruise_speed_mps);
-                        decision.v_mps = v;
-                        decision.w_radps = w;
-                    }
-                    _ => {
-                        let (obstacle_odom, obstacle_source) =
-                            fd.map_or((None, None), |f| blocker_odom(input.free, &pose, f.bearing_rad));
-                        self.events.push(SweepEvent::PathBlocked {
-                            track: None,
-                            free_m: fd.map_or(0.0, |f| f64::from(f.free_distance_m)),
-                            needed_m: EXPLORE_MIN_FREE_M,
-                            obstacle_odom,
-                            obstacle_source,
-                        });
-                        let profile = input.free.profile();
-                        let (l, r): (f32, f32) =
-                            profile
-                                .headings_rad
-                                .iter()
-                                .zip(&profile.free_m)
-                                .fold(
-                                    (0.0, 0.0),
-                                    |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) },
-                                );
-                        // Blocked while exploring, the robot turns in place until the
-                        // camera sees a way out: retracing here backed away from
-                        // every doorway post (the flat: 11 retraces, 2 items lost).
-                        self.state = SweepState::Escape {
-                            direction: if l >= r { 1.0 } else { -1.0 },
-                            turned_rad: 0.0,
-                        };
-                    }
-                }
-            }
-            SweepState::Reorient {
-                target_yaw_rad,
-                turned_rad,
-            } => {
-                let turned_rad = turned_rad + turned.abs();
-                let err = wrap_angle(target_yaw_rad - pose.yaw_rad);
-                if err.abs() < 0.2 || turned_rad > std::f64::consts::TAU {
-                    self.state = SweepState::Exploration {
-                        heading_odom_rad: target_yaw_rad,
-                        travelled_m: 0.0,
-                    };
-                } else {
-                    self.state = SweepState::Reorient {
-                        target_yaw_rad,
-                        turned_rad,
-                    };
-                    decision.w_radps = err.signum() * self.cfg.turn_rate_radps * 0.8;
-                }
-            }
-            SweepState::Escape { direction, turned_rad } => {
-                let turned_rad = turned_rad + turned.abs();
-                let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
-                decision.free_direction = fd;
-                if fd.is_some_and(|f| f.free_distance_m > 0.8 && f.bearing_rad.abs() < 0.3)
-                    || turned_rad > std::f64::consts::TAU
-                {
-                    self.state = SweepState::Exploration {
-                        heading_odom_rad: pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
-                        travelled_m: 0.0,
-                    };
-                } else {
-                    self.state = SweepState::Escape { direction, turned_rad };
-                    decision.w_radps = direction * self.cfg.turn_rate_radps * 0.8;
-                }
-            }
-            SweepState::Retrace {
-                travelled_m,
-                since_secs,
-            } => {
-                let travelled_m = travelled_m + moved;
-                let aim = self.trail.back().copied();
-                let done = (travelled_m >= self.cfg.retrace_m && !near_obstacle)
-                    || travelled_m >= 3.0 * self.cfg.retrace_m
-                    || input.stamp_secs - since_secs > RETRACE_TIMEOUT_SECS;
-                match aim {
-                    Some(p) if !done => {
-                        self.state = SweepState::Retrace {
-                            travelled_m,
-                            since_secs,
-                        };
-                        // Turn in place until facing the path closely: an arc
-                        // started at a wider angle leaves it by centimetres.
-                        let r = inv.transform_point(p);
-                        let bearing = r[1].atan2(r[0]);
-                        let w = (self.cfg.heading_gain * bearing)
-                            .clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
-                        if bearing.abs() > RETRACE_ALIGN_RAD {
-                            decision.w_radps = w.signum() * w.abs().max(0.4);
-                        } else {
-                            decision.v_mps = self.cfg.approach_speed_mps * 0.8;
-                            decision.w_radps = w;
-                        }
-                    }
-                    _ => {
-                        let fd = input.free.choose(input.superpixels, &input.camera, &novelty);
-                        decision.free_direction = fd;
-                        self.state = SweepState::Exploration {
-                            heading_odom_rad: pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
-                            travelled_m: 0.0,
-                        };
-                    }
-                }
+            };
+            decision.w_radps = direction * self.cfg.inspect_turn_rate_radps;
+        }
+    }
+
+    fn face_target(&mut self, s: &StepContext<'_, '_>, track: u32, since_secs: f64, decision: &mut SweepDecision) {
+        if let Some(t) = self.tracker.get(track) {
+            let r = s.inv.transform_point(t.position());
+            let bearing = r[1].atan2(r[0]);
+            decision.target = Some(track);
+            decision.distance_to_target_m = Some(r[0].hypot(r[1]));
+            if bearing.abs() <= self.cfg.center_tolerance_rad {
+                self.state = SweepState::Approach { track, since_secs };
+            } else {
+                let w = (self.cfg.heading_gain * bearing).clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+                decision.w_radps = w.signum() * w.abs().max(0.3);
             }
         }
-        let forward = decision.v_mps > 0.0 && matches!(self.state, SweepState::Approach { .. });
-        self.last_step = Some((input.stamp_secs, forward));
-        decision
     }
+
+    fn approach(&mut self, s: &StepContext<'_, '_>, track: u32, since_secs: f64, decision: &mut SweepDecision) {
+        let input = s.input;
+        let Some(t) = self.tracker.get(track) else {
+            return;
+        };
+        let r = s.inv.transform_point(t.position());
+        let dist = r[0].hypot(r[1]);
+        let bearing = r[1].atan2(r[0]);
+        decision.target = Some(track);
+        decision.distance_to_target_m = Some(dist);
+        // Is the corridor towards the litter clear up to it?
+        let free = f64::from(input.free.corridor_free_distance(bearing as f32));
+        let reach = dist - f64::from(input.intake_max.x);
+        let blocked_towards = free + 0.05 < reach && input.free.in_view(bearing as f32);
+        // Held by the safety filter: what ends the corridor straight ahead holds it.
+        let held = self.cfg.approach_held_secs > 0.0 && self.held_secs >= self.cfg.approach_held_secs;
+        if !(blocked_towards || held) {
+            // Slow down for the last stretch and creep onto litter near walls.
+            let speed = if reach < 0.4 {
+                self.cfg.approach_speed_mps * 0.6
+            } else {
+                self.cfg.approach_speed_mps
+            };
+            let speed = if reach < 0.5 {
+                // Creeping: a smaller clearance, at a speed the robot can stop from within it.
+                decision.stop_margin_m = self.cfg.creep_margin_m;
+                speed.min(0.08)
+            } else {
+                speed
+            };
+            let (v, w) = self.steer(bearing, speed);
+            decision.v_mps = v;
+            decision.w_radps = w;
+            return;
+        }
+        let along_rad = if blocked_towards { bearing as f32 } else { 0.0 };
+        let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &s.pose, along_rad);
+        self.events.push(SweepEvent::PathBlocked {
+            track: Some(track),
+            free_m: f64::from(input.free.corridor_free_distance(along_rad)),
+            needed_m: reach - 0.05,
+            obstacle_odom,
+            obstacle_source,
+        });
+        let toward = |b: f32| 1.0 / (1.0 + 2.0 * (b - bearing as f32).abs());
+        let fd = input.free.choose(input.superpixels, &input.camera, &toward);
+        decision.free_direction = fd;
+        match fd {
+            Some(f) if f.free_distance_m > 0.4 => {
+                self.state = SweepState::Detour {
+                    track,
+                    heading_odom_rad: s.pose.yaw_rad + f64::from(f.bearing_rad),
+                    until_m: 0.5,
+                    since_secs,
+                };
+            }
+            _ => {
+                self.tracker
+                    .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
+                self.events.push(SweepEvent::TargetUnreachable { track });
+                self.state = if s.tight {
+                    Self::retrace_from(s)
+                } else {
+                    SweepState::Escape {
+                        direction: 1.0,
+                        turned_rad: 0.0,
+                    }
+                };
+            }
+        }
+    }
+
+    fn detour(
+        &mut self,
+        s: &StepContext<'_, '_>,
+        track: u32,
+        heading_odom_rad: f64,
+        until_m: f64,
+        since_secs: f64,
+        decision: &mut SweepDecision,
+    ) {
+        let remaining = until_m - s.moved;
+        let bearing = wrap_angle(heading_odom_rad - s.pose.yaw_rad);
+        if remaining <= 0.0 || f64::from(s.input.free.corridor_free_distance(bearing as f32)) < 0.25 {
+            self.state = SweepState::Targeting { track, since_secs };
+        } else {
+            self.state = SweepState::Detour {
+                track,
+                heading_odom_rad,
+                until_m: remaining,
+                since_secs,
+            };
+            let (v, w) = self.steer(bearing, self.cfg.cruise_speed_mps * 0.8);
+            decision.v_mps = v;
+            decision.w_radps = w;
+            decision.target = Some(track);
+        }
+    }
+
+    fn explore(
+        &mut self,
+        s: &StepContext<'_, '_>,
+        heading_odom_rad: f64,
+        travelled_m: f64,
+        decision: &mut SweepDecision,
+    ) {
+        let input = s.input;
+        let pose = s.pose;
+        let travelled_m = travelled_m + s.moved;
+        // Direction calibration: re-plan every frame, keeping to the current heading when it is as good.
+        let current = wrap_angle(heading_odom_rad - pose.yaw_rad) as f32;
+        let keep = |b: f32| self.novelty_towards(s, b) * (1.0 + 0.3 / (1.0 + 4.0 * (b - current).abs()));
+        let fd = input.free.choose(input.superpixels, &input.camera, &keep);
+        decision.free_direction = fd;
+        match fd {
+            // A turn in a tight spot waits: leaving it would cross floor out of view.
+            _ if travelled_m >= self.cfg.inspect_every_m && !s.near_obstacle => {
+                self.state = SweepState::Inspection {
+                    turned_rad: 0.0,
+                    direction: if xorshift(&mut self.rng) < 0.5 { 1.0 } else { -1.0 },
+                    limit_rad: std::f64::consts::TAU,
+                };
+            }
+            _ if s
+                .frontier_bearing
+                .is_some_and(|fb| fb.abs() > input.free.fov_half_rad() + 0.15)
+                && travelled_m > 0.3 =>
+            {
+                // Along a map path, turning to face it is how the path is
+                // followed; only a straight-line frontier counts turns.
+                if self.path.is_empty() && self.frontier_reorients >= self.cfg.max_reorients_per_frontier {
+                    // Free space keeps leading away from it: give it up and keep exploring.
+                    self.abandon_frontier();
+                    self.state = SweepState::Exploration {
+                        heading_odom_rad,
+                        travelled_m,
+                    };
+                } else {
+                    self.frontier_reorients += 1;
+                    let fb = f64::from(s.frontier_bearing.unwrap_or(0.0));
+                    self.state = SweepState::Reorient {
+                        target_yaw_rad: pose.yaw_rad + fb,
+                        turned_rad: 0.0,
+                    };
+                }
+            }
+            _ if let Some(b) = s.path_heading => {
+                self.state = SweepState::Exploration {
+                    heading_odom_rad: pose.yaw_rad + f64::from(b),
+                    travelled_m,
+                };
+                let (v, w) = self.steer(f64::from(b), self.cfg.cruise_speed_mps);
+                decision.v_mps = v;
+                decision.w_radps = w;
+            }
+            Some(f) if f64::from(f.free_distance_m) > EXPLORE_MIN_FREE_M => {
+                let heading = pose.yaw_rad + f64::from(f.bearing_rad);
+                self.state = SweepState::Exploration {
+                    heading_odom_rad: heading,
+                    travelled_m,
+                };
+                let (v, w) = self.steer(f64::from(f.bearing_rad), self.cfg.cruise_speed_mps);
+                decision.v_mps = v;
+                decision.w_radps = w;
+            }
+            _ => {
+                let (obstacle_odom, obstacle_source) =
+                    fd.map_or((None, None), |f| blocker_odom(input.free, &pose, f.bearing_rad));
+                self.events.push(SweepEvent::PathBlocked {
+                    track: None,
+                    free_m: fd.map_or(0.0, |f| f64::from(f.free_distance_m)),
+                    needed_m: EXPLORE_MIN_FREE_M,
+                    obstacle_odom,
+                    obstacle_source,
+                });
+                let profile = input.free.profile();
+                let (l, r): (f32, f32) =
+                    profile
+                        .headings_rad
+                        .iter()
+                        .zip(&profile.free_m)
+                        .fold(
+                            (0.0, 0.0),
+                            |(l, r), (h, f)| if *h > 0.0 { (l + f, r) } else { (l, r + f) },
+                        );
+                // Blocked while exploring, the robot turns in place until the
+                // camera sees a way out: retracing here backed away from
+                // every doorway post.
+                self.state = SweepState::Escape {
+                    direction: if l >= r { 1.0 } else { -1.0 },
+                    turned_rad: 0.0,
+                };
+            }
+        }
+    }
+
+    fn reorient(
+        &mut self,
+        s: &StepContext<'_, '_>,
+        target_yaw_rad: f64,
+        turned_rad: f64,
+        decision: &mut SweepDecision,
+    ) {
+        let turned_rad = turned_rad + s.turned.abs();
+        let err = wrap_angle(target_yaw_rad - s.pose.yaw_rad);
+        if err.abs() < 0.2 || turned_rad > std::f64::consts::TAU {
+            self.state = SweepState::Exploration {
+                heading_odom_rad: target_yaw_rad,
+                travelled_m: 0.0,
+            };
+        } else {
+            self.state = SweepState::Reorient {
+                target_yaw_rad,
+                turned_rad,
+            };
+            decision.w_radps = err.signum() * self.cfg.turn_rate_radps * 0.8;
+        }
+    }
+
+    fn escape(&mut self, s: &StepContext<'_, '_>, direction: f64, turned_rad: f64, decision: &mut SweepDecision) {
+        let turned_rad = turned_rad + s.turned.abs();
+        let fd = s
+            .input
+            .free
+            .choose(s.input.superpixels, &s.input.camera, &|b| self.novelty_towards(s, b));
+        decision.free_direction = fd;
+        if fd.is_some_and(|f| f.free_distance_m > 0.8 && f.bearing_rad.abs() < 0.3)
+            || turned_rad > std::f64::consts::TAU
+        {
+            self.state = SweepState::Exploration {
+                heading_odom_rad: s.pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
+                travelled_m: 0.0,
+            };
+        } else {
+            self.state = SweepState::Escape { direction, turned_rad };
+            decision.w_radps = direction * self.cfg.turn_rate_radps * 0.8;
+        }
+    }
+
+    fn retrace(&mut self, s: &StepContext<'_, '_>, travelled_m: f64, since_secs: f64, decision: &mut SweepDecision) {
+        let travelled_m = travelled_m + s.moved;
+        let aim = self.trail.back().copied();
+        let done = (travelled_m >= self.cfg.retrace_m && !s.near_obstacle)
+            || travelled_m >= 3.0 * self.cfg.retrace_m
+            || s.input.stamp_secs - since_secs > RETRACE_TIMEOUT_SECS;
+        match aim {
+            Some(p) if !done => {
+                self.state = SweepState::Retrace {
+                    travelled_m,
+                    since_secs,
+                };
+                // Turn in place until facing the path closely: an arc
+                // started at a wider angle leaves it by centimetres.
+                let r = s.inv.transform_point(p);
+                let bearing = r[1].atan2(r[0]);
+                let w = (self.cfg.heading_gain * bearing).clamp(-self.cfg.turn_rate_radps, self.cfg.turn_rate_radps);
+                if bearing.abs() > RETRACE_ALIGN_RAD {
+                    decision.w_radps = w.signum() * w.abs().max(0.4);
+                } else {
+                    decision.v_mps = self.cfg.approach_speed_mps * 0.8;
+                    decision.w_radps = w;
+                }
+            }
+            _ => {
+                let fd = s
+                    .input
+                    .free
+                    .choose(s.input.superpixels, &s.input.camera, &|b| self.novelty_towards(s, b));
+                decision.free_direction = fd;
+                self.state = SweepState::Exploration {
+                    heading_odom_rad: s.pose.yaw_rad + fd.map(|f| f64::from(f.bearing_rad)).unwrap_or(0.0),
+                    travelled_m: 0.0,
+                };
+            }
+        }
+    }
+}
+
+/// What every state's step of one frame reads.
+struct StepContext<'a, 'b> {
+    input: &'a SweepInput<'b>,
+    pose: Pose2,
+    inv: Pose2,
+    /// Turned and moved since the last frame.
+    turned: f64,
+    moved: f64,
+    /// Something seen or remembered close by (`retrace_tight_spots` only)...
+    near_obstacle: bool,
+    /// ...and a path to leave along.
+    tight: bool,
+    frontier_bearing: Option<f32>,
+    path_heading: Option<f32>,
 }

@@ -276,10 +276,7 @@ mod tests {
         let cfg = TrackerConfig::default();
         assert_eq!(misses_until_dropped(cfg, 1.0), 4);
         assert_eq!(misses_until_dropped(cfg, 2.5), 4);
-        let patient = TrackerConfig {
-            max_misses: 7.0,
-            ..cfg
-        };
+        let patient = TrackerConfig { max_misses: 7.0, ..cfg };
         assert_eq!(misses_until_dropped(patient, 2.5), 7);
     }
 

@@ -80,14 +80,11 @@ fn obs(source: ObstacleSource, points: &[Vec2]) -> Observations {
 }
 
 /// The free-space settings with every source declared: depth and floor
-/// edges cleared by `clearing`, detected feet held for 10 s.
+/// edges cleared by `clearing`, detected feet held for 3 m travelled.
 fn declared(clearing: Clearing) -> FreeSpaceConfig {
-    let plain = SourceRule {
-        hold_secs: 0.0,
-        clearing,
-    };
+    let plain = SourceRule { hold_m: 0.0, clearing };
     let held = SourceRule {
-        hold_secs: 10.0,
+        hold_m: 3.0,
         clearing: Clearing::Depth,
     };
     FreeSpaceConfig {
@@ -543,8 +540,9 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let (first, later) = run(true);
     assert!(first < 0.8, "detected feet block the corridor ({first} m)");
     assert!(later.iter().all(|d| *d < 0.8), "and stay while remembered: {later:?}");
-    // Past their hold the depth map clears them too.
-    let hold_secs = cfg.sources.box_feet.map_or(0.0, |r| r.hold_secs);
+    // A robot that waits keeps them however long; once it has travelled
+    // their hold (here back and forth by 10 cm), the depth map clears them.
+    let hold_m = cfg.sources.box_feet.map_or(0.0, |r| r.hold_m);
     let mut free = FreeSpacePlanner::new(cfg, 0.176);
     free.update_with(
         &depth,
@@ -554,8 +552,24 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
         &obs(ObstacleSource::BoxFeet, &feet),
         None,
     );
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, hold_secs + 0.5, &none(), None);
-    assert!(free.corridor_free_distance(0.0) > 2.0);
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, 600.0, &none(), None);
+    assert!(free.corridor_free_distance(0.0) < 0.8, "kept while waiting");
+    let steps = (hold_m / 0.1).ceil() as u32;
+    let mut stamp_secs = 600.0;
+    for i in 1..=steps {
+        stamp_secs += 0.5;
+        let pose = if i % 2 == 1 {
+            Pose2::new(-0.1, 0.0, 0.0)
+        } else {
+            Pose2::IDENTITY
+        };
+        free.update_with(&depth, &cam, &pose, stamp_secs, &none(), None);
+        if i < steps - 1 {
+            assert!(free.corridor_free_distance(0.0) < 0.9, "held after {i} steps of 0.1 m");
+        }
+    }
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, stamp_secs + 0.5, &none(), None);
+    assert!(free.corridor_free_distance(0.0) > 2.0, "cleared past the hold");
     // A source not declared gives no points.
     let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
     free.update_with(
@@ -805,54 +819,44 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
 }
 
 #[test]
-fn a_robot_that_stands_still_forgets_nothing_beside_it_when_the_memory_pauses() {
+fn a_robot_that_waits_forgets_nothing_and_one_that_drives_forgets_by_distance() {
     // A chair leg 0.3 m to the robot's left, out of the camera's view, was
-    // remembered at t = 0. The robot then stands still (one frame a second,
-    // open floor ahead) for longer than the memory lasts, then drives on.
+    // remembered at t = 0. The robot then waits (one frame a second, open
+    // floor ahead), then drives 10 cm back and forth, the leg always beside
+    // it and out of view.
     let cam = turtlebot_camera();
     let leg = Vec2::new(0.0, 0.3);
     let (depth, mask) = view_of(&cam, &Pose2::IDENTITY, &[]);
-    let frames = |cfg: FreeSpaceConfig, still_secs: u32, then_moving_secs: u32| {
+    let cfg = declared(Clearing::Depth);
+    let frames = |still_secs: u32, steps: u32| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        free.update_with(
-            &depth,
-            &cam,
-            &Pose2::IDENTITY,
-            0.0,
-            &obs(ObstacleSource::FloorEdge, &[leg]),
-            Some(&mask),
-        );
+        let first = obs(ObstacleSource::FloorEdge, &[leg]);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &first, Some(&mask));
         assert!(free.nearest_obstacle_m() < 0.15, "remembered beside the body");
         for t in 1..=still_secs {
             free.update_with(&depth, &cam, &Pose2::IDENTITY, f64::from(t), &none(), Some(&mask));
         }
-        for i in 1..=then_moving_secs {
-            // 2 cm a second forwards: the leg falls behind, still out of view.
-            let pose = Pose2::new(0.02 * f64::from(i), 0.0, 0.0);
+        for i in 1..=steps {
+            let pose = if i % 2 == 1 {
+                Pose2::new(0.1, 0.0, 0.0)
+            } else {
+                Pose2::IDENTITY
+            };
             let stamp_secs = f64::from(still_secs + i);
             free.update_with(&depth, &cam, &pose, stamp_secs, &none(), Some(&mask));
         }
         free.memory()
             .cells()
-            .map(|c| c.age_secs)
+            .map(|c| c.travelled_since_m)
             .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))))
     };
-    let off = declared(Clearing::Depth);
-    assert!(!FreeSpaceConfig::default().memory_pauses_while_still, "opt-in");
-    let on = FreeSpaceConfig {
-        memory_pauses_while_still: true,
-        ..off
-    };
-    let wait = off.memory_secs as u32 + 5;
-    // Off, waiting forgets the leg.
-    assert_eq!(frames(off, wait, 0), None, "off: forgotten while waiting");
-    // On, the leg outlasts the wait and has not aged.
-    assert_eq!(frames(on, wait, 0), Some(0.0), "on: kept, unaged");
-    // On, driving ages it: it goes once the robot has moved for as long as
-    // the memory lasts.
-    let moving = off.memory_secs as u32;
-    assert_eq!(frames(on, wait, moving - 2), Some(f64::from(moving - 2)));
-    assert_eq!(frames(on, wait, moving + 1), None, "on: forgotten after driving on");
+    let wait = 600;
+    assert_eq!(frames(wait, 0), Some(0.0), "kept while waiting, unaged");
+    // Driving ages it: it goes once the robot has travelled `memory_m`.
+    let steps = (cfg.memory_m / 0.1).round() as u32;
+    let aged = frames(wait, steps - 2).expect("kept while driving less than memory_m");
+    assert!((aged - 0.1 * f64::from(steps - 2)).abs() < 1e-6, "{aged}");
+    assert_eq!(frames(wait, steps + 1), None, "forgotten after driving on");
 }
 
 #[test]
@@ -942,4 +946,112 @@ fn a_tight_spot_is_left_the_way_the_robot_came_in() {
 
 fn wrap(a: f64) -> f64 {
     navigator::geometry::wrap_angle(a)
+}
+
+#[test]
+fn every_declared_source_marks_its_cells_and_an_undeclared_one_none() {
+    let cam = turtlebot_camera();
+    let k = cam.intrinsics;
+    let depth = DepthImage::filled(k.width_px, k.height_px, 0.0);
+    let p = Vec2::new(1.0, 0.1);
+    for source in ObstacleSource::ALL.into_iter().filter(|s| *s != ObstacleSource::Depth) {
+        let mut cfg = declared(Clearing::Depth);
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &obs(source, &[p]), None);
+        let cells: Vec<_> = free.memory().cells().collect();
+        assert_eq!(cells.len(), 1, "{source:?}");
+        assert_eq!(cells[0].source, source);
+        let ahead = free.corridor_blocker(0.0).map(|(_, _, s)| s);
+        assert_eq!(ahead, Some(source), "it ends the corridor");
+        cfg.sources.set(source, None);
+        let mut free = FreeSpacePlanner::new(cfg, 0.176);
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &obs(source, &[p]), None);
+        assert!(free.memory().is_empty(), "{source:?} not declared");
+    }
+}
+
+#[test]
+fn a_cell_the_camera_cannot_see_is_kept_until_the_memory_forgets_it() {
+    // Beside the body, out of the TurtleBot2 camera's view at every height:
+    // frames of open floor never see through it.
+    let cam = turtlebot_camera();
+    let (depth, mask) = view_of(&cam, &Pose2::IDENTITY, &[]);
+    let cfg = declared(Clearing::DepthAndSegmentation);
+    let mut free = FreeSpacePlanner::new(cfg, 0.176);
+    let near = obs(ObstacleSource::FloorEdge, &[Vec2::new(0.05, 0.25)]);
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &near, Some(&mask));
+    for t in 1..=20 {
+        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.5 * f64::from(t), &none(), Some(&mask));
+        assert_eq!(free.memory().len(), 1, "kept at {t}");
+    }
+    // Driving 5 cm back and forth, it is never seen through, until the
+    // memory forgets it.
+    let steps = (cfg.memory_m / 0.05).round() as u32 + 1;
+    for i in 1..=steps {
+        let pose = if i % 2 == 1 {
+            Pose2::new(0.05, 0.0, 0.0)
+        } else {
+            Pose2::IDENTITY
+        };
+        free.update_with(&depth, &cam, &pose, 10.0 + f64::from(i), &none(), Some(&mask));
+        if i + 2 < steps {
+            assert_eq!(free.memory().len(), 1, "kept after {i} steps");
+        }
+    }
+    assert!(free.memory().is_empty(), "forgotten after memory_m travelled");
+}
+
+/// A small xorshift generator for the property tests (no dependency).
+struct Rng(u64);
+
+impl Rng {
+    fn unit(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+#[test]
+fn a_cell_this_frames_depth_marks_is_never_cleared_by_the_same_frame() {
+    // Random rooms of boxes seen from random poses, frame after frame, with
+    // every source declared and both clearings: after each update every
+    // obstacle point of the frame is in the memory.
+    let cam = turtlebot_camera();
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    for clearing in [Clearing::Depth, Clearing::DepthAndSegmentation] {
+        for _scene in 0..12 {
+            let boxes: Vec<Aabb> = (0..4)
+                .map(|_| {
+                    let (x, y) = (rng.range(0.4, 3.0), rng.range(-1.5, 1.5));
+                    let (sx, sy) = (rng.range(0.02, 0.4), rng.range(0.02, 0.4));
+                    Aabb {
+                        lo: Vec3::new(x, y, 0.0),
+                        hi: Vec3::new(x + sx, y + sy, rng.range(0.05, 0.8)),
+                    }
+                })
+                .collect();
+            let mut free = FreeSpacePlanner::new(declared(clearing), 0.176);
+            let mut pose = Pose2::IDENTITY;
+            for frame in 0..8 {
+                let (depth, mask) = view_of(&cam, &pose, &boxes);
+                let extra = obs(
+                    ObstacleSource::BoxFeet,
+                    &[Vec2::new(rng.range(0.3, 2.0), rng.range(-0.8, 0.8))],
+                );
+                free.update_with(&depth, &cam, &pose, 0.1 * f64::from(frame), &extra, Some(&mask));
+                let cells: Vec<[f64; 2]> = free.memory().cells().map(|c| c.point_odom).collect();
+                for q in free.frame_obstacles_odom() {
+                    assert!(cells.contains(&q), "frame {frame}: {q:?} marked, then cleared");
+                }
+                // Translation only: `view_of` keeps boxes axis-aligned.
+                pose = pose.compose(&Pose2::new(f64::from(rng.range(-0.1, 0.15)), 0.0, 0.0));
+            }
+        }
+    }
 }

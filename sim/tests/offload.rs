@@ -294,6 +294,13 @@ fn bad_peers_are_refused_with_a_reason_and_the_node_keeps_serving() {
         other => panic!("a setup with the wrong key: {other:?}"),
     }
     let robot = open(Some("s3cret"));
+    // Settings out of range are refused as a scenario file would be, naming the field.
+    let mut broken = setup.clone();
+    broken.navigator.free_space.cell_m = 0.0;
+    match robot.setup(&broken, Duration::from_secs(10)) {
+        Err(LinkError::SetupRefused(r)) => assert!(r.contains("free_space.cell_m: must be positive"), "{r}"),
+        other => panic!("a setup with a zero cell size: {other:?}"),
+    }
     robot
         .setup(&setup, Duration::from_secs(10))
         .expect("the key holder is served");
