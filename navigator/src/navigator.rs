@@ -260,14 +260,8 @@ impl Navigator {
         cfg.validate().map_err(NavError::Config)?;
         task.validate(robot.drive.max_speed_mps)
             .map_err(|e| NavError::Config(e.within("task")))?;
-        let provides = crate::profile::Provides {
-            // Only the modules are checked.
-            depth: crate::profile::DepthKind::Sensor,
-            segmentation: perception.segmenter.is_some(),
-            obstacle_detector: perception.wall_objects.is_some(),
-            networks: false,
-        };
-        cfg.check_perception(&task, &provides).map_err(NavError::Config)?;
+        cfg.check_modules(&task, perception.segmenter.is_some(), perception.wall_objects.is_some())
+            .map_err(NavError::Config)?;
         let behavior = match task {
             Task::Sweep(c) => {
                 if perception.litter.is_none() {

@@ -196,13 +196,19 @@ impl NavigatorConfig {
     /// Whether `provides` has every module the declared obstacle sources
     /// read (a sweep's; wall following reads its own).
     pub fn check_perception(&self, task: &Task, provides: &Provides) -> Result<(), ConfigError> {
+        self.check_modules(task, provides.segmentation, provides.obstacle_detector)
+    }
+
+    /// [`Self::check_perception`] on the modules alone: whether there is a
+    /// segmenter and a floor-obstacle detector.
+    pub fn check_modules(&self, task: &Task, segmentation: bool, obstacle_detector: bool) -> Result<(), ConfigError> {
         if !matches!(task, Task::Sweep(_)) {
             return Ok(());
         }
         for (source, _) in self.free_space.sources.declared() {
-            let missing = if source.needs_segmentation() && !provides.segmentation {
+            let missing = if source.needs_segmentation() && !segmentation {
                 Some("a wall/floor segmenter")
-            } else if source.needs_obstacle_detector() && !provides.obstacle_detector {
+            } else if source.needs_obstacle_detector() && !obstacle_detector {
                 Some("a floor-obstacle detector (`perception.wall_objects`)")
             } else {
                 None
