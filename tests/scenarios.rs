@@ -545,8 +545,8 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
 }
 
 /// A sweep on a depth network runs on the monocular profile (obstacle
-/// sources beside depth, the memory cleared by the segmentation, tight
-/// spots retraced, held approaches given up), the file's
+/// sources beside depth, the memory cleared by the segmentation and kept
+/// while still, tight spots retraced, held approaches given up), the file's
 /// keys standing over it; oracle sweeps and wall following keep depth alone.
 #[test]
 fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
@@ -568,7 +568,7 @@ fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
             "task.retrace_tight_spots=false".into(),
             "navigator.free_space.sources.baseless_box=false".into(),
             "navigator.free_space.sources.depth.clearing=\"depth\"".into(),
-            "navigator.free_space.memory_m=4.5".into(),
+            "navigator.free_space.memory_pauses_while_still=false".into(),
             "task.approach_held_secs=0.0".into(),
         ])
         .and_then(|s| s.with_learned_perception())
@@ -582,7 +582,7 @@ fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
         Some(Clearing::DepthAndSegmentation),
         "what the file does not set is the profile's"
     );
-    assert_eq!(fs.memory_m, 4.5);
+    assert!(!fs.memory_pauses_while_still);
     assert_eq!(sweep_cfg(&off), (false, 0.0));
     // A profile named in the file: the monocular settings on oracle perception.
     let named = file

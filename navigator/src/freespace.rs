@@ -53,16 +53,18 @@ pub struct FreeSpaceConfig {
     pub max_range_m: f32,
     /// Extra corridor half-width beyond the body radius.
     pub clearance_margin_m: f32,
-    /// Obstacle memory: cell size, and the radius kept around the robot.
+    /// Obstacle memory: cell size, lifetime and radius kept around the robot.
     pub cell_m: f32,
+    pub memory_secs: f64,
     pub memory_radius_m: f32,
-    /// A remembered cell not marked again is forgotten once the robot has
-    /// travelled this far (its odometry's path length) since it was last
-    /// marked. Forgetting stands in for odometry drift, which grows only as
-    /// the robot moves, and for things that have moved away, which a camera
-    /// that looks there sees through anyway: a robot that waits or turns in
-    /// place keeps what it knows beside and behind it.
-    pub memory_m: f64,
+    /// The memory's lifetime (`memory_secs`) counts only the time the robot
+    /// moves (its odometry pose changes between frames): a cell beside or
+    /// behind a robot that stands still, where the camera cannot look, is
+    /// kept however long it waits. Forgetting stands in for odometry drift,
+    /// which grows only while the robot moves, and for things that have
+    /// moved away, which a camera that looks there sees through anyway.
+    /// False: the lifetime is the frames' time.
+    pub memory_pauses_while_still: bool,
     /// What marks the memory beside depth, and how each source's cells clear.
     pub sources: Sources,
     /// Superpixels smaller than this share of the image are not candidates.
@@ -78,8 +80,9 @@ impl Default for FreeSpaceConfig {
             max_range_m: 5.0,
             clearance_margin_m: 0.04,
             cell_m: 0.05,
+            memory_secs: 30.0,
             memory_radius_m: 3.0,
-            memory_m: 9.0,
+            memory_pauses_while_still: false,
             sources: Sources::default(),
             min_superpixel_share: 0.002,
         }
@@ -167,12 +170,10 @@ pub enum Clearing {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SourceRule {
-    /// A cell this source marked holds whatever the camera sees through it
-    /// until the robot has travelled this far (its odometry's path length)
-    /// since: a detector finds thin chair legs that monocular depth misses,
-    /// and a robot that waits or turns in place keeps what it knows. 0
-    /// clears it like any other.
-    pub hold_m: f64,
+    /// A cell this source marked holds for this long whatever the camera
+    /// sees through it (a detector finds thin chair legs that monocular
+    /// depth misses); 0 clears it like any other.
+    pub hold_secs: f64,
     /// What clears the cell afterwards.
     pub clearing: Clearing,
 }
@@ -413,12 +414,12 @@ impl CellView {
 #[derive(Clone, Debug, Default)]
 pub struct ObstacleMemory {
     cells: BTreeMap<(i32, i32), MemoryCell>,
-    /// The previous frame's odometry pose, to advance the path length.
-    last_pose: Option<Pose2>,
-    /// The odometry's path length so far: cells age by it.
-    travelled_m: f64,
-    /// Cells a source with a hold marked: the path length then, and how far
-    /// they hold.
+    /// The clock cells age by: the frames' stamps, or with
+    /// `memory_pauses_while_still` only the time the robot moved.
+    age_clock_secs: f64,
+    /// The previous frame's stamp and odometry pose, to advance the clock.
+    last_frame: Option<(f64, Pose2)>,
+    /// Cells a source with a hold marked: when, and for how long they hold.
     held: BTreeMap<(i32, i32), (f64, f64)>,
 }
 
@@ -436,12 +437,20 @@ impl ObstacleMemory {
         self.held.clear();
     }
 
-    /// Advances the path length to the robot at `odom_from_robot`.
-    fn advance(&mut self, odom_from_robot: &Pose2) {
-        if let Some(last) = self.last_pose {
-            self.travelled_m += (odom_from_robot.x_m - last.x_m).hypot(odom_from_robot.y_m - last.y_m);
+    /// Advances the ageing clock to a frame at `stamp_secs`, the robot at
+    /// `odom_from_robot`: by the time since the previous frame, or, when
+    /// `pause_while_still`, only if the robot moved since (more than a
+    /// millimetre or a milliradian).
+    fn advance_clock(&mut self, stamp_secs: f64, odom_from_robot: &Pose2, pause_while_still: bool) {
+        if let Some((last_secs, last_pose)) = self.last_frame {
+            let dt_secs = (stamp_secs - last_secs).max(0.0);
+            let moved = (odom_from_robot.x_m - last_pose.x_m).hypot(odom_from_robot.y_m - last_pose.y_m) > 1e-3
+                || crate::geometry::wrap_angle(odom_from_robot.yaw_rad - last_pose.yaw_rad).abs() > 1e-3;
+            if moved || !pause_while_still {
+                self.age_clock_secs += dt_secs;
+            }
         }
-        self.last_pose = Some(*odom_from_robot);
+        self.last_frame = Some((stamp_secs, *odom_from_robot));
     }
 
     /// Remembered cells with what keeps them, for debugging pictures.
@@ -449,7 +458,7 @@ impl ObstacleMemory {
         self.cells.iter().map(|(key, c)| RememberedCell {
             point_odom: c.point_odom,
             last_secs: c.last_secs,
-            travelled_since_m: self.travelled_m - c.seen_at_m,
+            age_secs: self.age_clock_secs - c.seen_clock_secs,
             held: self.held.contains_key(key),
             source: c.source,
         })
@@ -463,10 +472,12 @@ pub struct RememberedCell {
     pub point_odom: [f64; 2],
     /// When something last fell in it.
     pub last_secs: f64,
-    /// How far the robot has travelled since: `memory_m` forgets it.
-    pub travelled_since_m: f64,
+    /// How long it has aged since then: `memory_secs` forgets it (the time
+    /// since `last_secs`, less the time the robot stood still with
+    /// `memory_pauses_while_still`).
+    pub age_secs: f64,
     /// A source's hold keeps it whatever the depth map sees
-    /// ([`SourceRule::hold_m`]).
+    /// ([`SourceRule::hold_secs`]).
     pub held: bool,
     /// What put its point there last.
     pub source: ObstacleSource,
@@ -479,8 +490,8 @@ struct MemoryCell {
     point_odom: [f64; 2],
     /// When something last fell in it (the frame's stamp).
     last_secs: f64,
-    /// The path length then (`ObstacleMemory::travelled_m`).
-    seen_at_m: f64,
+    /// The memory's ageing clock then (`ObstacleMemory::age_clock_secs`).
+    seen_clock_secs: f64,
     /// What gave the point.
     source: ObstacleSource,
 }
@@ -681,11 +692,10 @@ impl FreeSpacePlanner {
         };
         self.scratch.clear();
         self.floor.clear();
-        self.memory.advance(odom_from_robot);
         self.read_floor_runs(&frame, floor_px);
         self.back_project(&frame, depth, floor_px);
         self.add_observations(&frame, observations);
-        self.mark(&frame);
+        self.mark(&frame, odom_from_robot);
         self.clear_seen_through(&frame, depth, floor_px);
         self.refresh_profile(&frame);
     }
@@ -788,21 +798,20 @@ impl FreeSpacePlanner {
             };
             let q = f.to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((cell_key(cell_m, q), p.length_squared(), q, source));
-            if rule.hold_m > 0.0 {
+            if rule.hold_secs > 0.0 {
                 self.memory
                     .held
-                    .insert(cell_key(cell_m, q), (self.memory.travelled_m, rule.hold_m));
+                    .insert(cell_key(cell_m, q), (f.stamp_secs, rule.hold_secs));
             }
         }
-        let travelled_m = self.memory.travelled_m;
         self.memory
             .held
-            .retain(|_, (since_m, hold_m)| travelled_m - *since_m <= *hold_m);
+            .retain(|_, (t, hold_secs)| f.stamp_secs - *t <= *hold_secs);
     }
 
     /// This frame's points into the memory: the nearest one per cell, which
     /// bounds the free space, replaces what the cell held.
-    fn mark(&mut self, f: &FrameView) {
+    fn mark(&mut self, f: &FrameView, odom_from_robot: &Pose2) {
         // Total order (cell, distance, point): the unstable sort gives one answer.
         self.scratch.sort_unstable_by(|a, b| {
             a.0.cmp(&b.0)
@@ -811,14 +820,16 @@ impl FreeSpacePlanner {
                 .then(a.2[1].total_cmp(&b.2[1]))
         });
         self.scratch.dedup_by_key(|e| e.0);
-        let now_m = self.memory.travelled_m;
+        self.memory
+            .advance_clock(f.stamp_secs, odom_from_robot, self.cfg.memory_pauses_while_still);
+        let now_clock_secs = self.memory.age_clock_secs;
         for &(k, _, q, source) in &self.scratch {
             self.memory.cells.insert(
                 k,
                 MemoryCell {
                     point_odom: q,
                     last_secs: f.stamp_secs,
-                    seen_at_m: now_m,
+                    seen_clock_secs: now_clock_secs,
                     source,
                 },
             );
@@ -826,7 +837,7 @@ impl FreeSpacePlanner {
     }
 
     /// Forgets remembered cells the camera now sees through (by their
-    /// source's [`Clearing`]), those not marked for `memory_m` travelled and those
+    /// source's [`Clearing`]), those older than `memory_secs` and those
     /// farther than `memory_radius_m`. A held cell stays; a cell this frame
     /// marked stays.
     fn clear_seen_through(&mut self, f: &FrameView, depth: &DepthImage, floor_px: Option<&[SegClass]>) {
@@ -837,7 +848,7 @@ impl FreeSpacePlanner {
         let eye = camera.robot_from_camera.translation;
         let eye_xy = f.eye_xy;
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        let now_m = self.memory.travelled_m;
+        let now_clock_secs = self.memory.age_clock_secs;
         let held = &self.memory.held;
         let sources = cfg.sources;
         // The segmentation, where it has floor runs, for sources cleared by it.
@@ -882,7 +893,7 @@ impl FreeSpacePlanner {
             if remembered.last_secs == f.stamp_secs {
                 return true;
             }
-            if now_m - remembered.seen_at_m > cfg.memory_m {
+            if now_clock_secs - remembered.seen_clock_secs > cfg.memory_secs {
                 return false;
             }
             let r = f.to_robot.apply(remembered.point_odom);

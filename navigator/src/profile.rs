@@ -49,9 +49,9 @@ pub enum Profile {
     /// Depth estimated by a network, which misses thin chair legs and reads
     /// walls short close up. Free space is also bounded by the segmented
     /// floor's edge and the floor-obstacle detector's boxes (their feet held
-    /// for 3 m travelled whatever depth sees, boxes on nothing the segmentation shows
+    /// for 10 s whatever depth sees, boxes on nothing the segmentation shows
     /// included); remembered depth and floor-edge cells are cleared by the
-    /// segmented floor; a sweep
+    /// segmented floor; the memory ages only while the robot moves; a sweep
     /// leaves tight spots the way it came and gives an approach held still
     /// for 3 s up.
     Monocular,
@@ -76,9 +76,8 @@ impl Profile {
     }
 }
 
-/// How far the robot travels while a detected floor obstacle's feet hold
-/// whatever depth sees (10 s at the sweep's cruise speed).
-const DETECTED_FEET_HOLD_M: f64 = 3.0;
+/// How long a detected floor obstacle's feet hold whatever depth sees.
+const DETECTED_FEET_HOLD_SECS: f64 = 10.0;
 /// An approach held still this long is a blocked one (monocular sweeps).
 const MONOCULAR_APPROACH_HELD_SECS: f64 = 3.0;
 
@@ -97,16 +96,17 @@ impl NavigatorConfig {
             },
             Profile::Monocular => {
                 let by_segmentation = SourceRule {
-                    hold_m: 0.0,
+                    hold_secs: 0.0,
                     clearing: Clearing::DepthAndSegmentation,
                 };
                 let held = SourceRule {
-                    hold_m: DETECTED_FEET_HOLD_M,
+                    hold_secs: DETECTED_FEET_HOLD_SECS,
                     clearing: Clearing::Depth,
                 };
                 Self {
                     parallel_perception: true,
                     free_space: FreeSpaceConfig {
+                        memory_pauses_while_still: true,
                         sources: Sources {
                             depth: by_segmentation,
                             floor_edge: Some(by_segmentation),
@@ -273,10 +273,10 @@ impl FreeSpaceConfig {
                 ),
             ));
         }
-        if !(self.memory_m.is_finite() && self.memory_m >= 0.0) {
+        if !(self.memory_secs.is_finite() && self.memory_secs >= 0.0) {
             return Err(ConfigError::new(
-                "memory_m",
-                format!("must be a distance of 0 m or more, got {}", self.memory_m),
+                "memory_secs",
+                format!("must be a duration of 0 s or more, got {}", self.memory_secs),
             ));
         }
         if self.sample_step_px == 0 {
@@ -289,10 +289,10 @@ impl FreeSpaceConfig {
             ));
         }
         for (source, rule) in self.sources.declared() {
-            if !(rule.hold_m.is_finite() && rule.hold_m >= 0.0) {
+            if !(rule.hold_secs.is_finite() && rule.hold_secs >= 0.0) {
                 return Err(ConfigError::new(
-                    format!("sources.{}.hold_m", source.name()),
-                    format!("must be a distance of 0 m (no hold) or more, got {}", rule.hold_m),
+                    format!("sources.{}.hold_secs", source.name()),
+                    format!("must be a duration of 0 s (no hold) or more, got {}", rule.hold_secs),
                 ));
             }
         }
@@ -564,10 +564,10 @@ mod tests {
         );
         let mut cfg = NavigatorConfig::for_monocular();
         if let Some(r) = cfg.free_space.sources.box_feet.as_mut() {
-            r.hold_m = -1.0;
+            r.hold_secs = -1.0;
         }
         let e = cfg.validate().expect_err("negative hold");
-        assert_eq!(e.field, "free_space.sources.box_feet.hold_m");
+        assert_eq!(e.field, "free_space.sources.box_feet.hold_secs");
         let mut cfg = NavigatorConfig::default();
         cfg.free_space.cell_m = 0.0;
         assert_eq!(

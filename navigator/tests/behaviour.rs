@@ -80,11 +80,14 @@ fn obs(source: ObstacleSource, points: &[Vec2]) -> Observations {
 }
 
 /// The free-space settings with every source declared: depth and floor
-/// edges cleared by `clearing`, detected feet held for 3 m travelled.
+/// edges cleared by `clearing`, detected feet held for 10 s.
 fn declared(clearing: Clearing) -> FreeSpaceConfig {
-    let plain = SourceRule { hold_m: 0.0, clearing };
+    let plain = SourceRule {
+        hold_secs: 0.0,
+        clearing,
+    };
     let held = SourceRule {
-        hold_m: 3.0,
+        hold_secs: 10.0,
         clearing: Clearing::Depth,
     };
     FreeSpaceConfig {
@@ -540,9 +543,8 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let (first, later) = run(true);
     assert!(first < 0.8, "detected feet block the corridor ({first} m)");
     assert!(later.iter().all(|d| *d < 0.8), "and stay while remembered: {later:?}");
-    // A robot that waits keeps them however long; once it has travelled
-    // their hold (here back and forth by 10 cm), the depth map clears them.
-    let hold_m = cfg.sources.box_feet.map_or(0.0, |r| r.hold_m);
+    // Past their hold the depth map clears them too.
+    let hold_secs = cfg.sources.box_feet.map_or(0.0, |r| r.hold_secs);
     let mut free = FreeSpacePlanner::new(cfg, 0.176);
     free.update_with(
         &depth,
@@ -552,24 +554,8 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
         &obs(ObstacleSource::BoxFeet, &feet),
         None,
     );
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, 600.0, &none(), None);
-    assert!(free.corridor_free_distance(0.0) < 0.8, "kept while waiting");
-    let steps = (hold_m / 0.1).ceil() as u32;
-    let mut stamp_secs = 600.0;
-    for i in 1..=steps {
-        stamp_secs += 0.5;
-        let pose = if i % 2 == 1 {
-            Pose2::new(-0.1, 0.0, 0.0)
-        } else {
-            Pose2::IDENTITY
-        };
-        free.update_with(&depth, &cam, &pose, stamp_secs, &none(), None);
-        if i < steps - 1 {
-            assert!(free.corridor_free_distance(0.0) < 0.9, "held after {i} steps of 0.1 m");
-        }
-    }
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, stamp_secs + 0.5, &none(), None);
-    assert!(free.corridor_free_distance(0.0) > 2.0, "cleared past the hold");
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, hold_secs + 0.5, &none(), None);
+    assert!(free.corridor_free_distance(0.0) > 2.0);
     // A source not declared gives no points.
     let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
     free.update_with(
@@ -819,44 +805,54 @@ fn a_phantom_the_segmentation_sees_floor_through_clears_when_clearing_trusts_it(
 }
 
 #[test]
-fn a_robot_that_waits_forgets_nothing_and_one_that_drives_forgets_by_distance() {
+fn a_robot_that_stands_still_forgets_nothing_beside_it_when_the_memory_pauses() {
     // A chair leg 0.3 m to the robot's left, out of the camera's view, was
-    // remembered at t = 0. The robot then waits (one frame a second, open
-    // floor ahead), then drives 10 cm back and forth, the leg always beside
-    // it and out of view.
+    // remembered at t = 0. The robot then stands still (one frame a second,
+    // open floor ahead) for longer than the memory lasts, then drives on.
     let cam = turtlebot_camera();
     let leg = Vec2::new(0.0, 0.3);
     let (depth, mask) = view_of(&cam, &Pose2::IDENTITY, &[]);
-    let cfg = declared(Clearing::Depth);
-    let frames = |still_secs: u32, steps: u32| {
+    let frames = |cfg: FreeSpaceConfig, still_secs: u32, then_moving_secs: u32| {
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
-        let first = obs(ObstacleSource::FloorEdge, &[leg]);
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &first, Some(&mask));
+        free.update_with(
+            &depth,
+            &cam,
+            &Pose2::IDENTITY,
+            0.0,
+            &obs(ObstacleSource::FloorEdge, &[leg]),
+            Some(&mask),
+        );
         assert!(free.nearest_obstacle_m() < 0.15, "remembered beside the body");
         for t in 1..=still_secs {
             free.update_with(&depth, &cam, &Pose2::IDENTITY, f64::from(t), &none(), Some(&mask));
         }
-        for i in 1..=steps {
-            let pose = if i % 2 == 1 {
-                Pose2::new(0.1, 0.0, 0.0)
-            } else {
-                Pose2::IDENTITY
-            };
+        for i in 1..=then_moving_secs {
+            // 2 cm a second forwards: the leg falls behind, still out of view.
+            let pose = Pose2::new(0.02 * f64::from(i), 0.0, 0.0);
             let stamp_secs = f64::from(still_secs + i);
             free.update_with(&depth, &cam, &pose, stamp_secs, &none(), Some(&mask));
         }
         free.memory()
             .cells()
-            .map(|c| c.travelled_since_m)
+            .map(|c| c.age_secs)
             .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))))
     };
-    let wait = 600;
-    assert_eq!(frames(wait, 0), Some(0.0), "kept while waiting, unaged");
-    // Driving ages it: it goes once the robot has travelled `memory_m`.
-    let steps = (cfg.memory_m / 0.1).round() as u32;
-    let aged = frames(wait, steps - 2).expect("kept while driving less than memory_m");
-    assert!((aged - 0.1 * f64::from(steps - 2)).abs() < 1e-6, "{aged}");
-    assert_eq!(frames(wait, steps + 1), None, "forgotten after driving on");
+    let off = declared(Clearing::Depth);
+    assert!(!FreeSpaceConfig::default().memory_pauses_while_still, "opt-in");
+    let on = FreeSpaceConfig {
+        memory_pauses_while_still: true,
+        ..off
+    };
+    let wait = off.memory_secs as u32 + 5;
+    // Off, waiting forgets the leg.
+    assert_eq!(frames(off, wait, 0), None, "off: forgotten while waiting");
+    // On, the leg outlasts the wait and has not aged.
+    assert_eq!(frames(on, wait, 0), Some(0.0), "on: kept, unaged");
+    // On, driving ages it: it goes once the robot has moved for as long as
+    // the memory lasts.
+    let moving = off.memory_secs as u32;
+    assert_eq!(frames(on, wait, moving - 2), Some(f64::from(moving - 2)));
+    assert_eq!(frames(on, wait, moving + 1), None, "on: forgotten after driving on");
 }
 
 #[test]
@@ -984,21 +980,9 @@ fn a_cell_the_camera_cannot_see_is_kept_until_the_memory_forgets_it() {
         free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.5 * f64::from(t), &none(), Some(&mask));
         assert_eq!(free.memory().len(), 1, "kept at {t}");
     }
-    // Driving 5 cm back and forth, it is never seen through, until the
-    // memory forgets it.
-    let steps = (cfg.memory_m / 0.05).round() as u32 + 1;
-    for i in 1..=steps {
-        let pose = if i % 2 == 1 {
-            Pose2::new(0.05, 0.0, 0.0)
-        } else {
-            Pose2::IDENTITY
-        };
-        free.update_with(&depth, &cam, &pose, 10.0 + f64::from(i), &none(), Some(&mask));
-        if i + 2 < steps {
-            assert_eq!(free.memory().len(), 1, "kept after {i} steps");
-        }
-    }
-    assert!(free.memory().is_empty(), "forgotten after memory_m travelled");
+    let forget_secs = cfg.memory_secs + 1.0;
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, forget_secs, &none(), Some(&mask));
+    assert!(free.memory().is_empty(), "forgotten after memory_secs");
 }
 
 /// A small xorshift generator for the property tests (no dependency).
