@@ -22,11 +22,8 @@
 //!   wall the misread pixel shows, a few centimetres, so bleeding floor does
 //!   not clear walls, while a doorway's post read short, in the doorway, is
 //!   cleared by the floor of the next room seen through it. The cells under
-//!   the robot's body are floor, whatever the camera says. A cell is occupied above `occupied_above`.
-//!   A cell is seen when an obstacle point falls in it or a line of sight
-//!   passes it lower than `seen_below_m`; otherwise it is unknown, the
-//!   band below the camera's view (which lines of sight cross only high up)
-//!   included, until the camera looks at it. Monocular depth is least reliable far
+//!   the robot's body are floor, whatever the camera says. A cell is occupied above `occupied_above`; a
+//!   cell never touched is unknown. Monocular depth is least reliable far
 //!   away, and a wall placed too near puts phantom obstacles on floor the
 //!   camera sees past them: the range limit and the line-of-sight clearing
 //!   keep those from closing the map.
@@ -34,9 +31,7 @@
 //!   from a two-pass distance transform; a cell is traversable when its
 //!   clearance is at least the body radius plus `clearance_margin_m`. Dijkstra
 //!   from the robot's cell, 8-connected, charges each step its length times
-//!   `1 + unknown_cost` (unknown cells, impassable without one, but for
-//!   the band around the start: never-seen cells within `unseen_start_m`
-//!   of it, entered from it or from each other) `+ comfort_cost * closeness`, where
+//!   `1 + unknown_cost` (unknown cells, impassable without one) `+ comfort_cost * closeness`, where
 //!   closeness rises from 0 at `comfort_m` of extra clearance to 1 at the
 //!   traversability limit: paths keep to the middle of doorways. A robot that
 //!   stands close to a wall, or among phantom obstacles, must still plan its
@@ -72,16 +67,6 @@ pub struct GridConfig {
     /// error.) At or above the camera's height, opaque cells end every line
     /// of sight.
     pub see_over_m: f64,
-    /// A line of sight sees a cell's floor where it passes lower than this
-    /// over the cell (anything taller standing there would have hidden the
-    /// floor point beyond). Higher up it still counts against an obstacle
-    /// there, but leaves a cell never seen as such: the band below the
-    /// camera's view, which lines of sight only cross high up, stays
-    /// unknown until the camera has looked at it.
-    pub seen_below_m: f64,
-    /// Never-seen cells within this path cost of the start may be crossed:
-    /// the band around the body the camera cannot look at.
-    pub unseen_start_m: f64,
     /// Obstacle points farther than this from the camera are not mapped.
     pub max_obstacle_range_m: f64,
     /// Clearance beyond the body radius a cell needs to be traversable.
@@ -111,8 +96,6 @@ impl Default for GridConfig {
             occupied_above: 0.3,
             opaque_above: 2.0,
             see_over_m: 0.15,
-            seen_below_m: 0.1,
-            unseen_start_m: 0.6,
             max_obstacle_range_m: 1.5,
             clearance_margin_m: 0.0,
             comfort_m: 0.25,
@@ -318,7 +301,6 @@ impl OccupancyGrid {
             ray.clear();
             cells_on_segment(eye, *c, &mut ray);
             let seen_m = dist(camera, centre_of(*c)).max(1e-9);
-            let floor_cell = *c;
             for c in &ray {
                 let Some(i) = self.rect.index(*c) else {
                     continue;
@@ -329,13 +311,15 @@ impl OccupancyGrid {
                 // (the floor run bleeding up a wall's base), not a way through.
                 // Unless the line of sight passes high over it (floor seen
                 // far past it, through a doorway the map had closed).
-                let over_m = eye_height_m * (1.0 - dist(camera, centre_of(*c)) / seen_m);
-                if e.log_odds > cfg.opaque_above && over_m <= cfg.see_over_m {
-                    break;
+                if e.log_odds > cfg.opaque_above {
+                    let over_m = eye_height_m * (1.0 - dist(camera, centre_of(*c)) / seen_m);
+                    if over_m <= cfg.see_over_m {
+                        break;
+                    }
                 }
                 if e.last_hit != frame && e.last_miss != frame {
                     e.last_miss = frame;
-                    e.seen |= *c == floor_cell || over_m < cfg.seen_below_m;
+                    e.seen = true;
                     e.log_odds = (e.log_odds - cfg.miss_log_odds).max(-cfg.max_log_odds);
                 }
             }
@@ -469,9 +453,6 @@ impl OccupancyGrid {
                 let unknown = match (self.cells[j].seen, cfg.unknown_cost) {
                     (true, _) => 0.0,
                     (false, Some(c)) => c,
-                    // The band around the start: crossed from the start and
-                    // from unseen cells, as floor (the body stood beside it).
-                    (false, None) if c <= cfg.unseen_start_m && (i == s || !self.cells[i].seen) => 0.0,
                     (false, None) => continue,
                 };
                 let nc = c + len * (1.0 + unknown + cfg.comfort_cost * closeness);
@@ -660,51 +641,13 @@ mod tests {
         assert_eq!(g.occupied(g.cell_of(wall)), Some(true));
         assert_eq!(g.occupied(g.cell_of([2.05, 0.05])), None);
         assert_eq!(g.occupied(g.cell_of(behind)), None);
-        // In front of it, the lines of sight pass 18 cm up: evidence against
-        // an obstacle there, but its floor is not seen.
-        assert_eq!(g.occupied(g.cell_of([1.05, 0.05])), None, "in front of it");
-        g.integrate(low_eye, &[[1.05, 0.05]], [], away);
-        assert_eq!(g.occupied(g.cell_of([1.05, 0.05])), Some(false), "until looked at");
+        assert_eq!(g.occupied(g.cell_of([1.05, 0.05])), Some(false), "in front of it");
         // Obstacles beyond the mapping range are not mapped.
         g.integrate(eye, &[], [[4.0, 1.0]], away);
         assert_eq!(g.occupied(g.cell_of([4.0, 1.0])), None);
         // The robot stands on floor, whatever was believed there.
         g.integrate(eye, &[], [], ([1.0, 1.0], 0.18));
         assert_eq!(g.occupied(g.cell_of(p)), Some(false));
-    }
-
-    #[test]
-    fn the_band_below_the_view_stays_unknown_until_the_camera_looks_at_it() {
-        // A camera 0.3 m up over the body's centre sees the floor from
-        // 0.55 m on, a point every 0.4 m along its axis.
-        let mut g = OccupancyGrid::new(GridConfig::default());
-        let floor: Vec<[f64; 2]> = (0..8).map(|i| [0.55 + 0.4 * f64::from(i), 0.05]).collect();
-        let body = ([0.0, 0.05], 0.18);
-        g.integrate([0.0, 0.05, 0.3], &floor, [], body);
-        assert_eq!(g.occupied(g.cell_of([0.05, 0.05])), Some(false), "under the body");
-        for x in [0.25, 0.35] {
-            assert_eq!(
-                g.occupied(g.cell_of([x, 0.05])),
-                None,
-                "the band at {x} m: crossed high up"
-            );
-        }
-        assert_eq!(g.occupied(g.cell_of([0.55, 0.05])), Some(false), "the first floor seen");
-        assert_eq!(
-            g.occupied(g.cell_of([1.25, 0.05])),
-            Some(false),
-            "floor between two floor points, crossed 2 cm up"
-        );
-        // Paths cross the band from the start, never unseen floor elsewhere.
-        let field = g.plan_from(body.0, 0.0);
-        assert!(field.cost(g.cell_of([3.35, 0.05])).is_some(), "through the band");
-        assert!(field.cost(g.cell_of([2.05, 1.05])).is_none(), "never seen");
-        // From half a metre back, the camera looks at the band.
-        let floor: Vec<[f64; 2]> = (0..4).map(|i| [0.25 + 0.1 * f64::from(i), 0.05]).collect();
-        g.integrate([-0.5, 0.05, 0.3], &floor, [], ([-0.5, 0.05], 0.18));
-        for x in [0.25, 0.35] {
-            assert_eq!(g.occupied(g.cell_of([x, 0.05])), Some(false), "seen at {x} m");
-        }
     }
 
     #[test]

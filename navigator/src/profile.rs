@@ -381,15 +381,10 @@ impl SweepConfig {
                 format!("must lie in 1..=4000, got {}", m.max_cells_per_side),
             ));
         }
-        for (f, v) in [("map.see_over_m", m.see_over_m), ("map.seen_below_m", m.seen_below_m)] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(ConfigError::new(f, format!("must be a height of 0 m or more, got {v}")));
-            }
-        }
-        if !(m.unseen_start_m >= 0.0 && m.unseen_start_m.is_finite()) {
+        if !(m.see_over_m >= 0.0 && m.see_over_m.is_finite()) {
             return Err(ConfigError::new(
-                "map.unseen_start_m",
-                format!("must be a path cost of 0 m or more, got {}", m.unseen_start_m),
+                "map.see_over_m",
+                format!("must be a height of 0 m or more, got {}", m.see_over_m),
             ));
         }
         if !(m.hit_log_odds > 0.0 && m.miss_log_odds > 0.0 && m.max_log_odds > 0.0) {

@@ -24,7 +24,7 @@ pub struct ProgressConfig {
 impl Default for ProgressConfig {
     fn default() -> Self {
         Self {
-            required_movement_m: 0.01,
+            required_movement_m: 0.05,
             time_allowance_secs: 10.0,
         }
     }
