@@ -546,20 +546,20 @@ fn raw_frame_dumps_hold_the_camera_image_and_the_truth_boxes() {
 
 /// A sweep on a depth network runs on the monocular profile (obstacle
 /// sources beside depth, the memory cleared by the segmentation and kept
-/// while still, tight spots retraced, held drives given up sooner), the file's
+/// while still, tight spots retraced, held approaches given up), the file's
 /// keys standing over it; oracle sweeps and wall following keep depth alone.
 #[test]
 fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
     use navigator::freespace::Clearing;
     let sweep_cfg = |sc: &Scenario| match &sc.task {
-        navigator::Task::Sweep(cfg) => (cfg.retrace_tight_spots, cfg.progress.time_allowance_secs),
+        navigator::Task::Sweep(cfg) => (cfg.retrace_tight_spots, cfg.approach_held_secs),
         _ => (false, 0.0),
     };
     let path = root().join("scenarios/dim_room_sweep.toml");
     let file = Scenario::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(file.navigator.profile, Profile::Oracle);
     assert_eq!(file.navigator.free_space.sources.declared().count(), 1);
-    assert_eq!(sweep_cfg(&file), (false, 10.0));
+    assert_eq!(sweep_cfg(&file), (false, 0.0));
     let learned = file.with_learned_perception().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(learned.navigator, navigator::NavigatorConfig::for_monocular());
     assert_eq!(sweep_cfg(&learned), (true, 3.0));
@@ -569,7 +569,7 @@ fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
             "navigator.free_space.sources.baseless_box=false".into(),
             "navigator.free_space.sources.depth.clearing=\"depth\"".into(),
             "navigator.free_space.memory_pauses_while_still=false".into(),
-            "task.progress.time_allowance_secs=20.0".into(),
+            "task.approach_held_secs=0.0".into(),
         ])
         .and_then(|s| s.with_learned_perception())
         .unwrap_or_else(|e| panic!("{e}"));
@@ -583,7 +583,7 @@ fn learned_sweeps_run_the_monocular_profile_under_the_files_keys() {
         "what the file does not set is the profile's"
     );
     assert!(!fs.memory_pauses_while_still);
-    assert_eq!(sweep_cfg(&off), (false, 20.0));
+    assert_eq!(sweep_cfg(&off), (false, 0.0));
     // A profile named in the file: the monocular settings on oracle perception.
     let named = file
         .with_overrides(&["navigator.profile=\"monocular\"".into()])

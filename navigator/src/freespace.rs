@@ -13,8 +13,8 @@
 //! - **Declared sources.** Beside depth, a frame may carry obstacle points
 //!   from other perception ([`Observations`]): where the segmented floor
 //!   ends, the feet of detected floor obstacles. Each source is declared in
-//!   [`Sources`] with a [`SourceRule`]: how long the camera must see
-//!   through its cells before they clear, and what may clear them. A source not declared gives no
+//!   [`Sources`] with a [`SourceRule`]: how long its cells hold whatever the
+//!   depth map sees, and what may clear them. A source not declared gives no
 //!   points.
 //! - **Memory.** The camera cannot see the floor right in front of the
 //!   bumper, so obstacle points are kept in the odometry frame, one per
@@ -170,13 +170,9 @@ pub enum Clearing {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SourceRule {
-    /// A cell this source marked clears only once the camera has seen
-    /// through it for this long, counted over the frames that show the cell
-    /// (a detector finds thin chair legs that monocular depth misses, and
-    /// misses them itself now and then). Out of view, or behind something
-    /// nearer, the hold is not spent: turning away and back, or waiting,
-    /// keeps the cell. Marking the cell again renews the hold. 0 clears it
-    /// like any other.
+    /// A cell this source marked holds for this long whatever the camera
+    /// sees through it (a detector finds thin chair legs that monocular
+    /// depth misses); 0 clears it like any other.
     pub hold_secs: f64,
     /// What clears the cell afterwards.
     pub clearing: Clearing,
@@ -423,11 +419,8 @@ pub struct ObstacleMemory {
     age_clock_secs: f64,
     /// The previous frame's stamp and odometry pose, to advance the clock.
     last_frame: Option<(f64, Pose2)>,
-    /// Cells a source with a hold marked, and how much longer the camera
-    /// must see through each before it clears.
-    held: BTreeMap<(i32, i32), f64>,
-    /// The time since the previous frame, by the frames' stamps.
-    frame_dt_secs: f64,
+    /// Cells a source with a hold marked: when, and for how long they hold.
+    held: BTreeMap<(i32, i32), (f64, f64)>,
 }
 
 impl ObstacleMemory {
@@ -449,10 +442,8 @@ impl ObstacleMemory {
     /// `pause_while_still`, only if the robot moved since (more than a
     /// millimetre or a milliradian).
     fn advance_clock(&mut self, stamp_secs: f64, odom_from_robot: &Pose2, pause_while_still: bool) {
-        self.frame_dt_secs = 0.0;
         if let Some((last_secs, last_pose)) = self.last_frame {
             let dt_secs = (stamp_secs - last_secs).max(0.0);
-            self.frame_dt_secs = dt_secs;
             let moved = (odom_from_robot.x_m - last_pose.x_m).hypot(odom_from_robot.y_m - last_pose.y_m) > 1e-3
                 || crate::geometry::wrap_angle(odom_from_robot.yaw_rad - last_pose.yaw_rad).abs() > 1e-3;
             if moved || !pause_while_still {
@@ -485,8 +476,8 @@ pub struct RememberedCell {
     /// since `last_secs`, less the time the robot stood still with
     /// `memory_pauses_while_still`).
     pub age_secs: f64,
-    /// A source's hold keeps it until the camera has seen through it long
-    /// enough ([`SourceRule::hold_secs`]).
+    /// A source's hold keeps it whatever the depth map sees
+    /// ([`SourceRule::hold_secs`]).
     pub held: bool,
     /// What put its point there last.
     pub source: ObstacleSource,
@@ -808,9 +799,14 @@ impl FreeSpacePlanner {
             let q = f.to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((cell_key(cell_m, q), p.length_squared(), q, source));
             if rule.hold_secs > 0.0 {
-                self.memory.held.insert(cell_key(cell_m, q), rule.hold_secs);
+                self.memory
+                    .held
+                    .insert(cell_key(cell_m, q), (f.stamp_secs, rule.hold_secs));
             }
         }
+        self.memory
+            .held
+            .retain(|_, (t, hold_secs)| f.stamp_secs - *t <= *hold_secs);
     }
 
     /// This frame's points into the memory: the nearest one per cell, which
@@ -853,6 +849,7 @@ impl FreeSpacePlanner {
         let eye_xy = f.eye_xy;
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
         let now_clock_secs = self.memory.age_clock_secs;
+        let held = &self.memory.held;
         let sources = cfg.sources;
         // The segmentation, where it has floor runs, for sources cleared by it.
         let segmented = floor_px.filter(|_| !self.run_top.is_empty());
@@ -892,23 +889,26 @@ impl FreeSpacePlanner {
                 _ => measured,
             }
         };
-        let dt_secs = self.memory.frame_dt_secs;
-        let held = &mut self.memory.held;
         self.memory.cells.retain(|key, remembered| {
             if remembered.last_secs == f.stamp_secs {
                 return true;
             }
-            let r = f.to_robot.apply(remembered.point_odom);
-            if now_clock_secs - remembered.seen_clock_secs > cfg.memory_secs || r[0] * r[0] + r[1] * r[1] > radius2 {
-                held.remove(key);
+            if now_clock_secs - remembered.seen_clock_secs > cfg.memory_secs {
                 return false;
+            }
+            let r = f.to_robot.apply(remembered.point_odom);
+            if r[0] * r[0] + r[1] * r[1] > radius2 {
+                return false;
+            }
+            if held.contains_key(key) {
+                return true;
             }
             let by_segmentation = sources
                 .rule(remembered.source)
                 .is_some_and(|rule| rule.clearing == Clearing::DepthAndSegmentation);
             let r_xy = Vec2::new(r[0] as f32, r[1] as f32);
             let cell_range_m = (r_xy - eye_xy).length();
-            // Seen through only when the camera sees past all of it, at mid
+            // Cleared only when the camera sees past all of it, at mid
             // obstacle height and just above the floor: edges and partial
             // views keep the cell.
             let mut checked = 0;
@@ -935,21 +935,7 @@ impl FreeSpacePlanner {
                 }
                 checked += 1;
             }
-            let seen_through = checked > 0;
-            // A held cell spends its hold only while the camera sees through
-            // it: out of view, or while the robot waits, it keeps.
-            match held.get_mut(key) {
-                Some(left_secs) if seen_through => {
-                    *left_secs -= dt_secs;
-                    if *left_secs > 0.0 {
-                        return true;
-                    }
-                    held.remove(key);
-                    false
-                }
-                Some(_) => true,
-                None => !seen_through,
-            }
+            checked == 0
         });
     }
 

@@ -17,7 +17,6 @@ pub mod learned;
 pub mod navigator;
 pub mod perception;
 pub mod profile;
-pub mod progress;
 pub mod slic;
 pub mod sweep;
 pub mod telemetry;

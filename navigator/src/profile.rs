@@ -9,7 +9,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::freespace::{Clearing, FreeSpaceConfig, ObstacleSource, SourceRule, Sources};
-use crate::progress::ProgressConfig;
 use crate::sweep::SweepConfig;
 use crate::wallfollow::WallFollowConfig;
 use crate::{NavigatorConfig, Task};
@@ -50,11 +49,11 @@ pub enum Profile {
     /// Depth estimated by a network, which misses thin chair legs and reads
     /// walls short close up. Free space is also bounded by the segmented
     /// floor's edge and the floor-obstacle detector's boxes (their feet held
-    /// until the camera has seen through them for 10 s, boxes on nothing the
-    /// segmentation shows included); remembered depth and floor-edge cells
-    /// are cleared by the segmented floor; the memory ages only while the
-    /// robot moves; a sweep leaves tight spots the way it came and gives up
-    /// a drive that makes no progress for 3 s (10 s in the other profiles).
+    /// for 10 s whatever depth sees, boxes on nothing the segmentation shows
+    /// included); remembered depth and floor-edge cells are cleared by the
+    /// segmented floor; the memory ages only while the robot moves; a sweep
+    /// leaves tight spots the way it came and gives an approach held still
+    /// for 3 s up.
     Monocular,
 }
 
@@ -79,9 +78,8 @@ impl Profile {
 
 /// How long a detected floor obstacle's feet hold whatever depth sees.
 const DETECTED_FEET_HOLD_SECS: f64 = 10.0;
-/// A drive held this long is given up (monocular sweeps: the memory's
-/// phantoms and misses hold the robot more often than depth sensors' do).
-const MONOCULAR_PROGRESS_ALLOWANCE_SECS: f64 = 3.0;
+/// An approach held still this long is a blocked one (monocular sweeps).
+const MONOCULAR_APPROACH_HELD_SECS: f64 = 3.0;
 
 impl NavigatorConfig {
     /// The settings of `profile`.
@@ -309,10 +307,7 @@ impl SweepConfig {
             Profile::Oracle | Profile::DepthSensor => Self::default(),
             Profile::Monocular => Self {
                 retrace_tight_spots: true,
-                progress: ProgressConfig {
-                    time_allowance_secs: MONOCULAR_PROGRESS_ALLOWANCE_SECS,
-                    ..ProgressConfig::default()
-                },
+                approach_held_secs: MONOCULAR_APPROACH_HELD_SECS,
                 ..Self::default()
             },
         }
@@ -346,17 +341,13 @@ impl SweepConfig {
                 format!("must lie in 0..2 m, got {}", self.tight_spot_clearance_m),
             ));
         }
-        let p = self.progress;
-        if !(p.required_movement_m > 0.0 && p.required_movement_m <= 1.0) {
+        if !(self.approach_held_secs >= 0.0 && self.approach_held_secs.is_finite()) {
             return Err(ConfigError::new(
-                "progress.required_movement_m",
-                format!("must lie in (0, 1] m, got {}", p.required_movement_m),
-            ));
-        }
-        if !(p.time_allowance_secs > 0.0 && p.time_allowance_secs.is_finite()) {
-            return Err(ConfigError::new(
-                "progress.time_allowance_secs",
-                format!("must be a duration above 0 s, got {}", p.time_allowance_secs),
+                "approach_held_secs",
+                format!(
+                    "must be a duration of 0 s (off) or more, got {}",
+                    self.approach_held_secs
+                ),
             ));
         }
         if !(self.retrace_m > 0.0 && self.retrace_m <= 5.0) {

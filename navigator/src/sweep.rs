@@ -14,7 +14,6 @@ use crate::freespace::{FreeDirection, FreeSpacePlanner, ObstacleSource};
 use crate::geometry::{CameraModel, Pose2, wrap_angle};
 use crate::grid::{CostField, GridConfig, OccupancyGrid, lookahead};
 use crate::perception::{Detection, LitterClass};
-use crate::progress::{ProgressChecker, ProgressConfig};
 use crate::slic::Superpixels;
 use crate::tracking::{LitterTracker, TrackerConfig};
 
@@ -59,16 +58,17 @@ pub struct SweepConfig {
     /// How often the map's cost field is recomputed from the robot's position.
     pub replan_every_secs: f64,
     pub path_lookahead_m: f64,
-    /// Progress checking of every drive ([`crate::progress`]): an approach
-    /// whose forward commands make no progress is a blocked approach (the
-    /// robot detours, or gives the target up for `retry_after_secs`, as when
-    /// the corridor towards the target is blocked); a detour that makes none
-    /// gives its target up; a retrace that makes none ends. The safety
-    /// filter holds the robot on the corridor straight ahead and the one it
-    /// turns to, which the check towards the target does not see whole: a
-    /// remembered cell just beside the target's bearing, or the target
-    /// itself once it is within reach.
-    pub progress: ProgressConfig,
+    /// An approach whose forward command has not moved the robot for this
+    /// long is a blocked approach: the robot detours or gives the target up
+    /// (for `retry_after_secs`) as when the corridor towards the target is
+    /// blocked. The safety filter holds the robot on the corridor straight
+    /// ahead and the one it turns to, which the check towards the target
+    /// does not see whole: a remembered cell just beside the target's
+    /// bearing, or the target itself once it is within reach. Without it (0,
+    /// the default) a held robot waits for `target_timeout_secs`; the
+    /// simulator sets 3 s for learned sweeps
+    /// (docs/decisions/0012-obstacle-memory-rules-for-learned-sweeps.md).
+    pub approach_held_secs: f64,
     /// Give up on a litter target after this long...
     pub target_timeout_secs: f64,
     /// ...and try it again after this long.
@@ -119,7 +119,7 @@ impl Default for SweepConfig {
             map: GridConfig::default(),
             replan_every_secs: 0.5,
             path_lookahead_m: 0.8,
-            progress: ProgressConfig::default(),
+            approach_held_secs: 0.0,
             target_timeout_secs: 45.0,
             retry_after_secs: 40.0,
             seed: 1,
@@ -160,7 +160,7 @@ pub enum SweepState {
     Escape { direction: f64, turned_rad: f64 },
     /// Leaving a tight spot along the path driven in on
     /// (`retrace_tight_spots`): `travelled_m` of it so far.
-    Retrace { travelled_m: f64 },
+    Retrace { travelled_m: f64, since_secs: f64 },
 }
 
 impl SweepState {
@@ -268,11 +268,10 @@ pub struct SweepBehavior {
     lost_spots: Vec<([f64; 2], f64, u32)>,
     rng: u64,
     last_pose: Option<Pose2>,
-    /// The current drive's progress window (`progress`), the drive it
-    /// belongs to, and the last step's stamp and whether it commanded the
-    /// robot forwards on that drive.
-    progress: ProgressChecker,
-    drive: Option<Drive>,
+    /// How long the current approach's forward commands have not moved the
+    /// robot (`approach_held_secs`), the last step's stamp and whether it
+    /// commanded the robot forwards.
+    held_secs: f64,
     last_step: Option<(f64, bool)>,
     /// Where the body has been (odometry frame), oldest first, a point every
     /// `TRAIL_SPACING_M`, at most `TRAIL_POINTS` of them
@@ -297,25 +296,9 @@ const RETRACE_LOOKAHEAD_M: f64 = 0.15;
 /// Retracing, the robot turns in place while the path's next point lies
 /// more than this off its heading.
 const RETRACE_ALIGN_RAD: f64 = 0.1;
-/// A drive, for progress checking: the pursuit of one target (facing,
-/// approaching and detouring towards it), or a retrace.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Drive {
-    Pursuit(u32),
-    Retrace,
-}
-
-impl Drive {
-    fn of(state: &SweepState) -> Option<Self> {
-        match *state {
-            SweepState::Targeting { track, .. }
-            | SweepState::Approach { track, .. }
-            | SweepState::Detour { track, .. } => Some(Self::Pursuit(track)),
-            SweepState::Retrace { .. } => Some(Self::Retrace),
-            _ => None,
-        }
-    }
-}
+/// A retrace that has not covered its length in this long (a phantom on the
+/// way back, the safety filter holding the robot) ends.
+const RETRACE_TIMEOUT_SECS: f64 = 20.0;
 
 /// Length of a polyline (metres).
 fn path_length_m(path: &[[f64; 2]]) -> f64 {
@@ -373,8 +356,7 @@ impl SweepBehavior {
             lost_spots: Vec::new(),
             rng,
             last_pose: None,
-            progress: ProgressChecker::new(cfg.progress),
-            drive: None,
+            held_secs: 0.0,
             last_step: None,
             trail: std::collections::VecDeque::new(),
             events: Vec::new(),
@@ -663,15 +645,13 @@ impl SweepBehavior {
                 turned_rad,
             } => self.reorient(&s, target_yaw_rad, turned_rad, &mut decision),
             SweepState::Escape { direction, turned_rad } => self.escape(&s, direction, turned_rad, &mut decision),
-            SweepState::Retrace { travelled_m } => self.retrace(&s, travelled_m, &mut decision),
+            SweepState::Retrace {
+                travelled_m,
+                since_secs,
+            } => self.retrace(&s, travelled_m, since_secs, &mut decision),
         }
-        // A new drive starts a new progress window.
-        let drive = Drive::of(&self.state);
-        if drive != self.drive {
-            self.progress.reset();
-            self.drive = drive;
-        }
-        self.last_step = Some((input.stamp_secs, decision.v_mps > 0.0 && drive.is_some()));
+        let forward = decision.v_mps > 0.0 && matches!(self.state, SweepState::Approach { .. });
+        self.last_step = Some((input.stamp_secs, forward));
         decision
     }
 
@@ -689,10 +669,14 @@ impl SweepBehavior {
             .map(|p| (pose.x_m - p.x_m).hypot(pose.y_m - p.y_m))
             .unwrap_or(0.0);
         self.last_pose = Some(pose);
-        // The drive's progress: how far the last step's command moved the robot.
-        if let Some((last_secs, forward)) = self.last_step {
-            self.progress
-                .update([pose.x_m, pose.y_m], input.stamp_secs - last_secs, forward);
+        // An approach held still: the last step drove forwards, and the robot
+        // has not moved since (turning towards the target, it may still turn:
+        // that frees no corridor; `approach_held_secs`).
+        let pushed = self.last_step.is_some_and(|(_, forward)| forward);
+        if matches!(self.state, SweepState::Approach { .. }) && pushed && moved < 1e-3 {
+            self.held_secs += self.last_step.map_or(0.0, |(t, _)| (input.stamp_secs - t).max(0.0));
+        } else {
+            self.held_secs = 0.0;
         }
         if self.cfg.retrace_tight_spots {
             let here = |p: &[f64; 2]| (p[0] - pose.x_m).hypot(p[1] - pose.y_m);
@@ -856,6 +840,14 @@ impl SweepBehavior {
         }
     }
 
+    /// A retrace starting now.
+    fn retrace_from(s: &StepContext<'_, '_>) -> SweepState {
+        SweepState::Retrace {
+            travelled_m: 0.0,
+            since_secs: s.input.stamp_secs,
+        }
+    }
+
     fn inspect(
         &mut self,
         s: &StepContext<'_, '_>,
@@ -866,7 +858,7 @@ impl SweepBehavior {
     ) {
         let turned_rad = turned_rad + s.turned.abs();
         if turned_rad >= limit_rad && s.tight {
-            self.state = SweepState::Retrace { travelled_m: 0.0 };
+            self.state = Self::retrace_from(s);
         } else if turned_rad >= limit_rad {
             let fd = s
                 .input
@@ -918,7 +910,7 @@ impl SweepBehavior {
         let reach = dist - f64::from(input.intake_max.x);
         let blocked_towards = free + 0.05 < reach && input.free.in_view(bearing as f32);
         // Held by the safety filter: what ends the corridor straight ahead holds it.
-        let held = self.progress.stalled();
+        let held = self.cfg.approach_held_secs > 0.0 && self.held_secs >= self.cfg.approach_held_secs;
         if !(blocked_towards || held) {
             // Slow down for the last stretch and creep onto litter near walls.
             let speed = if reach < 0.4 {
@@ -938,8 +930,6 @@ impl SweepBehavior {
             decision.w_radps = w;
             return;
         }
-        // The detour, or what follows, makes its own progress.
-        self.progress.reset();
         let along_rad = if blocked_towards { bearing as f32 } else { 0.0 };
         let (obstacle_odom, obstacle_source) = blocker_odom(input.free, &s.pose, along_rad);
         self.events.push(SweepEvent::PathBlocked {
@@ -966,7 +956,7 @@ impl SweepBehavior {
                     .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
                 self.events.push(SweepEvent::TargetUnreachable { track });
                 self.state = if s.tight {
-                    SweepState::Retrace { travelled_m: 0.0 }
+                    Self::retrace_from(s)
                 } else {
                     SweepState::Escape {
                         direction: 1.0,
@@ -988,22 +978,7 @@ impl SweepBehavior {
     ) {
         let remaining = until_m - s.moved;
         let bearing = wrap_angle(heading_odom_rad - s.pose.yaw_rad);
-        if self.progress.stalled() {
-            // Held on the way round: the target is not reachable from here.
-            self.progress.reset();
-            let input = s.input;
-            self.tracker
-                .mark_unreachable(track, input.stamp_secs + self.cfg.retry_after_secs);
-            self.events.push(SweepEvent::TargetUnreachable { track });
-            self.state = if s.tight {
-                SweepState::Retrace { travelled_m: 0.0 }
-            } else {
-                SweepState::Escape {
-                    direction: 1.0,
-                    turned_rad: 0.0,
-                }
-            };
-        } else if remaining <= 0.0 || f64::from(s.input.free.corridor_free_distance(bearing as f32)) < 0.25 {
+        if remaining <= 0.0 || f64::from(s.input.free.corridor_free_distance(bearing as f32)) < 0.25 {
             self.state = SweepState::Targeting { track, since_secs };
         } else {
             self.state = SweepState::Detour {
@@ -1159,15 +1134,18 @@ impl SweepBehavior {
         }
     }
 
-    fn retrace(&mut self, s: &StepContext<'_, '_>, travelled_m: f64, decision: &mut SweepDecision) {
+    fn retrace(&mut self, s: &StepContext<'_, '_>, travelled_m: f64, since_secs: f64, decision: &mut SweepDecision) {
         let travelled_m = travelled_m + s.moved;
         let aim = self.trail.back().copied();
         let done = (travelled_m >= self.cfg.retrace_m && !s.near_obstacle)
             || travelled_m >= 3.0 * self.cfg.retrace_m
-            || self.progress.stalled();
+            || s.input.stamp_secs - since_secs > RETRACE_TIMEOUT_SECS;
         match aim {
             Some(p) if !done => {
-                self.state = SweepState::Retrace { travelled_m };
+                self.state = SweepState::Retrace {
+                    travelled_m,
+                    since_secs,
+                };
                 // Turn in place until facing the path closely: an arc
                 // started at a wider angle leaves it by centimetres.
                 let r = s.inv.transform_point(p);

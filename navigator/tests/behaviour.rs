@@ -8,7 +8,6 @@ use navigator::freespace::{
 use navigator::geometry::{CameraIntrinsics, CameraModel, Pose2, robot_from_camera_pan_tilt};
 use navigator::image::{DepthImage, Image};
 use navigator::perception::{BoundingBox, Detection, LitterClass, SegClass, SegMask};
-use navigator::progress::ProgressConfig;
 use navigator::slic::{Slic, SlicParams, SuperpixelStats, Superpixels};
 use navigator::sweep::{SweepBehavior, SweepConfig, SweepEvent, SweepInput, SweepState};
 use navigator::wallfollow::{FollowInput, Side, WallFollowConfig, WallFollower};
@@ -454,80 +453,55 @@ fn sweep_state_machine_follows_scripted_detections() {
 }
 
 #[test]
-fn a_drive_the_safety_filter_holds_is_given_up_by_the_progress_checker() {
+fn an_approach_the_safety_filter_holds_is_a_blocked_approach_with_approach_held_secs() {
     // Litter 1.2 m straight ahead on open floor. The robot approaches it,
     // but something only the safety filter heeds holds it: from the first
-    // approach frame on, its forward commands move it nowhere, on the
-    // approach and on the detour that follows.
+    // approach frame on, its forward commands move it nowhere.
     let cam = turtlebot_camera();
     let sp = open_ahead(&cam);
     let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
     free.update(&DepthImage::filled(160, 120, 0.0), &cam, &Pose2::IDENTITY, 0.0);
     let litter = [1.2, 0.0];
     let dt = 0.1;
-    // The first approach frame, the first blocked way (time, free metres,
-    // state after), and when the target was given up.
-    let run = |time_allowance_secs: f64| {
+    // The first approach frame, the first blocked way (time, free metres)
+    // and the state then.
+    let run = |held_secs: f64| {
         let mut b = SweepBehavior::new(SweepConfig {
-            progress: ProgressConfig {
-                time_allowance_secs,
-                ..ProgressConfig::default()
-            },
+            approach_held_secs: held_secs,
             ..SweepConfig::default()
         });
         let mut pose = Pose2::IDENTITY;
-        let (mut approach_from, mut blocked, mut given_up) = (None, None, None);
-        for frame in 0..400 {
+        let mut approach_from = None;
+        for frame in 0..200 {
             let stamp_secs = f64::from(frame) * dt;
             let dets: Vec<_> = detection_at(&cam, &pose, litter).into_iter().collect();
             let d = b.step(&turtlebot_sweep_input(stamp_secs, pose, cam, &dets, &sp, &free));
-            for e in b.events() {
-                match e {
-                    SweepEvent::PathBlocked { free_m, .. } if blocked.is_none() => {
-                        blocked = Some((stamp_secs, *free_m, b.state().name()));
-                    }
-                    SweepEvent::TargetUnreachable { .. } if given_up.is_none() => given_up = Some(stamp_secs),
-                    _ => {}
-                }
+            if let Some(SweepEvent::PathBlocked { free_m, .. }) =
+                b.events().iter().find(|e| matches!(e, SweepEvent::PathBlocked { .. }))
+            {
+                return (approach_from, Some((stamp_secs, *free_m)), b.state().name());
             }
-            if given_up.is_some() {
-                break;
-            }
-            let pursuing = matches!(b.state(), SweepState::Approach { .. } | SweepState::Detour { .. });
-            if pursuing && approach_from.is_none() {
+            let held = matches!(b.state(), SweepState::Approach { .. });
+            if held && approach_from.is_none() {
                 approach_from = Some(stamp_secs);
             }
-            let held = approach_from.is_some();
             let v_mps = if held { 0.0 } else { d.v_mps };
             pose = pose.compose(&Pose2::new(v_mps * dt, 0.0, d.w_radps * dt));
         }
-        (
-            approach_from.expect("it approaches"),
-            blocked.expect("blocked"),
-            given_up,
-        )
+        (approach_from, None, b.state().name())
     };
-    for allowance_secs in [ProgressConfig::default().time_allowance_secs, 3.0] {
-        let (from_secs, (at_secs, free_m, state), given_up) = run(allowance_secs);
-        // Blocked once held for the allowance (the corridor itself is open),
-        // then a detour...
-        let held_secs = at_secs - from_secs;
-        assert!(
-            (allowance_secs..allowance_secs + 0.35).contains(&held_secs),
-            "blocked after {held_secs} s held, allowance {allowance_secs} s"
-        );
-        assert!(free_m > 1.0, "{free_m} m");
-        assert_eq!(state, "detour");
-        // ...held as well: the target is given up after another allowance
-        // of forward commands (turning onto the detour's heading is not
-        // counted), well before the target's own timeout.
-        let given_up_secs = given_up.expect("the held detour gives the target up");
-        assert!(
-            given_up_secs - at_secs >= allowance_secs
-                && given_up_secs - from_secs < SweepConfig::default().target_timeout_secs,
-            "given up at {given_up_secs} s, blocked at {at_secs} s"
-        );
-    }
+    assert_eq!(SweepConfig::default().approach_held_secs, 0.0, "opt-in");
+    // Off: 20 s held, and still approaching.
+    let (from, blocked, state) = run(0.0);
+    assert!(from.is_some(), "it approaches");
+    assert_eq!((blocked, state), (None, "approach"));
+    // On: blocked once held for 3 s (the corridor itself is open), then a detour.
+    let (from, blocked, state) = run(3.0);
+    let (from_secs, (at_secs, free_m)) = (from.expect("it approaches"), blocked.expect("blocked"));
+    let held_secs = at_secs - from_secs;
+    assert!((3.0..3.35).contains(&held_secs), "blocked after {held_secs} s held");
+    assert!(free_m > 1.0, "{free_m} m");
+    assert_eq!(state, "detour");
 }
 
 #[test]
@@ -569,12 +543,8 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
     let (first, later) = run(true);
     assert!(first < 0.8, "detected feet block the corridor ({first} m)");
     assert!(later.iter().all(|d| *d < 0.8), "and stay while remembered: {later:?}");
-    // The hold is spent only while the camera sees through the cells: a
-    // robot that looks away for longer than the hold, or stands before a
-    // view it cannot see past, keeps them; seen through for longer than the
-    // hold, they clear.
+    // Past their hold the depth map clears them too.
     let hold_secs = cfg.sources.box_feet.map_or(0.0, |r| r.hold_secs);
-    assert!(hold_secs > 1.0, "the declared feet hold");
     let mut free = FreeSpacePlanner::new(cfg, 0.176);
     free.update_with(
         &depth,
@@ -584,43 +554,8 @@ fn detected_obstacles_survive_a_depth_map_that_sees_through_them() {
         &obs(ObstacleSource::BoxFeet, &feet),
         None,
     );
-    let away = Pose2 {
-        x_m: 0.0,
-        y_m: 0.0,
-        yaw_rad: std::f64::consts::PI,
-    };
-    let mut t = 0.0;
-    while t < 1.5 * hold_secs {
-        t += 0.1;
-        free.update_with(&depth, &cam, &away, t, &none(), None);
-    }
-    assert!(
-        free.corridor_free_distance(0.0) > 2.0,
-        "facing away, the feet are out of this heading's view"
-    );
-    t += 0.1;
-    free.update_with(&depth, &cam, &Pose2::IDENTITY, t, &none(), None);
-    assert!(
-        free.corridor_free_distance(0.0) < 0.8,
-        "turned back after longer than the hold, the feet are still held"
-    );
-    let seen_from_secs = t;
-    while t < seen_from_secs + hold_secs - 0.5 {
-        t += 0.1;
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, t, &none(), None);
-    }
-    assert!(
-        free.corridor_free_distance(0.0) < 0.8,
-        "seen through for less than the hold, held"
-    );
-    while t < seen_from_secs + hold_secs + 0.5 {
-        t += 0.1;
-        free.update_with(&depth, &cam, &Pose2::IDENTITY, t, &none(), None);
-    }
-    assert!(
-        free.corridor_free_distance(0.0) > 2.0,
-        "seen through for longer than the hold, cleared"
-    );
+    free.update_with(&depth, &cam, &Pose2::IDENTITY, hold_secs + 0.5, &none(), None);
+    assert!(free.corridor_free_distance(0.0) > 2.0);
     // A source not declared gives no points.
     let mut free = FreeSpacePlanner::new(FreeSpaceConfig::default(), 0.176);
     free.update_with(
