@@ -6,7 +6,18 @@
 //! tree), and a missing model folder is a clear error.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard};
+
+/// Held while a test writes an executable and while one spawns a process.
+/// A process forked while another thread has the copy open for writing
+/// keeps that file descriptor until it execs, and executing the copy then
+/// fails with "Text file busy" (ETXTBSY).
+static WRITE_OR_SPAWN: Mutex<()> = Mutex::new(());
+
+fn write_or_spawn() -> MutexGuard<'static, ()> {
+    WRITE_OR_SPAWN.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -28,18 +39,26 @@ fn installed_sim(dir: &Path) -> PathBuf {
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).expect("bin dir");
     let exe = bin.join("sim");
+    let _guard = write_or_spawn();
     std::fs::copy(env!("CARGO_BIN_EXE_sim"), &exe).expect("copy the binary");
     exe
 }
 
 fn run_in(exe: &Path, cwd: &Path, args: &[&str]) -> Output {
-    Command::new(exe)
-        .current_dir(cwd)
-        .args(args)
-        .env_remove("CLEANBOT_ASSETS")
-        .env_remove("CLEANBOT_MODELS")
-        .output()
-        .expect("the copied binary runs")
+    let child = {
+        let _guard = write_or_spawn();
+        Command::new(exe)
+            .current_dir(cwd)
+            .args(args)
+            .env_remove("CLEANBOT_ASSETS")
+            .env_remove("CLEANBOT_MODELS")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the copied binary runs")
+    };
+    child.wait_with_output().expect("the copied binary's output")
 }
 
 fn text(o: &Output) -> String {
