@@ -1,5 +1,5 @@
-//! What a frame adds to the costmap around the robot, and the corridor
-//! checks and superpixel free-direction choice that read it.
+//! The obstacle memory around the robot and the superpixel free-direction
+//! planner that reads it.
 //!
 //! The sweeping paper picks, every frame, the SLIC superpixel of the depth
 //! map with the largest mean depth and heads for it. A real robot needs more
@@ -16,10 +16,10 @@
 //!   [`Sources`] with a [`SourceRule`]: how long its cells hold whatever the
 //!   depth map sees, and what may clear them. A source not declared gives no
 //!   points.
-//! - **The costmap.** Obstacle points mark the [`Costmap`]'s obstacle layer
-//!   (the nearest point per cell), and are cleared from it when the camera
-//!   sees through their cell again; floor points and the lines of sight to
-//!   them, with the obstacle points, add to its evidence layer.
+//! - **Memory.** The camera cannot see the floor right in front of the
+//!   bumper, so obstacle points are kept in the odometry frame, one per
+//!   cell, and cleared when the camera sees through their cell again, or
+//!   forgotten by age and distance.
 //! - **The robot's width.** A direction is only as free as the corridor the
 //!   body sweeps along it: the free distance of heading `theta` is the
 //!   along-track distance to the first obstacle point within the body radius
@@ -29,11 +29,11 @@
 //!   along its centroid bearing)`, times a novelty factor supplied by the
 //!   caller (exploration coverage); the best one gives the heading.
 
+use std::collections::BTreeMap;
+
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
-pub use crate::costmap::{Clearing, Observations, ObstacleSource, RememberedCell, SourceRule, Sources};
-use crate::costmap::{Costmap, CostmapConfig, Mark};
 use crate::geometry::{CameraIntrinsics, CameraModel, Pose2};
 use crate::image::DepthImage;
 use crate::perception::{SegClass, SegMask};
@@ -53,8 +53,7 @@ pub struct FreeSpaceConfig {
     pub max_range_m: f32,
     /// Extra corridor half-width beyond the body radius.
     pub clearance_margin_m: f32,
-    /// The costmap's cell size, and the obstacle layer's lifetime and the
-    /// radius it keeps around the robot.
+    /// Obstacle memory: cell size, lifetime and radius kept around the robot.
     pub cell_m: f32,
     pub memory_secs: f64,
     pub memory_radius_m: f32,
@@ -66,10 +65,8 @@ pub struct FreeSpaceConfig {
     /// moved away, which a camera that looks there sees through anyway.
     /// False: the lifetime is the frames' time.
     pub memory_pauses_while_still: bool,
-    /// What marks the costmap beside depth, and how each source's cells clear.
+    /// What marks the memory beside depth, and how each source's cells clear.
     pub sources: Sources,
-    /// How the costmap weighs evidence.
-    pub costmap: CostmapConfig,
     /// Superpixels smaller than this share of the image are not candidates.
     pub min_superpixel_share: f32,
 }
@@ -87,9 +84,240 @@ impl Default for FreeSpaceConfig {
             memory_radius_m: 3.0,
             memory_pauses_while_still: false,
             sources: Sources::default(),
-            costmap: CostmapConfig::default(),
             min_superpixel_share: 0.002,
         }
+    }
+}
+
+/// What gave an obstacle point. Its [`SourceRule`] (in [`Sources`]) decides
+/// how long the point's cell holds and what clears it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleSource {
+    /// Depth above the floor tolerance.
+    #[default]
+    Depth,
+    /// Where the segmented floor ends below something standing on it.
+    FloorEdge,
+    /// The bottom edge of a detected floor obstacle's box standing on
+    /// nothing the segmentation shows (light chair legs on a light floor).
+    BaselessBox,
+    /// Where the segmented floor ends inside a detected floor obstacle's box.
+    BoxedBase,
+    /// The feet of a detected floor obstacle's box (furniture).
+    BoxFeet,
+    /// The feet of a detected object that stands on a solid base the camera
+    /// sees (a dustbin, a plant pot).
+    SolidFeet,
+}
+
+impl ObstacleSource {
+    /// Every source, in the order a frame's points are fused.
+    pub const ALL: [ObstacleSource; 6] = [
+        Self::Depth,
+        Self::FloorEdge,
+        Self::BaselessBox,
+        Self::BoxedBase,
+        Self::BoxFeet,
+        Self::SolidFeet,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Depth => "depth",
+            Self::FloorEdge => "floor_edge",
+            Self::BaselessBox => "baseless_box",
+            Self::BoxedBase => "boxed_base",
+            Self::BoxFeet => "box_feet",
+            Self::SolidFeet => "solid_feet",
+        }
+    }
+
+    /// Whether the source reads the wall/floor segmentation.
+    pub fn needs_segmentation(self) -> bool {
+        matches!(self, Self::FloorEdge | Self::BaselessBox | Self::BoxedBase)
+    }
+
+    /// Whether the source reads the floor-obstacle detector.
+    pub fn needs_obstacle_detector(self) -> bool {
+        matches!(
+            self,
+            Self::BaselessBox | Self::BoxedBase | Self::BoxFeet | Self::SolidFeet
+        )
+    }
+}
+
+/// What may clear a remembered cell: the camera sees past all of it (its
+/// projection two cells wide, at mid obstacle height and just above the
+/// floor, lies inside the image and every sample there is well beyond it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clearing {
+    /// The raw depth map's samples lie beyond the cell.
+    #[default]
+    Depth,
+    /// The depth this frame's own obstacle points believe: a sample the
+    /// segmentation calls floor, within the floor that runs up its column
+    /// from the image bottom, sees past the cell where its ray meets the
+    /// floor plane beyond the cell's point (the frame draws no obstacle on
+    /// segmented floor), and a sample it calls wall lies no nearer than that
+    /// floor's end. Monocular depth read short once must not keep a cell
+    /// every later frame shows as floor. Without a segmentation, as `Depth`.
+    DepthAndSegmentation,
+}
+
+/// How one source marks and clears the obstacle memory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceRule {
+    /// A cell this source marked holds for this long whatever the camera
+    /// sees through it (a detector finds thin chair legs that monocular
+    /// depth misses); 0 clears it like any other.
+    pub hold_secs: f64,
+    /// What clears the cell afterwards.
+    pub clearing: Clearing,
+}
+
+/// The obstacle sources a navigator fuses, as in navigation2's
+/// `observation_sources`: depth always, each other one when declared. In
+/// TOML, `floor_edge = {}` declares a source with the default rule, a table
+/// sets its rule, and `false` leaves it out (to undo a profile's choice).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sources {
+    pub depth: SourceRule,
+    #[serde(with = "declared")]
+    pub floor_edge: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub baseless_box: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub boxed_base: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub box_feet: Option<SourceRule>,
+    #[serde(with = "declared")]
+    pub solid_feet: Option<SourceRule>,
+}
+
+impl Default for Sources {
+    /// Depth alone.
+    fn default() -> Self {
+        Self {
+            depth: SourceRule::default(),
+            floor_edge: None,
+            baseless_box: None,
+            boxed_base: None,
+            box_feet: None,
+            solid_feet: None,
+        }
+    }
+}
+
+impl Sources {
+    /// The rule of `source`, `None` when it is not declared.
+    pub fn rule(&self, source: ObstacleSource) -> Option<SourceRule> {
+        match source {
+            ObstacleSource::Depth => Some(self.depth),
+            ObstacleSource::FloorEdge => self.floor_edge,
+            ObstacleSource::BaselessBox => self.baseless_box,
+            ObstacleSource::BoxedBase => self.boxed_base,
+            ObstacleSource::BoxFeet => self.box_feet,
+            ObstacleSource::SolidFeet => self.solid_feet,
+        }
+    }
+
+    /// Declares `source` with `rule`, or leaves it out (`None`). Depth is
+    /// always declared: `None` leaves its rule as it is.
+    pub fn set(&mut self, source: ObstacleSource, rule: Option<SourceRule>) {
+        match source {
+            ObstacleSource::Depth => {
+                if let Some(r) = rule {
+                    self.depth = r;
+                }
+            }
+            ObstacleSource::FloorEdge => self.floor_edge = rule,
+            ObstacleSource::BaselessBox => self.baseless_box = rule,
+            ObstacleSource::BoxedBase => self.boxed_base = rule,
+            ObstacleSource::BoxFeet => self.box_feet = rule,
+            ObstacleSource::SolidFeet => self.solid_feet = rule,
+        }
+    }
+
+    /// The declared sources, in fusion order.
+    pub fn declared(&self) -> impl Iterator<Item = (ObstacleSource, SourceRule)> + '_ {
+        ObstacleSource::ALL
+            .into_iter()
+            .filter_map(|s| self.rule(s).map(|r| (s, r)))
+    }
+}
+
+/// `Option<SourceRule>` as `false` (not declared) or a rule table (`true`
+/// declares the default rule).
+mod declared {
+    use super::SourceRule;
+    use serde::de::{self, MapAccess, Visitor};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(rule: &Option<SourceRule>, s: S) -> Result<S::Ok, S::Error> {
+        match rule {
+            Some(r) => r.serialize(s),
+            None => s.serialize_bool(false),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<SourceRule>, D::Error> {
+        struct Declared;
+        impl<'de> Visitor<'de> for Declared {
+            type Value = Option<SourceRule>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "a source rule table (`{}` for the default rule), `true`, or `false` to leave the source out",
+                )
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<Self::Value, E> {
+                Ok(v.then(SourceRule::default))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
+                SourceRule::deserialize(de::value::MapAccessDeserializer::new(map)).map(Some)
+            }
+        }
+        d.deserialize_any(Declared)
+    }
+}
+
+/// A frame's obstacle points from the sources beside depth (robot frame, on
+/// the floor), filled by the navigator's perception stage and read once by
+/// [`FreeSpacePlanner::update_with`].
+#[derive(Clone, Debug, Default)]
+pub struct Observations {
+    /// Per source in [`ObstacleSource::ALL`]'s order, its points.
+    points: [Vec<Vec2>; 6],
+}
+
+impl Observations {
+    fn index(source: ObstacleSource) -> usize {
+        ObstacleSource::ALL.iter().position(|&s| s == source).unwrap_or(0)
+    }
+
+    /// Empties every source, keeping the buffers.
+    pub fn clear(&mut self) {
+        self.points.iter_mut().for_each(Vec::clear);
+    }
+
+    /// The buffer of `source`'s points.
+    pub fn points_mut(&mut self, source: ObstacleSource) -> &mut Vec<Vec2> {
+        &mut self.points[Self::index(source)]
+    }
+
+    pub fn points(&self, source: ObstacleSource) -> &[Vec2] {
+        &self.points[Self::index(source)]
+    }
+
+    /// Every point with its source, in fusion order.
+    pub fn iter(&self) -> impl Iterator<Item = (ObstacleSource, Vec2)> + '_ {
+        ObstacleSource::ALL
+            .into_iter()
+            .zip(&self.points)
+            .flat_map(|(s, ps)| ps.iter().map(move |p| (s, *p)))
     }
 }
 
@@ -180,6 +408,94 @@ impl CellView {
     }
 }
 
+/// Obstacle cells in the odometry frame: for each, the exact obstacle point
+/// last seen in it (so corridor checks carry no quantisation error), when,
+/// and what put it there.
+#[derive(Clone, Debug, Default)]
+pub struct ObstacleMemory {
+    cells: BTreeMap<(i32, i32), MemoryCell>,
+    /// The clock cells age by: the frames' stamps, or with
+    /// `memory_pauses_while_still` only the time the robot moved.
+    age_clock_secs: f64,
+    /// The previous frame's stamp and odometry pose, to advance the clock.
+    last_frame: Option<(f64, Pose2)>,
+    /// Cells a source with a hold marked: when, and for how long they hold.
+    held: BTreeMap<(i32, i32), (f64, f64)>,
+}
+
+impl ObstacleMemory {
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    pub fn clear(&mut self) {
+        self.cells.clear();
+        self.held.clear();
+    }
+
+    /// Advances the ageing clock to a frame at `stamp_secs`, the robot at
+    /// `odom_from_robot`: by the time since the previous frame, or, when
+    /// `pause_while_still`, only if the robot moved since (more than a
+    /// millimetre or a milliradian).
+    fn advance_clock(&mut self, stamp_secs: f64, odom_from_robot: &Pose2, pause_while_still: bool) {
+        if let Some((last_secs, last_pose)) = self.last_frame {
+            let dt_secs = (stamp_secs - last_secs).max(0.0);
+            let moved = (odom_from_robot.x_m - last_pose.x_m).hypot(odom_from_robot.y_m - last_pose.y_m) > 1e-3
+                || crate::geometry::wrap_angle(odom_from_robot.yaw_rad - last_pose.yaw_rad).abs() > 1e-3;
+            if moved || !pause_while_still {
+                self.age_clock_secs += dt_secs;
+            }
+        }
+        self.last_frame = Some((stamp_secs, *odom_from_robot));
+    }
+
+    /// Remembered cells with what keeps them, for debugging pictures.
+    pub fn cells(&self) -> impl Iterator<Item = RememberedCell> + '_ {
+        self.cells.iter().map(|(key, c)| RememberedCell {
+            point_odom: c.point_odom,
+            last_secs: c.last_secs,
+            age_secs: self.age_clock_secs - c.seen_clock_secs,
+            held: self.held.contains_key(key),
+            source: c.source,
+        })
+    }
+}
+
+/// One cell of the obstacle memory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RememberedCell {
+    /// The obstacle point that bounds the cell, odometry frame.
+    pub point_odom: [f64; 2],
+    /// When something last fell in it.
+    pub last_secs: f64,
+    /// How long it has aged since then: `memory_secs` forgets it (the time
+    /// since `last_secs`, less the time the robot stood still with
+    /// `memory_pauses_while_still`).
+    pub age_secs: f64,
+    /// A source's hold keeps it whatever the depth map sees
+    /// ([`SourceRule::hold_secs`]).
+    pub held: bool,
+    /// What put its point there last.
+    pub source: ObstacleSource,
+}
+
+/// A remembered cell.
+#[derive(Clone, Copy, Debug)]
+struct MemoryCell {
+    /// Its bounding point, odometry frame.
+    point_odom: [f64; 2],
+    /// When something last fell in it (the frame's stamp).
+    last_secs: f64,
+    /// The memory's ageing clock then (`ObstacleMemory::age_clock_secs`).
+    seen_clock_secs: f64,
+    /// What gave the point.
+    source: ObstacleSource,
+}
+
 /// One obstacle point of a frame: its memory cell, squared range from the
 /// robot, odometry position and source.
 type FramePoint = ((i32, i32), f32, [f64; 2], ObstacleSource);
@@ -237,14 +553,13 @@ fn cell_key(cell_m: f32, p: [f64; 2]) -> (i32, i32) {
     )
 }
 
-/// The costmap, what each frame adds to it, and the corridor checks and
-/// direction choice over it.
+/// The obstacle memory and the corridor checks and direction choice over it.
 #[derive(Clone, Debug)]
 pub struct FreeSpacePlanner {
     cfg: FreeSpaceConfig,
     body_radius_m: f32,
-    costmap: Costmap,
-    /// Obstacle points of the costmap's obstacle layer, in the robot frame, and what gave each.
+    memory: ObstacleMemory,
+    /// Obstacle points of the memory, in the robot frame, and what gave each.
     points: Vec<Vec2>,
     point_sources: Vec<ObstacleSource>,
     profile: CorridorProfile,
@@ -267,7 +582,7 @@ impl FreeSpacePlanner {
         Self {
             cfg,
             body_radius_m,
-            costmap: Costmap::new(f64::from(cfg.cell_m), cfg.costmap),
+            memory: ObstacleMemory::default(),
             points: Vec::new(),
             point_sources: Vec::new(),
             profile: CorridorProfile::default(),
@@ -294,9 +609,8 @@ impl FreeSpacePlanner {
         &self.cfg
     }
 
-    /// What stands around the robot.
-    pub fn costmap(&self) -> &Costmap {
-        &self.costmap
+    pub fn memory(&self) -> &ObstacleMemory {
+        &self.memory
     }
 
     /// Obstacle points (robot frame) used by the last update.
@@ -318,7 +632,7 @@ impl FreeSpacePlanner {
         self.fov_half_rad
     }
 
-    /// Folds one depth frame into the costmap and recomputes the
+    /// Folds one depth frame into the obstacle memory and recomputes the
     /// corridor profile across the camera's field of view.
     pub fn update(&mut self, depth: &DepthImage, camera: &CameraModel, odom_from_robot: &Pose2, stamp_secs: f64) {
         self.update_with(
@@ -349,8 +663,8 @@ impl FreeSpacePlanner {
     ///
     /// Stages: the floor runs of the segmentation, depth back-projected into
     /// obstacle and floor points, the other sources' points, marking (the
-    /// nearest point per cell), clearing what the camera sees through, the
-    /// evidence layer, and the corridor profile.
+    /// nearest point per cell), clearing what the camera sees through, and
+    /// the corridor profile.
     pub fn update_with(
         &mut self,
         depth: &DepthImage,
@@ -383,25 +697,7 @@ impl FreeSpacePlanner {
         self.add_observations(&frame, observations);
         self.mark(&frame, odom_from_robot);
         self.clear_seen_through(&frame, depth, floor_px);
-        self.add_evidence(&frame, odom_from_robot);
         self.refresh_profile(&frame);
-    }
-
-    /// This frame's floor points, the lines of sight to them and its
-    /// obstacle points into the costmap's evidence layer, the body's cells
-    /// as floor.
-    fn add_evidence(&mut self, f: &FrameView, odom_from_robot: &Pose2) {
-        let t = f.camera.robot_from_camera.translation;
-        let eye = odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
-        self.costmap.integrate(
-            [eye[0], eye[1], f64::from(t.z)],
-            &self.floor,
-            self.scratch.iter().map(|e| e.2),
-            (
-                [odom_from_robot.x_m, odom_from_robot.y_m],
-                f64::from(self.body_radius_m),
-            ),
-        );
     }
 
     /// Per sampled column, where the segmented floor that runs up from the
@@ -503,17 +799,17 @@ impl FreeSpacePlanner {
             let q = f.to_odom.apply([f64::from(p.x), f64::from(p.y)]);
             self.scratch.push((cell_key(cell_m, q), p.length_squared(), q, source));
             if rule.hold_secs > 0.0 {
-                self.costmap
+                self.memory
                     .held
                     .insert(cell_key(cell_m, q), (f.stamp_secs, rule.hold_secs));
             }
         }
-        self.costmap
+        self.memory
             .held
             .retain(|_, (t, hold_secs)| f.stamp_secs - *t <= *hold_secs);
     }
 
-    /// This frame's points into the obstacle layer: the nearest one per cell, which
+    /// This frame's points into the memory: the nearest one per cell, which
     /// bounds the free space, replaces what the cell held.
     fn mark(&mut self, f: &FrameView, odom_from_robot: &Pose2) {
         // Total order (cell, distance, point): the unstable sort gives one answer.
@@ -524,13 +820,13 @@ impl FreeSpacePlanner {
                 .then(a.2[1].total_cmp(&b.2[1]))
         });
         self.scratch.dedup_by_key(|e| e.0);
-        self.costmap
+        self.memory
             .advance_clock(f.stamp_secs, odom_from_robot, self.cfg.memory_pauses_while_still);
-        let now_clock_secs = self.costmap.age_clock_secs;
+        let now_clock_secs = self.memory.age_clock_secs;
         for &(k, _, q, source) in &self.scratch {
-            self.costmap.marks.insert(
+            self.memory.cells.insert(
                 k,
-                Mark {
+                MemoryCell {
                     point_odom: q,
                     last_secs: f.stamp_secs,
                     seen_clock_secs: now_clock_secs,
@@ -552,8 +848,8 @@ impl FreeSpacePlanner {
         let eye = camera.robot_from_camera.translation;
         let eye_xy = f.eye_xy;
         let radius2 = f64::from(cfg.memory_radius_m).powi(2);
-        let now_clock_secs = self.costmap.age_clock_secs;
-        let held = &self.costmap.held;
+        let now_clock_secs = self.memory.age_clock_secs;
+        let held = &self.memory.held;
         let sources = cfg.sources;
         // The segmentation, where it has floor runs, for sources cleared by it.
         let segmented = floor_px.filter(|_| !self.run_top.is_empty());
@@ -593,7 +889,7 @@ impl FreeSpacePlanner {
                 _ => measured,
             }
         };
-        self.costmap.marks.retain(|key, remembered| {
+        self.memory.cells.retain(|key, remembered| {
             if remembered.last_secs == f.stamp_secs {
                 return true;
             }
@@ -643,12 +939,12 @@ impl FreeSpacePlanner {
         });
     }
 
-    /// The obstacle layer's points in the robot frame, and the corridor profile
+    /// The memory's points in the robot frame, and the corridor profile
     /// over the field of view.
     fn refresh_profile(&mut self, f: &FrameView) {
         self.points.clear();
         self.point_sources.clear();
-        for cell in self.costmap.marks.values() {
+        for cell in self.memory.cells.values() {
             let r = f.to_robot.apply(cell.point_odom);
             self.points.push(Vec2::new(r[0] as f32, r[1] as f32));
             self.point_sources.push(cell.source);

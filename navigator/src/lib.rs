@@ -5,12 +5,12 @@
 //! run: it does not depend on the simulator, reads no files and no clock
 //! (time arrives with each input).
 
-pub mod costmap;
 pub mod depth_repair;
 pub mod drive;
 pub mod frame;
 pub mod freespace;
 pub mod geometry;
+pub mod grid;
 pub mod image;
 pub mod learned;
 #[allow(clippy::module_inception)]

@@ -384,9 +384,7 @@ impl Navigator {
         crate::telemetry::RunSummary {
             odometry_rejected_readings: self.odometry_rejected_readings(),
             travelled_along_wall_m: self.wall_follower().map(WallFollower::travelled_m),
-            map: self
-                .sweep()
-                .map(|_| crate::telemetry::MapSnapshot::of(self.free.costmap())),
+            map: self.sweep().map(|s| crate::telemetry::MapSnapshot::of(s.map())),
             path_odom: self.sweep().map(|s| s.path().to_vec()).unwrap_or_default(),
             frontier_odom: self.sweep().and_then(SweepBehavior::frontier),
         }
@@ -431,7 +429,7 @@ impl Navigator {
     }
 
     /// One control step, as a pipeline: check the input, integrate the
-    /// encoders, perceive, fuse into the costmap, decide, limit for
+    /// encoders, perceive, fuse into the obstacle memory, decide, limit for
     /// safety; the debug record is filled last, from what the stages made.
     /// A frame too old or not newer than the last one is refused: the robot
     /// stops ([`FrameRefusal`], in the debug record).
@@ -590,7 +588,7 @@ impl Navigator {
     }
 
     /// The declared obstacle sources' points of this frame
-    /// ([`Observations`]), then the costmap's update with them.
+    /// ([`Observations`]), then the obstacle memory's update with them.
     fn fuse(&mut self, frame: &Frame, camera: &crate::geometry::CameraModel, pose: &Pose2) {
         let sources = self.cfg.free_space.sources;
         let percepts = &self.percepts;
@@ -645,7 +643,7 @@ impl Navigator {
 
     /// The mission's decision on this frame: the sweep on the depth map's
     /// superpixels, or wall following on the segmentation and the wall
-    /// objects (perceived here, after the costmap's update).
+    /// objects (perceived here, after the obstacle memory's update).
     fn decide(
         &mut self,
         frame: &Frame,

@@ -8,7 +8,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::costmap::CostmapConfig;
 use crate::freespace::{Clearing, FreeSpaceConfig, ObstacleSource, SourceRule, Sources};
 use crate::sweep::SweepConfig;
 use crate::wallfollow::WallFollowConfig;
@@ -251,10 +250,10 @@ impl FreeSpaceConfig {
                 return Err(ConfigError::new(field, format!("must be positive, got {v}")));
             }
         }
-        if !(0.02..=1.0).contains(&self.cell_m) {
+        if self.cell_m > 1.0 {
             return Err(ConfigError::new(
                 "cell_m",
-                format!("must lie in [0.02, 1] m, got {}", self.cell_m),
+                format!("must lie in (0, 1] m, got {}", self.cell_m),
             ));
         }
         for (field, v) in [
@@ -296,38 +295,6 @@ impl FreeSpaceConfig {
                     format!("must be a duration of 0 s (no hold) or more, got {}", rule.hold_secs),
                 ));
             }
-        }
-        self.costmap.validate().map_err(|e| e.within("costmap"))?;
-        Ok(())
-    }
-}
-
-impl CostmapConfig {
-    /// Checks every range; the error names the field relative to this table.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        if !(1..=8000).contains(&self.max_cells_per_side) {
-            return Err(ConfigError::new(
-                "max_cells_per_side",
-                format!("must lie in 1..=8000, got {}", self.max_cells_per_side),
-            ));
-        }
-        if !(self.see_over_m >= 0.0 && self.see_over_m.is_finite()) {
-            return Err(ConfigError::new(
-                "see_over_m",
-                format!("must be a height of 0 m or more, got {}", self.see_over_m),
-            ));
-        }
-        if !(self.hit_log_odds > 0.0 && self.miss_log_odds > 0.0 && self.max_log_odds > 0.0) {
-            return Err(ConfigError::new(
-                "hit_log_odds",
-                "hit, miss and max log-odds must be positive",
-            ));
-        }
-        if !(self.max_obstacle_range_m >= 0.0 && self.max_obstacle_range_m.is_finite()) {
-            return Err(ConfigError::new(
-                "max_obstacle_range_m",
-                format!("must be a distance of 0 m or more, got {}", self.max_obstacle_range_m),
-            ));
         }
         Ok(())
     }
@@ -390,6 +357,31 @@ impl SweepConfig {
                     "must lie in (0, 5] m (the path the robot remembers), got {}",
                     self.retrace_m
                 ),
+            ));
+        }
+        let m = &self.map;
+        if !(m.cell_m >= 0.02 && m.cell_m <= 1.0) {
+            return Err(ConfigError::new(
+                "map.cell_m",
+                format!("must lie in [0.02, 1] m, got {}", m.cell_m),
+            ));
+        }
+        if !(1..=4000).contains(&m.max_cells_per_side) {
+            return Err(ConfigError::new(
+                "map.max_cells_per_side",
+                format!("must lie in 1..=4000, got {}", m.max_cells_per_side),
+            ));
+        }
+        if !(m.see_over_m >= 0.0 && m.see_over_m.is_finite()) {
+            return Err(ConfigError::new(
+                "map.see_over_m",
+                format!("must be a height of 0 m or more, got {}", m.see_over_m),
+            ));
+        }
+        if !(m.hit_log_odds > 0.0 && m.miss_log_odds > 0.0 && m.max_log_odds > 0.0) {
+            return Err(ConfigError::new(
+                "map.hit_log_odds",
+                "hit, miss and max log-odds must be positive",
             ));
         }
         Ok(())

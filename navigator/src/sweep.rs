@@ -10,9 +10,9 @@
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
-use crate::costmap::{CostField, PlannerConfig, lookahead};
 use crate::freespace::{FreeDirection, FreeSpacePlanner, ObstacleSource};
 use crate::geometry::{CameraModel, Pose2, wrap_angle};
+use crate::grid::{CostField, GridConfig, OccupancyGrid, lookahead};
 use crate::perception::{Detection, LitterClass};
 use crate::slic::Superpixels;
 use crate::tracking::{LitterTracker, TrackerConfig};
@@ -54,9 +54,8 @@ pub struct SweepConfig {
     /// that keeps steering exploration away from it means it is not reachable
     /// from here).
     pub max_reorients_per_frontier: u32,
-    /// How the frontier planner crosses the costmap.
-    pub planner: PlannerConfig,
-    /// How often the costmap's cost field is recomputed from the robot's position.
+    pub map: GridConfig,
+    /// How often the map's cost field is recomputed from the robot's position.
     pub replan_every_secs: f64,
     pub path_lookahead_m: f64,
     /// An approach whose forward command has not moved the robot for this
@@ -117,7 +116,7 @@ impl Default for SweepConfig {
             frontier_gain_radius_cells: 2,
             frontier_gain_floor: 0.25,
             max_reorients_per_frontier: 1,
-            planner: PlannerConfig::default(),
+            map: GridConfig::default(),
             replan_every_secs: 0.5,
             path_lookahead_m: 0.8,
             approach_held_secs: 0.0,
@@ -257,6 +256,7 @@ pub struct SweepBehavior {
     frontier: Option<((i32, i32), f64)>,
     /// Turns in place made towards the current frontier.
     frontier_reorients: u32,
+    grid: OccupancyGrid,
     field: CostField,
     planned_at_secs: Option<f64>,
     /// Map path to the current frontier (odometry frame), empty without one.
@@ -349,6 +349,7 @@ impl SweepBehavior {
             seen_floor: Default::default(),
             frontier: None,
             frontier_reorients: 0,
+            grid: OccupancyGrid::new(cfg.map),
             field: CostField::default(),
             planned_at_secs: None,
             path: Vec::new(),
@@ -373,6 +374,11 @@ impl SweepBehavior {
 
     pub fn events(&self) -> &[SweepEvent] {
         &self.events
+    }
+
+    /// The occupancy map built so far.
+    pub fn map(&self) -> &OccupancyGrid {
+        &self.grid
     }
 
     /// The frontier being explored towards (odometry frame).
@@ -428,16 +434,14 @@ impl SweepBehavior {
         &mut self,
         pose: &Pose2,
         now_secs: f64,
-        free: &FreeSpacePlanner,
+        obstacles: &[Vec2],
+        body_radius_m: f64,
     ) -> Option<([f64; 2], [f64; 2])> {
-        let obstacles = free.obstacle_points();
         let replanned = self
             .planned_at_secs
             .is_none_or(|t| now_secs - t >= self.cfg.replan_every_secs - 1e-9);
         if replanned {
-            self.field =
-                free.costmap()
-                    .plan_from([pose.x_m, pose.y_m], f64::from(free.body_radius_m()), &self.cfg.planner);
+            self.field = self.grid.plan_from([pose.x_m, pose.y_m], body_radius_m);
             self.planned_at_secs = Some(now_secs);
         }
         // The cheapest map cell of a coverage cell.
@@ -690,10 +694,18 @@ impl SweepBehavior {
         }
         let key = self.coverage_key([pose.x_m, pose.y_m]);
         *self.coverage.entry(key).or_insert(0) += 1;
+        let t = input.camera.robot_from_camera.translation;
+        let eye = input.odom_from_robot.transform_point([f64::from(t.x), f64::from(t.y)]);
         for p in input.free.floor_points() {
             let k = self.coverage_key(*p);
             self.seen_floor.insert(k);
         }
+        self.grid.integrate(
+            [eye[0], eye[1], f64::from(t.z)],
+            input.free.floor_points(),
+            input.free.frame_obstacles_odom(),
+            ([pose.x_m, pose.y_m], f64::from(input.free.body_radius_m())),
+        );
         (turned, moved)
     }
 
@@ -800,7 +812,12 @@ impl SweepBehavior {
     fn guidance(&mut self, input: &SweepInput<'_>, decision: &mut SweepDecision) -> (Option<f32>, Option<f32>) {
         let pose = input.odom_from_robot;
         let inv = pose.inverse();
-        let frontier = self.update_frontier(&pose, input.stamp_secs, input.free);
+        let frontier = self.update_frontier(
+            &pose,
+            input.stamp_secs,
+            input.free.obstacle_points(),
+            f64::from(input.free.body_radius_m()),
+        );
         let frontier_bearing = frontier.map(|(_, p)| {
             let r = inv.transform_point(p);
             r[1].atan2(r[0]) as f32

@@ -7,8 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::costmap::{Cell, Costmap};
 use crate::geometry::Pose2;
+use crate::grid::{Cell, OccupancyGrid};
 use crate::navigator::{FrameRefusal, StepOutput};
 use crate::perception::{Detection, LitterClass};
 use crate::sweep::SweepEvent;
@@ -60,7 +60,7 @@ pub struct RunSummary {
     pub frontier_odom: Option<[f64; 2]>,
 }
 
-/// A costmap's cells as free, occupied or never seen ([`Costmap::occupied`]).
+/// An occupancy map's cells as free, occupied or never seen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MapSnapshot {
     pub cell_m: f64,
@@ -78,7 +78,7 @@ impl MapSnapshot {
     pub const OCCUPIED: u8 = 100;
     pub const UNSEEN: u8 = 255;
 
-    pub fn of(grid: &Costmap) -> Self {
+    pub fn of(grid: &OccupancyGrid) -> Self {
         let ((x0, y0), width, height) = grid.bounds();
         let mut cells = Vec::with_capacity(width * height);
         for j in 0..height as i32 {
@@ -91,7 +91,7 @@ impl MapSnapshot {
             }
         }
         Self {
-            cell_m: grid.cell_m(),
+            cell_m: grid.config().cell_m,
             origin_cell: (x0, y0),
             width,
             height,
@@ -116,7 +116,7 @@ impl MapSnapshot {
         }
     }
 
-    /// The centre of a cell (odometry frame), as [`Costmap::cell_centre`].
+    /// The centre of a cell (odometry frame), as [`OccupancyGrid::cell_centre`].
     pub fn cell_centre(&self, c: Cell) -> [f64; 2] {
         [
             (f64::from(c.0) + 0.5) * self.cell_m,
@@ -131,7 +131,7 @@ mod tests {
 
     #[test]
     fn a_snapshot_reads_like_its_grid() {
-        let mut grid = Costmap::new(0.1, Default::default());
+        let mut grid = OccupancyGrid::new(Default::default());
         let floor: Vec<[f64; 2]> = (0..20).map(|k| [0.3 + 0.05 * f64::from(k), 0.0]).collect();
         let obstacles = [[1.5, 0.0], [1.5, 0.1]];
         for _ in 0..5 {

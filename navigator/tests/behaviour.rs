@@ -832,8 +832,8 @@ fn a_robot_that_stands_still_forgets_nothing_beside_it_when_the_memory_pauses() 
             let stamp_secs = f64::from(still_secs + i);
             free.update_with(&depth, &cam, &pose, stamp_secs, &none(), Some(&mask));
         }
-        free.costmap()
-            .marked()
+        free.memory()
+            .cells()
             .map(|c| c.age_secs)
             .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))))
     };
@@ -954,7 +954,7 @@ fn every_declared_source_marks_its_cells_and_an_undeclared_one_none() {
         let mut cfg = declared(Clearing::Depth);
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
         free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &obs(source, &[p]), None);
-        let cells: Vec<_> = free.costmap().marked().collect();
+        let cells: Vec<_> = free.memory().cells().collect();
         assert_eq!(cells.len(), 1, "{source:?}");
         assert_eq!(cells[0].source, source);
         let ahead = free.corridor_blocker(0.0).map(|(_, _, s)| s);
@@ -962,7 +962,7 @@ fn every_declared_source_marks_its_cells_and_an_undeclared_one_none() {
         cfg.sources.set(source, None);
         let mut free = FreeSpacePlanner::new(cfg, 0.176);
         free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &obs(source, &[p]), None);
-        assert!((free.costmap().marked_len() == 0), "{source:?} not declared");
+        assert!(free.memory().is_empty(), "{source:?} not declared");
     }
 }
 
@@ -978,11 +978,11 @@ fn a_cell_the_camera_cannot_see_is_kept_until_the_memory_forgets_it() {
     free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.0, &near, Some(&mask));
     for t in 1..=20 {
         free.update_with(&depth, &cam, &Pose2::IDENTITY, 0.5 * f64::from(t), &none(), Some(&mask));
-        assert_eq!(free.costmap().marked_len(), 1, "kept at {t}");
+        assert_eq!(free.memory().len(), 1, "kept at {t}");
     }
     let forget_secs = cfg.memory_secs + 1.0;
     free.update_with(&depth, &cam, &Pose2::IDENTITY, forget_secs, &none(), Some(&mask));
-    assert!((free.costmap().marked_len() == 0), "forgotten after memory_secs");
+    assert!(free.memory().is_empty(), "forgotten after memory_secs");
 }
 
 /// A small xorshift generator for the property tests (no dependency).
@@ -1029,7 +1029,7 @@ fn a_cell_this_frames_depth_marks_is_never_cleared_by_the_same_frame() {
                     &[Vec2::new(rng.range(0.3, 2.0), rng.range(-0.8, 0.8))],
                 );
                 free.update_with(&depth, &cam, &pose, 0.1 * f64::from(frame), &extra, Some(&mask));
-                let cells: Vec<[f64; 2]> = free.costmap().marked().map(|c| c.point_odom).collect();
+                let cells: Vec<[f64; 2]> = free.memory().cells().map(|c| c.point_odom).collect();
                 for q in free.frame_obstacles_odom() {
                     assert!(cells.contains(&q), "frame {frame}: {q:?} marked, then cleared");
                 }

@@ -287,7 +287,7 @@ fn memory_panel(frame: &Frame, dbg: &DebugRecord, m: &MemoryView, w: u32, h: u32
     c.line(cx, cy, cx, cy - body_px, draw::WHITE, 1.0);
     // The memory, through the odometry pose.
     let robot_from_odom = dbg.odometry.odom_from_robot.inverse();
-    for cell in m.free.costmap().marked() {
+    for cell in m.free.memory().cells() {
         let r = robot_from_odom.transform_point(cell.point_odom);
         let (x, y) = to_px(Vec2::new(r[0] as f32, r[1] as f32));
         let color = if cell.held { draw::ORANGE } else { [220, 220, 220] };

@@ -1089,7 +1089,6 @@ fn run_loop(
                         navigator_ms: nav_ms.last().copied(),
                         modules_ms: module_clock.latest(),
                         sweep: nav.sweep().filter(|_| with_map),
-                        costmap: nav.free_space().costmap(),
                     });
                     rec.frame(r);
                 }
@@ -1445,8 +1444,6 @@ struct RecordInput<'a> {
     modules_ms: std::collections::BTreeMap<&'static str, f64>,
     /// The sweep, when this frame's record carries its map and path.
     sweep: Option<&'a navigator::sweep::SweepBehavior>,
-    /// What stands around the robot, drawn with the sweep's path.
-    costmap: &'a navigator::costmap::Costmap,
 }
 
 /// One frame for the recorder: what the navigator got, decided and drew,
@@ -1535,7 +1532,7 @@ fn record_frame(r: RecordInput<'_>) -> crate::record::FrameRecord {
         Some(sweep) => {
             // The map's cells as the navigator reports them (0 free, 100
             // occupied, 255 never seen: foxglove.Grid's values too).
-            let m = navigator::telemetry::MapSnapshot::of(r.costmap);
+            let m = navigator::telemetry::MapSnapshot::of(sweep.map());
             let ((x0, y0), w, h) = m.bounds();
             (
                 Some(GridSnapshot {
